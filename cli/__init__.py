@@ -1,0 +1,1 @@
+"""The ``hdpg`` command line (installed as ``hdpg.cli``): one module per command."""

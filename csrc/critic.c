@@ -1,0 +1,72 @@
+/*
+ * critic.c -- HDC regression critic: V = real(Z . conj(M)) / D and the
+ * sequential update of paper eq. 6 (SPEC.md, "Critic").
+ */
+#include "hdpg_internal.h"
+
+HDPG_HOT
+hdpg_status hdpg_critic_value_f32(float *V, const float *cos_P,
+                                  const float *sin_P, const float *M_re,
+                                  const float *M_im, int N, int D)
+{
+    HDPG_CHECK(V && cos_P && sin_P && M_re && M_im, HDPG_ERR_NULL);
+    HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);
+    const float inv_D = 1.0f / (float)D;
+    #pragma omp parallel for schedule(static) if (N >= 64)
+    for (int i = 0; i < N; i++)
+        V[i] = hdpg_dot2(cos_P + (size_t)i * D, M_re, sin_P + (size_t)i * D, M_im, D) * inv_D;
+    return HDPG_OK;
+}
+
+/* M += step * (c, s), and return the dot of the updated M with the next
+ * sample (cn, sn): one pass over D per sample instead of two. */
+static inline float update_and_dot_next(float *restrict M_re, float *restrict M_im,
+                                        const float *restrict c, const float *restrict s,
+                                        float step,
+                                        const float *restrict cn, const float *restrict sn,
+                                        int D)
+{
+    float acc[HDPG_LANES] = {0};
+    int d = 0;
+    for (; d + HDPG_LANES <= D; d += HDPG_LANES)
+        for (int l = 0; l < HDPG_LANES; l++) {
+            const float re = M_re[d + l] + step * c[d + l];
+            const float im = M_im[d + l] + step * s[d + l];
+            M_re[d + l] = re;
+            M_im[d + l] = im;
+            acc[l] += cn[d + l] * re + sn[d + l] * im;
+        }
+    for (int l = 0; d < D; d++, l++) {
+        const float re = M_re[d] + step * c[d];
+        const float im = M_im[d] + step * s[d];
+        M_re[d] = re;
+        M_im[d] = im;
+        acc[l] += cn[d] * re + sn[d] * im;
+    }
+    for (int w = HDPG_LANES / 2; w >= 1; w /= 2)
+        for (int l = 0; l < w; l++)
+            acc[l] += acc[l + w];
+    return acc[0];
+}
+
+HDPG_HOT
+hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
+                                   const float *cos_P, const float *sin_P,
+                                   const float *targets, float beta,
+                                   int N, int D)
+{
+    HDPG_CHECK(M_re && M_im && cos_P && sin_P && targets, HDPG_ERR_NULL);
+    HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);
+    const float inv_D = 1.0f / (float)D;
+    /* The dot with sample i is computed while applying the update of i-1;
+     * hdpg_dot2 gives the very same sums for sample 0 (same lanes, same order). */
+    float dot = hdpg_dot2(cos_P, M_re, sin_P, M_im, D);
+    for (int i = 0; i < N; i++) {
+        const float *c = cos_P + (size_t)i * D, *s = sin_P + (size_t)i * D;
+        const float step = beta * (targets[i] - dot * inv_D);
+        /* The last sample has no successor: dot with itself, discarded. */
+        const size_t next = (size_t)(i + 1 < N ? i + 1 : i) * D;
+        dot = update_and_dot_next(M_re, M_im, c, s, step, cos_P + next, sin_P + next, D);
+    }
+    return HDPG_OK;
+}

@@ -1,0 +1,93 @@
+/*
+ * hdpg_internal.h -- helpers shared by the float32 kernels (not installed).
+ *
+ * Loops here are written so that gcc -O3 vectorises them without
+ * -ffast-math: reductions keep HDPG_LANES independent partial sums that are
+ * combined in a fixed order, so a result depends on the binary, never on the
+ * number of threads.
+ */
+#ifndef HDPG_INTERNAL_H
+#define HDPG_INTERNAL_H
+
+#include <stddef.h>
+#include "hdpg.h"
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+/* Multi-versioned hot loops on x86-64 gcc (AVX2 when the CPU has it, SSE2
+ * otherwise); plain code elsewhere. -ffp-contract is off under -std=c99, so
+ * both versions round identically element by element. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && \
+    !defined(HDPG_NO_CLONES) && defined(__ELF__)
+#define HDPG_HOT __attribute__((target_clones("avx2", "default")))
+#else
+#define HDPG_HOT
+#endif
+
+#define HDPG_LANES 16
+/* Columns per chunk when a kernel walks D in pieces (stack buffers). */
+#define HDPG_CHUNK 512
+
+#define HDPG_CHECK(cond, code) do { if (!(cond)) return (code); } while (0)
+
+/* sum_d x[d] y[d], HDPG_LANES partial sums combined pairwise. */
+static inline float hdpg_dot(const float *restrict x, const float *restrict y, int len)
+{
+    float acc[HDPG_LANES] = {0};
+    int d = 0;
+    for (; d + HDPG_LANES <= len; d += HDPG_LANES)
+        for (int l = 0; l < HDPG_LANES; l++)
+            acc[l] += x[d + l] * y[d + l];
+    for (int l = 0; d < len; d++, l++)
+        acc[l] += x[d] * y[d];
+    for (int w = HDPG_LANES / 2; w >= 1; w /= 2)
+        for (int l = 0; l < w; l++)
+            acc[l] += acc[l + w];
+    return acc[0];
+}
+
+/* sum_d x1[d] y1[d] + x2[d] y2[d], in one pass. */
+static inline float hdpg_dot2(const float *restrict x1, const float *restrict y1,
+                              const float *restrict x2, const float *restrict y2, int len)
+{
+    float acc[HDPG_LANES] = {0};
+    int d = 0;
+    for (; d + HDPG_LANES <= len; d += HDPG_LANES)
+        for (int l = 0; l < HDPG_LANES; l++)
+            acc[l] += x1[d + l] * y1[d + l] + x2[d + l] * y2[d + l];
+    for (int l = 0; d < len; d++, l++)
+        acc[l] += x1[d] * y1[d] + x2[d] * y2[d];
+    for (int w = HDPG_LANES / 2; w >= 1; w /= 2)
+        for (int l = 0; l < w; l++)
+            acc[l] += acc[l + w];
+    return acc[0];
+}
+
+/* p[d] = B[d] + sum_k s[k] H[k, d0 + d] for d < len: one row of P, columns
+ * d0..d0+len of a D-wide H. Terms are added in k order. */
+static inline void hdpg_project_row(float *restrict p, const float *restrict s,
+                                    const float *restrict H, const float *restrict B,
+                                    int n, int D, int d0, int len)
+{
+    for (int d = 0; d < len; d++)
+        p[d] = B[d0 + d];
+    for (int k = 0; k < n; k++) {
+        const float sk = s[k];
+        const float *restrict h = H + (size_t)k * D + d0;
+        for (int d = 0; d < len; d++)
+            p[d] += sk * h[d];
+    }
+}
+
+/* Branch-free cos and sin of len values (see encode.c). */
+void hdpg_sincos_block(float *restrict c, float *restrict s,
+                       const float *restrict x, int len);
+
+/* cos_P, sin_P rows of one observation s (n): chunked so P never lands in memory. */
+void hdpg_encode_row(float *restrict cos_P, float *restrict sin_P,
+                     const float *restrict s, const float *restrict H,
+                     const float *restrict B, int n, int D);
+
+#endif /* HDPG_INTERNAL_H */
