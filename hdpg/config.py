@@ -1,0 +1,162 @@
+"""Every hyperparameter of HDPG, its default and its meaning, in one place.
+
+The CLI options (``cli/_options.py``) and ``config.json`` are generated from
+:class:`HDPGConfig`; nothing else lists hyperparameters. Each field carries its
+help text in ``metadata["help"]`` (and ``metadata["choices"]`` where the value is
+one of a few names).
+
+The defaults are the settings that learned best in the measurements recorded in
+``shared/SPEC.md`` ("What is already known") and ``docs/algorithm.md``: bandwidth 3,
+Adam at 1e-4·σ/σ₀, σ₀ = 0.6 halving every 300k steps to 0.05, GAE λ = 0.95,
+per-batch advantage normalisation, a critic trained for 10 shuffled epochs at
+β = 0.05. ``preset="paper"`` gives the settings the paper states or implies
+(see :data:`PRESETS`); where the paper gives no number, the one we chose is
+named there.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional
+
+# Hypervector dimension by environment family when --dim is not given: the
+# paper's D for its two tasks, 1000 otherwise.
+DIM_BY_ENV = {"HalfCheetah": 1000, "Walker2d": 1500}
+DEFAULT_DIM = 1000
+
+
+def _f(default, help, **extra):
+    """A dataclass field with its help text (and optional choices) as metadata."""
+    return field(default=default, metadata=dict(help=help, **extra))
+
+
+@dataclass
+class HDPGConfig:
+    """Hyperparameters of HDPG (symbols as in SPEC.md)."""
+
+    dim: Optional[int] = _f(
+        None, "Hypervector dimension D. Default by env id: HalfCheetah 1000, Walker2d 1500, "
+              "anything else 1000.")
+    update_every: int = _f(
+        3000, "Environment steps collected per update (summed over --num-envs; rounded up to "
+              "a multiple of it).")
+    gamma: float = _f(0.99, "Discount factor γ.")
+    gae_lambda: float = _f(
+        0.95, "GAE λ for advantages and critic targets; 1.0 is the paper's Monte Carlo "
+              "return R_t - V(S_t).")
+    clip_eps: float = _f(0.2, "PPO clip range ε of the probability ratio.")
+    bandwidth: float = _f(
+        3.0, "Kernel bandwidth: H ~ N(0, 1/bandwidth²). 1 is the paper's N(0, 1).")
+    normalize_obs: bool = _f(
+        True, "Normalise observations with running mean/variance (updated once per batch, "
+              "saved in the model).")
+    obs_clip: float = _f(10.0, "Clip normalised observations to ±obs_clip.")
+    sigma_mode: str = _f(
+        "schedule", "How σ evolves: 'schedule' (σ = max(σ_min, σ₀·0.5^(steps/half_life)), "
+                    "the paper's annealing) or 'learned' (a state-independent log σ trained "
+                    "by Adam on the same clipped loss).",
+        choices=("schedule", "learned"))
+    sigma_init: float = _f(0.6, "Initial policy standard deviation σ₀.")
+    sigma_min: float = _f(0.05, "Floor of σ (both modes).")
+    sigma_half_life: float = _f(
+        300_000.0, "Env steps over which the scheduled σ halves; 0 keeps σ constant.")
+    log_sigma_lr: float = _f(3e-4, "Adam rate of log σ when sigma_mode='learned'.")
+    optimizer: str = _f(
+        "adam", "Actor optimiser: 'adam' or 'sgd' (plain gradient ascent, the paper's).",
+        choices=("adam", "sgd"))
+    lr: float = _f(1e-4, "Actor learning rate at σ = σ₀.")
+    lr_sigma_power: float = _f(
+        1.0, "The actor rate is lr·(σ/σ₀)^p: 1 for Adam (SPEC.md: a fixed rate with a "
+             "shrinking σ diverges), 2 suits plain gradient ascent, 0 keeps it fixed.")
+    adam_beta1: float = _f(0.9, "Adam β₁.")
+    adam_beta2: float = _f(0.999, "Adam β₂.")
+    adam_eps: float = _f(1e-8, "Adam ε.")
+    epochs: int = _f(10, "Actor epochs over each batch.")
+    minibatch_size: int = _f(250, "Actor minibatch size (3000/250 = 12 minibatches).")
+    norm_adv: bool = _f(True, "Normalise advantages to zero mean, unit std per batch.")
+    target_kl: float = _f(
+        0.0, "Stop the actor epochs early when the approximate KL exceeds this; 0 = never.")
+    critic_beta: float = _f(
+        0.05, "Critic step β of paper eq. 6 (moves V(S_t) by β·δ, so 0 < β ≤ 1).")
+    critic_epochs: int = _f(10, "Critic epochs over each batch.")
+    critic_shuffle: bool = _f(
+        True, "Shuffle the critic's sample order every epoch (in trajectory order the "
+              "critic tracks only the latest samples; SPEC.md).")
+
+    # ------------------------------------------------------------------
+    def validate(self) -> "HDPGConfig":
+        """Raise ValueError naming the first field whose value is out of its domain."""
+        def bad(name, why):
+            raise ValueError(f"{name}={getattr(self, name)!r}: {why}")
+
+        if self.dim is not None and (not isinstance(self.dim, int) or self.dim <= 0):
+            bad("dim", "must be a positive integer")
+        for name in ("update_every", "epochs", "minibatch_size", "critic_epochs"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
+                bad(name, "must be a positive integer")
+        for name in ("gamma", "gae_lambda"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                bad(name, "must be in [0, 1]")
+        for name in ("clip_eps", "bandwidth", "obs_clip", "sigma_init", "sigma_min", "lr",
+                     "adam_eps", "log_sigma_lr"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                bad(name, "must be a positive finite number")
+        for name in ("adam_beta1", "adam_beta2"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                bad(name, "must be in [0, 1)")
+        if not 0.0 < self.critic_beta <= 1.0:
+            bad("critic_beta", "must be in (0, 1]")
+        if not (self.sigma_half_life >= 0 and self.target_kl >= 0):
+            bad("sigma_half_life" if self.sigma_half_life < 0 else "target_kl", "must be >= 0")
+        if self.sigma_min > self.sigma_init:
+            bad("sigma_min", "must not exceed sigma_init")
+        for f in dataclasses.fields(self):
+            choices = f.metadata.get("choices")
+            if choices and getattr(self, f.name) not in choices:
+                bad(f.name, f"must be one of {', '.join(choices)}")
+        return self
+
+    def dim_for(self, env_id: Optional[str]) -> int:
+        """D for this env: the explicit ``dim``, else the per-env default."""
+        if self.dim is not None:
+            return self.dim
+        for family, d in DIM_BY_ENV.items():
+            if env_id and env_id.split("/")[-1].startswith(family):
+                return d
+        return DEFAULT_DIM
+
+    def to_dict(self) -> Dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "HDPGConfig":
+        """Build from a dict, refusing unknown keys (a typo must not pass silently)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown hyperparameter(s): {', '.join(unknown)}")
+        return cls(**d).validate()
+
+    @classmethod
+    def preset(cls, name: str = "default", **overrides) -> "HDPGConfig":
+        """The named preset with ``overrides`` applied."""
+        if name not in PRESETS:
+            raise ValueError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
+        return cls.from_dict({**PRESETS[name], **overrides})
+
+
+# Presets: differences from the defaults.
+PRESETS: Dict[str, Dict[str, Any]] = {
+    "default": {},
+    # The paper (DAC 2022) taken literally: H ~ N(0,1), Monte Carlo advantage
+    # R_t - V(S_t) (λ = 1) without normalisation, plain gradient ascent at a fixed
+    # rate, the critic trained sample by sample in trajectory order, σ annealed at
+    # a fixed rate. The paper states no rate, no σ₀/σ_min/annealing rate and no
+    # epoch counts: lr = 1e-3, σ halving every 30k steps from 0.6 to 0.05 and
+    # 10 epochs are our choices, named here so that config.json shows them.
+    "paper": dict(bandwidth=1.0, gae_lambda=1.0, norm_adv=False, optimizer="sgd", lr=1e-3,
+                  lr_sigma_power=0.0, sigma_half_life=30_000.0, critic_shuffle=False),
+}

@@ -1,0 +1,66 @@
+"""Running observation statistics: mean and variance, merged batch by batch.
+
+The statistics are float64 and merged with the parallel form of Welford's
+algorithm (Chan et al.), so merging a batch gives the same mean and variance as
+one pass over all samples. They are frozen while a batch is collected and while
+the model is updated (SPEC.md), so the act kernel reads a fixed ``mean`` and
+``inv_std`` (float32 copies kept in step with the float64 state).
+"""
+import numpy as np
+
+
+class RunningNormalizer:
+    """Mean/variance of the observations seen so far; see the module docstring."""
+
+    def __init__(self, n, clip=10.0, eps=1e-8, enabled=True):
+        self.n = int(n)
+        self.clip = float(clip)
+        self.eps = float(eps)
+        self.enabled = bool(enabled)
+        self.mean = np.zeros(self.n, np.float64)
+        self.var = np.ones(self.n, np.float64)
+        self.count = 0.0
+        # What the kernels read (float32, C-contiguous).
+        self.mean32 = np.zeros(self.n, np.float32)
+        self.inv_std32 = np.ones(self.n, np.float32)
+
+    def update(self, batch):
+        """Merge a batch (N x n) of raw observations into the statistics."""
+        if not self.enabled:
+            return
+        batch = np.asarray(batch, np.float64).reshape(-1, self.n)
+        nb = batch.shape[0]
+        if nb == 0:
+            return
+        b_mean = batch.mean(axis=0)
+        b_var = batch.var(axis=0)
+        if self.count == 0:
+            self.mean, self.var, self.count = b_mean, b_var, float(nb)
+        else:
+            tot = self.count + nb
+            delta = b_mean - self.mean
+            m2 = self.var * self.count + b_var * nb + delta ** 2 * self.count * nb / tot
+            self.mean = self.mean + delta * nb / tot
+            self.var = m2 / tot
+            self.count = tot
+        self._refresh()
+
+    def _refresh(self):
+        self.mean32[:] = self.mean
+        self.inv_std32[:] = 1.0 / np.sqrt(self.var + self.eps)
+
+    def normalize(self, obs):
+        """clip((obs - mean)/std, ±clip) as float32 (what the act kernel computes)."""
+        obs = np.asarray(obs, np.float64)
+        s = (obs.astype(np.float32) - self.mean32) * self.inv_std32 if self.enabled else obs
+        return np.clip(s, -self.clip, self.clip).astype(np.float32)
+
+    def state(self):
+        return {"obs_mean": self.mean.copy(), "obs_var": self.var.copy(),
+                "obs_count": np.array(self.count, np.float64)}
+
+    def set_state(self, mean, var, count):
+        self.mean = np.array(mean, np.float64).reshape(self.n)
+        self.var = np.array(var, np.float64).reshape(self.n)
+        self.count = float(count)
+        self._refresh()

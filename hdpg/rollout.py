@@ -1,0 +1,102 @@
+"""The rollout buffer (allocated once, written in place) and the returns.
+
+Layout: T time steps of K environments; per-sample arrays have one row per
+sample, row ``t*K + k``, so that step t of all K envs is the contiguous slice
+``[t*K:(t+1)*K]`` the batched act kernel writes. Per-step scalars (rewards,
+episode ends) are (T, K).
+"""
+import numpy as np
+
+
+class RolloutBuffer:
+    """Everything one batch needs; see the module docstring."""
+
+    def __init__(self, T, K, n, m, D):
+        self.T, self.K, self.n, self.m, self.D = int(T), int(K), int(n), int(m), int(D)
+        N = self.T * self.K
+        self.N = N
+        self.raw_obs = np.zeros((N, n), np.float64)   # as the env gave them (normaliser update)
+        self.s = np.zeros((N, n), np.float32)         # normalised
+        self.cos = np.zeros((N, D), np.float32)       # X = cos P (actor) and Re Z (critic)
+        self.sin = np.zeros((N, D), np.float32)       # Im Z
+        self.mu = np.zeros((N, m), np.float32)
+        self.values = np.zeros(N, np.float32)          # V(S_t) before this batch's update
+        self.actions = np.zeros((N, m), np.float32)    # unclipped samples
+        self.noise = np.zeros((N, m), np.float32)      # σ·ε, drawn at batch start
+        self.logp = np.zeros(N, np.float32)            # log p(a_t) under the collecting policy
+        self.rewards = np.zeros((self.T, self.K), np.float64)
+        self.terminated = np.zeros((self.T, self.K), bool)
+        self.truncated = np.zeros((self.T, self.K), bool)
+        self.trunc_values = np.zeros((self.T, self.K), np.float64)  # V(final obs) where truncated
+        self.last_values = np.zeros(self.K, np.float64)            # V(obs after the last step)
+        # Per-step row views, made once so that the hot loop slices nothing.
+        sl = [slice(t * self.K, (t + 1) * self.K) for t in range(self.T)]
+        self.step_views = [(self.raw_obs[q], self.s[q], self.cos[q], self.sin[q], self.mu[q],
+                            self.values[q], self.actions[q], self.noise[q]) for q in sl]
+
+    def reset(self):
+        self.terminated[:] = False
+        self.truncated[:] = False
+        self.trunc_values[:] = 0.0
+        self.rewards[:] = 0.0
+
+    def truncate(self, T):
+        """A view of the first T steps (a short last batch), sharing memory."""
+        if T == self.T:
+            return self
+        view = object.__new__(RolloutBuffer)
+        view.__dict__.update(self.__dict__)
+        N = T * self.K
+        view.T, view.N = T, N
+        for name in ("raw_obs", "s", "cos", "sin", "mu", "values", "actions", "noise", "logp"):
+            setattr(view, name, getattr(self, name)[:N])
+        for name in ("rewards", "terminated", "truncated", "trunc_values"):
+            setattr(view, name, getattr(self, name)[:T])
+        view.step_views = self.step_views[:T]
+        return view
+
+
+def compute_returns(rewards, values, terminated, truncated, trunc_values, last_values,
+                    gamma, lam):
+    """Critic targets R_t and advantages Â_t, GAE(λ) with SPEC.md's bootstrapping.
+
+    All arrays are (T, K) except ``last_values`` (K). At step t of env k the next
+    value is:
+
+    - 0 after a true termination (nothing is added);
+    - ``trunc_values[t]`` = V(final observation) after a time-limit truncation;
+    - ``last_values`` after the batch's last step (the batch ends inside the episode);
+    - ``values[t+1]`` otherwise.
+
+    δ_t = r_t + γ·V_next - V(S_t); Â_t = δ_t + γλ·Â_{t+1} inside an episode (the
+    recursion is cut at termination and truncation); R_t = Â_t + V(S_t). With
+    λ = 1 this is the paper's R_t = discounted return to go + γ^k·V(S_last) and
+    Â_t = R_t - V(S_t) (eq. 3).
+    """
+    rewards = np.asarray(rewards, np.float64)
+    T, K = rewards.shape
+    values = np.asarray(values, np.float64).reshape(T, K)
+    adv = np.zeros((T, K), np.float64)
+    gl = gamma * lam
+    # A plain loop over Python floats per env: for the small K used here it is
+    # several times faster than T NumPy calls on K-vectors.
+    for k in range(K):
+        r = rewards[:, k].tolist()
+        v = values[:, k].tolist()
+        term = terminated[:, k].tolist()
+        trunc = truncated[:, k].tolist()
+        tv = trunc_values[:, k].tolist()
+        out = [0.0] * T
+        a_next = 0.0
+        v_next_step = float(last_values[k])
+        for t in range(T - 1, -1, -1):
+            if term[t]:
+                a_next = r[t] - v[t]
+            elif trunc[t]:
+                a_next = r[t] + gamma * tv[t] - v[t]
+            else:
+                a_next = r[t] + gamma * v_next_step - v[t] + gl * a_next
+            out[t] = a_next
+            v_next_step = v[t]
+        adv[:, k] = out
+    return adv + values, adv
