@@ -11,6 +11,10 @@ import click
 
 # command name -> (module in hdpg.cli, attribute, one-line help)
 COMMANDS = {
+    "train": ("train", "train", "Train HDPG on a gymnasium env (checkpoints, resume)."),
+    "eval": ("eval", "eval_cmd", "Mean and std of a model's return over episodes."),
+    "predict": ("predict", "predict", "Observations on stdin -> deterministic actions on stdout."),
+    "info": ("info", "info", "What a model file is: env, sizes, D, steps trained."),
 }
 
 

@@ -1,0 +1,105 @@
+"""Options shared by the commands, and the hyperparameter options generated
+from :class:`hdpg.config.HDPGConfig` (one option per field, its help from the
+field's metadata), so that hyperparameters are listed in one place only.
+
+Only the dataclass module is imported here (it is pure Python), so ``--help``
+stays instant.
+"""
+import dataclasses
+import typing
+
+import click
+
+from hdpg.config import PRESETS, HDPGConfig
+
+
+def _option_for(f):
+    """A click option for one dataclass field; its default is None (= not given)."""
+    name = "--" + f.name.replace("_", "-")
+    default = f.default
+    help_text = f.metadata.get("help", "")
+    if default is not None:
+        help_text += f"  [default: {default:g}]" if isinstance(default, float) and \
+            not isinstance(default, bool) else f"  [default: {default}]"
+    choices = f.metadata.get("choices")
+    hint = typing.get_type_hints(HDPGConfig)[f.name]
+    if choices:
+        kind = click.Choice(choices)
+    elif hint is bool:
+        return click.option(f"{name}/--no-{f.name.replace('_', '-')}", f.name, default=None,
+                            help=help_text)
+    elif hint is int or hint == typing.Optional[int]:
+        kind = click.IntRange(min=1)
+    else:
+        kind = float
+    return click.option(name, f.name, type=kind, default=None, help=help_text)
+
+
+def config_options(func):
+    """Decorate a command with one option per HDPGConfig field (plus --preset)."""
+    for f in reversed(dataclasses.fields(HDPGConfig)):
+        func = _option_for(f)(func)
+    func = click.option("--preset", type=click.Choice(sorted(PRESETS)), default="default",
+                        show_default=True,
+                        help="Hyperparameter preset; 'paper' is the paper's literal recipe. "
+                             "Options given explicitly override it.")(func)
+    return func
+
+
+def config_overrides(kwargs):
+    """Pop the hyperparameter options from a command's kwargs: {field: value} of those given."""
+    out = {}
+    for f in dataclasses.fields(HDPGConfig):
+        v = kwargs.pop(f.name, None)
+        if v is not None:
+            out[f.name] = v
+    return out
+
+
+def build_config(preset, overrides):
+    """HDPGConfig from a preset and explicit options; a bad value is a BadParameter."""
+    try:
+        return HDPGConfig.preset(preset, **overrides)
+    except ValueError as e:
+        name = str(e).split("=", 1)[0]
+        raise click.BadParameter(str(e), param_hint="--" + name.replace("_", "-")) from None
+
+
+model_argument = click.argument("model", type=click.Path(exists=True, dir_okay=False))
+seed_option = click.option("--seed", type=int, default=0, show_default=True,
+                           help="Seed of every random draw.")
+precision_option = click.option(
+    "--precision", type=click.Choice(["float32", "int16"]), default="float32",
+    show_default=True, help="Arithmetic of the policy (int16: the FPGA fixed-point model).")
+json_option = click.option("--json", "as_json", is_flag=True,
+                           help="Print one JSON object on stdout instead of text.")
+
+
+def load_model_or_fail(path, env=None, num_envs=None):
+    """HDPG.load with every failure turned into a one-line ClickException."""
+    from hdpg.agent import HDPG, EnvError
+    from hdpg.modelio import ModelFormatError
+    try:
+        return HDPG.load(path, env=env, num_envs=num_envs)
+    except (ModelFormatError, FileNotFoundError) as e:
+        raise click.ClickException(str(e)) from None
+    except EnvError as e:
+        raise click.ClickException(f"{path} does not fit the env: {e}") from None
+
+
+def make_env_or_fail(env_id, num_envs=1):
+    """An env for --env, a BadParameter naming the problem otherwise."""
+    from hdpg.agent import EnvError, _spaces, make_env
+    try:
+        env = make_env(env_id, num_envs)
+    except EnvError as e:
+        raise click.BadParameter(str(e), param_hint="--env") from None
+    except Exception as e:  # a registered env that fails to build (missing dependency)
+        raise click.BadParameter(f"cannot make env {env_id!r}: {type(e).__name__}: {e}",
+                                 param_hint="--env") from None
+    try:
+        _spaces(env)
+    except EnvError as e:
+        env.close()
+        raise click.BadParameter(f"{env_id}: {e}", param_hint="--env") from None
+    return env
