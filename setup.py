@@ -26,7 +26,10 @@ from setuptools.command.build_ext import build_ext
 HERE = os.path.dirname(os.path.abspath(__file__))
 CSRC = sorted(os.path.relpath(p, HERE) for p in glob.glob(os.path.join(HERE, "csrc", "*.c"))
               if not os.path.basename(p).startswith(("test_", "main_", "run_")))
-BASE_FLAGS = ["-O3", "-std=c99", "-fno-math-errno", "-fno-trapping-math", "-Wall", "-Wextra", "-Wno-unused-function"]
+# -fno-wrapv undoes Python's own -fwrapv, which stops gcc vectorising the
+# kernels' reductions (actor_mean 10x slower, measured); csrc never relies on
+# signed overflow (the int16 kernels wrap in unsigned types).
+BASE_FLAGS = ["-O3", "-std=c99", "-fno-wrapv", "-fno-math-errno", "-fno-trapping-math", "-Wall", "-Wextra", "-Wno-unused-function"]
 
 
 def _compiler_accepts(compiler, flags):

@@ -16,12 +16,9 @@ hdpg_status hdpg_actor_mean_f32(float *mu, const float *X, const float *Ct,
 {
     HDPG_CHECK(mu && X && Ct, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && D > 0 && m > 0, HDPG_ERR_SIZE);
-    #pragma omp parallel for schedule(static) if (N >= 16)
-    for (int i = 0; i < N; i++) {
-        const float *x = X + (size_t)i * D;
+    HDPG_FOR_SAMPLES(N, 16,
         for (int j = 0; j < m; j++)
-            mu[(size_t)i * m + j] = hdpg_dot(x, Ct + (size_t)j * D, D);
-    }
+            mu[(size_t)i * m + j] = hdpg_dot(X + (size_t)i * D, Ct + (size_t)j * D, D));
     return HDPG_OK;
 }
 
@@ -117,6 +114,10 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
             grad_log_sigma[j] = (float)(-gls[j] / N);
 
     const float scale = -1.0f / (float)N;
+    if (N * (size_t)D < 32768) {  /* small: one thread, no region overhead */
+        accumulate_xt_g(gradT, X, G, scale, N, D, m, 0, D);
+        return HDPG_OK;
+    }
     #pragma omp parallel
     {
 #ifdef _OPENMP

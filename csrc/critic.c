@@ -12,9 +12,8 @@ hdpg_status hdpg_critic_value_f32(float *V, const float *cos_P,
     HDPG_CHECK(V && cos_P && sin_P && M_re && M_im, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);
     const float inv_D = 1.0f / (float)D;
-    #pragma omp parallel for schedule(static) if (N >= 64)
-    for (int i = 0; i < N; i++)
-        V[i] = hdpg_dot2(cos_P + (size_t)i * D, M_re, sin_P + (size_t)i * D, M_im, D) * inv_D;
+    HDPG_FOR_SAMPLES(N, 64,
+        V[i] = hdpg_dot2(cos_P + (size_t)i * D, M_re, sin_P + (size_t)i * D, M_im, D) * inv_D);
     return HDPG_OK;
 }
 

@@ -76,9 +76,8 @@ hdpg_status hdpg_project_f32(float *P, const float *S, const float *H,
 {
     HDPG_CHECK(P && S && H && B, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && n > 0 && D > 0, HDPG_ERR_SIZE);
-    #pragma omp parallel for schedule(static) if (N >= 16)
-    for (int i = 0; i < N; i++)
-        hdpg_project_row(P + (size_t)i * D, S + (size_t)i * n, H, B, n, D, 0, D);
+    HDPG_FOR_SAMPLES(N, 16,
+        hdpg_project_row(P + (size_t)i * D, S + (size_t)i * n, H, B, n, D, 0, D));
     return HDPG_OK;
 }
 
@@ -88,9 +87,8 @@ hdpg_status hdpg_encode_f32(float *cos_P, float *sin_P, const float *S,
 {
     HDPG_CHECK(cos_P && sin_P && S && H && B, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && n > 0 && D > 0, HDPG_ERR_SIZE);
-    #pragma omp parallel for schedule(static) if (N >= 8)
-    for (int i = 0; i < N; i++)
+    HDPG_FOR_SAMPLES(N, 8,
         hdpg_encode_row(cos_P + (size_t)i * D, sin_P + (size_t)i * D,
-                        S + (size_t)i * n, H, B, n, D);
+                        S + (size_t)i * n, H, B, n, D));
     return HDPG_OK;
 }

@@ -30,6 +30,19 @@
 /* Columns per chunk when a kernel walks D in pieces (stack buffers). */
 #define HDPG_CHUNK 512
 
+/* A loop over samples i = 0..N-1, run by OpenMP only when N >= min_n: even
+ * a parallel region with a false if() clause costs ~0.5 us, which the
+ * single-observation path cannot afford. `body` is a statement using i. */
+#define HDPG_FOR_SAMPLES(N, min_n, body)                           \
+    do {                                                           \
+        if ((N) < (min_n)) {                                       \
+            for (int i = 0; i < (N); i++) { body; }                \
+        } else {                                                   \
+            _Pragma("omp parallel for schedule(static)")           \
+            for (int i = 0; i < (N); i++) { body; }                \
+        }                                                          \
+    } while (0)
+
 #define HDPG_CHECK(cond, code) do { if (!(cond)) return (code); } while (0)
 
 /* sum_d x[d] y[d], HDPG_LANES partial sums combined pairwise. */

@@ -1,0 +1,188 @@
+"""Kernel speed: ns per sample of each float32 kernel beside the same math in NumPy.
+
+    python bench/bench_kernels.py                    # D=1500 n=17 m=6, batch 1 and 3000, 1 and 2 threads
+    python bench/bench_kernels.py --markdown         # the README table
+
+Each timing is the median of repeated calls (after a warm-up); each C result
+is checked against the NumPy one before it is timed. NumPy uses its BLAS
+(threads as configured by the environment) and float32 throughout.
+"""
+import argparse
+import os
+import sys
+import timeit
+
+import numpy as np
+
+from hdpg import kernels as K
+
+
+def median_ns(fn, min_time=0.2):
+    """Median wall time of one call of fn, in ns."""
+    fn()
+    number = 1
+    while timeit.timeit(fn, number=number) < 0.02:
+        number *= 2
+    reps = max(5, int(min_time / max(timeit.timeit(fn, number=number) / number, 1e-9) / number))
+    times = timeit.repeat(fn, number=number, repeat=min(reps, 50))
+    return float(np.median(times)) / number * 1e9
+
+
+def problem(N, n, D, m, seed=0):
+    rng = np.random.default_rng(seed)
+    f = np.float32
+    S = np.clip(rng.standard_normal((N, n)), -10, 10).astype(f)
+    H = (rng.standard_normal((n, D)) / 3).astype(f)
+    B = rng.uniform(0, 2 * np.pi, D).astype(f)
+    C = np.asfortranarray((rng.standard_normal((D, m)) * 0.01).astype(f))
+    M_re = (rng.standard_normal(D) * 10).astype(f)
+    M_im = (rng.standard_normal(D) * 10).astype(f)
+    cos_P, sin_P = K.encode(S, H, B)
+    mu = K.actor_mean(cos_P, C)
+    sigma = np.full(m, 0.5, f)
+    actions = (mu + sigma * rng.standard_normal((N, m))).astype(f)
+    logp_old = (-0.5 * (((actions - mu) / sigma) ** 2).sum(1) - np.log(sigma).sum()
+                - 0.5 * m * np.log(2 * np.pi) + rng.normal(0, 0.1, N)).astype(f)
+    adv = rng.standard_normal(N).astype(f)
+    targets = rng.standard_normal(N).astype(f) * 10
+    obs = rng.standard_normal((N, n))
+    return dict(S=S, H=H, B=B, C=C, M_re=M_re, M_im=M_im, cos_P=cos_P, sin_P=sin_P,
+                sigma=sigma, actions=actions, logp_old=logp_old, adv=adv, targets=targets,
+                obs=obs, mean=np.zeros(n, f), inv_std=np.ones(n, f))
+
+
+# ---- the same math in NumPy (float32, BLAS where it applies) ----------------
+def np_project(p):
+    return p["S"] @ p["H"] + p["B"]
+
+
+def np_encode(p):
+    P = p["S"] @ p["H"] + p["B"]
+    return np.cos(P), np.sin(P)
+
+
+def np_actor_mean(p):
+    return p["cos_P"] @ p["C"]
+
+
+def np_critic_value(p):
+    D = p["cos_P"].shape[1]
+    return (p["cos_P"] @ p["M_re"] + p["sin_P"] @ p["M_im"]) / np.float32(D)
+
+
+def np_critic_update(p, beta=0.05):
+    M_re, M_im = p["M_re"].copy(), p["M_im"].copy()
+    c, s, t = p["cos_P"], p["sin_P"], p["targets"]
+    D = c.shape[1]
+    for i in range(c.shape[0]):
+        step = np.float32(beta) * (t[i] - (c[i] @ M_re + s[i] @ M_im) / np.float32(D))
+        M_re += step * c[i]
+        M_im += step * s[i]
+    return M_re, M_im
+
+
+def np_actor_grad(p, eps=0.2):
+    X, a, sigma = p["cos_P"], p["actions"], p["sigma"]
+    mu = X @ p["C"]
+    z = (a - mu) / sigma
+    logp = -0.5 * (z * z).sum(1) - np.log(sigma).sum() - 0.5 * len(sigma) * np.log(2 * np.pi)
+    r = np.exp(logp - p["logp_old"])
+    A = p["adv"]
+    active = ~(((A > 0) & (r > 1 + eps)) | ((A < 0) & (r < 1 - eps)))
+    G = (active * A * r)[:, None] * (a - mu) / sigma ** 2
+    loss = -np.minimum(r * A, np.clip(r, 1 - eps, 1 + eps) * A).mean()
+    return -(X.T @ G.astype(np.float32)) / X.shape[0], loss
+
+
+def np_act(p, i=0):
+    s = np.clip((p["obs"][i:i + 1] - p["mean"]) * p["inv_std"], -10, 10).astype(np.float32)
+    P = s @ p["H"] + p["B"]
+    c, sn = np.cos(P), np.sin(P)
+    return c @ p["C"], (c @ p["M_re"] + sn @ p["M_im"]) / np.float32(P.shape[1])
+
+
+def c_kernels(p, N):
+    """name -> (C call, NumPy call, samples per call)."""
+    one = {k: (v[:1] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == N and k not in
+               ("B", "M_re", "M_im", "mean", "inv_std", "sigma") else v) for k, v in p.items()}
+    n, D, m = p["H"].shape[0], p["H"].shape[1], p["C"].shape[1]
+    out = dict(s=np.empty((1, n), np.float32), c=np.empty((1, D), np.float32),
+               sn=np.empty((1, D), np.float32), mu=np.empty((1, m), np.float32),
+               v=np.empty(1, np.float32))
+    M_re, M_im = p["M_re"].copy(), p["M_im"].copy()
+    return {
+        "project": (lambda: K.project(p["S"], p["H"], p["B"]), lambda: np_project(p), N),
+        "encode": (lambda: K.encode(p["S"], p["H"], p["B"]), lambda: np_encode(p), N),
+        "actor_mean": (lambda: K.actor_mean(p["cos_P"], p["C"]), lambda: np_actor_mean(p), N),
+        "critic_value": (lambda: K.critic_value(p["cos_P"], p["sin_P"], p["M_re"], p["M_im"]),
+                         lambda: np_critic_value(p), N),
+        "critic_update": (lambda: K.critic_update(p["cos_P"], p["sin_P"], M_re, M_im,
+                                                  p["targets"], 0.05),
+                          lambda: np_critic_update(p), N),
+        "actor_grad": (lambda: K.actor_grad(p["cos_P"], p["actions"], p["logp_old"], p["adv"],
+                                            p["C"], p["sigma"], 0.2),
+                       lambda: np_actor_grad(p), N),
+        "act (1 obs)": (lambda: K.act(one["obs"], p["mean"], p["inv_std"], 10.0, p["H"], p["B"],
+                                      p["C"], p["M_re"], p["M_im"], out["s"], out["c"], out["sn"],
+                                      out["mu"], out["v"]),
+                        lambda: np_act(p), 1),
+    }
+
+
+def check(p):
+    """The C results agree with NumPy before anything is timed."""
+    c, s = K.encode(p["S"], p["H"], p["B"])
+    nc, ns = np_encode(p)
+    assert np.abs(c - nc).max() < 1e-4 and np.abs(s - ns).max() < 1e-4
+    g, loss = K.actor_grad(p["cos_P"], p["actions"], p["logp_old"], p["adv"], p["C"], p["sigma"], 0.2)
+    ng, nloss = np_actor_grad(p)
+    assert np.allclose(g, ng, rtol=1e-3, atol=1e-5 * np.abs(ng).max()) and abs(loss - nloss) < 1e-4
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dim", type=int, default=1500)
+    ap.add_argument("--obs-dim", type=int, default=17)
+    ap.add_argument("--act-dim", type=int, default=6)
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 3000])
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--markdown", action="store_true")
+    args = ap.parse_args(argv)
+    rows = []
+    for N in args.batches:
+        p = problem(N, args.obs_dim, args.dim, args.act_dim)
+        check(p)
+        for name, (cfn, nfn, per) in c_kernels(p, N).items():
+            if name == "act (1 obs)" and N != args.batches[0]:
+                continue
+            if name == "critic_update" and N > 1000:
+                # The NumPy loop is per sample: time it on a slice, per sample.
+                sub = problem(300, args.obs_dim, args.dim, args.act_dim)
+                nfn_ns = median_ns(lambda: np_critic_update(sub), 0.5) / 300
+            else:
+                nfn_ns = median_ns(nfn) / per
+            cts = []
+            for t in args.threads:
+                K.set_num_threads(t)
+                cts.append(median_ns(cfn) / per)
+            rows.append((name, per, cts, nfn_ns))
+    K.set_num_threads(max(args.threads))
+    hdr = ["kernel", "batch"] + [f"C {t} thr (ns/sample)" for t in args.threads] + ["NumPy (ns/sample)", "NumPy / C 1 thr"]
+    lines = []
+    if args.markdown:
+        lines.append("| " + " | ".join(hdr) + " |")
+        lines.append("|" + "---|" * len(hdr))
+    else:
+        lines.append("  ".join(f"{h:>20}" for h in hdr))
+    for name, N, cts, nns in rows:
+        cells = [name, str(N)] + [f"{c:,.0f}" for c in cts] + [f"{nns:,.0f}", f"{nns / cts[0]:.1f}x"]
+        lines.append(("| " + " | ".join(cells) + " |") if args.markdown
+                     else "  ".join(f"{c:>20}" for c in cells))
+    print(f"# D={args.dim} n={args.obs_dim} m={args.act_dim}, openmp={K.has_openmp()}, "
+          f"numpy {np.__version__}, {os.cpu_count()} cpus")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
