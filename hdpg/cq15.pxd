@@ -1,0 +1,47 @@
+# Declarations of csrc/hdpg_q15.h for Cython (int16 fixed-point kernels).
+from libc.stdint cimport int8_t, int16_t, uint16_t, int32_t, uint32_t, int64_t
+
+cdef extern from "hdpg.h" nogil:
+    ctypedef enum hdpg_status:
+        HDPG_OK
+    const char *hdpg_status_str(hdpg_status status)
+
+cdef extern from "hdpg_q15.h" nogil:
+    int HDPG_Q15_LUT_SIZE
+    int HDPG_Q15_BLOCK
+    int HDPG_Q15_OUT_FRAC
+    const int16_t hdpg_q15_cos_table[]
+
+    ctypedef struct hdpg_q15_model:
+        int n, D, m
+        int s_frac, h_frac, m_frac
+        const int8_t *c_frac
+        double obs_clip
+        const double *obs_mean
+        const double *obs_inv_std
+        const int16_t *H
+        const uint16_t *B
+        const int16_t *Ct
+        const int16_t *M_re
+        const int16_t *M_im
+
+    hdpg_status hdpg_q15_model_check(const hdpg_q15_model *model)
+    hdpg_status hdpg_quantize_obs_q15(int16_t *s_q, const double *obs, const double *obs_mean,
+                                      const double *obs_inv_std, double obs_clip, int s_frac,
+                                      int N, int n)
+    hdpg_status hdpg_project_q15(uint32_t *theta, const int16_t *S_q, const int16_t *H_q,
+                                 const uint16_t *B_q, int phase_shift, int N, int n, int D)
+    hdpg_status hdpg_sincos_q15(int16_t *c, int16_t *s, const uint32_t *theta, int len)
+    hdpg_status hdpg_encode_q15(int16_t *cos_q, int16_t *sin_q, const int16_t *S_q,
+                                const int16_t *H_q, const uint16_t *B_q, int phase_shift,
+                                int N, int n, int D)
+    hdpg_status hdpg_actor_mean_q15(int32_t *mu_q, const int16_t *X_q, const int16_t *Ct_q,
+                                    const int8_t *c_frac, int N, int D, int m)
+    hdpg_status hdpg_critic_value_q15(int32_t *V_q, const int16_t *cos_q, const int16_t *sin_q,
+                                      const int16_t *M_re_q, const int16_t *M_im_q, int m_frac,
+                                      int N, int D)
+    hdpg_status hdpg_forward_q15(int32_t *mu_q, int32_t *V_q, int64_t *acc,
+                                 const hdpg_q15_model *model, const int16_t *s_q)
+    hdpg_status hdpg_act_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
+                             const hdpg_q15_model *model, const double *obs, int K)
+    int hdpg_act_q15_work_bytes(int n, int m)
