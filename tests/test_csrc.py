@@ -1,0 +1,46 @@
+"""csrc/ builds alone with make (no Python) and its C tests pass, also under
+AddressSanitizer + UndefinedBehaviorSanitizer and with OpenMP."""
+import os
+import shutil
+import subprocess
+
+import pytest
+
+CSRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "csrc")
+pytestmark = pytest.mark.skipif(
+    not os.path.isfile(os.path.join(CSRC, "Makefile")) or shutil.which("make") is None
+    or shutil.which("cc") is None,
+    reason="needs the source tree's csrc/, make and a C compiler")
+
+
+def make(tmp_path, *args):
+    return subprocess.run(["make", "-C", CSRC, f"BUILD={tmp_path}", *args],
+                          capture_output=True, text=True, timeout=600)
+
+
+def sanitizers_work(tmp_path):
+    src = tmp_path / "probe.c"
+    src.write_text("int main(void){return 0;}\n")
+    r = subprocess.run(["cc", "-fsanitize=address,undefined", str(src), "-o", str(tmp_path / "probe")],
+                       capture_output=True)
+    return r.returncode == 0 and subprocess.run([str(tmp_path / "probe")]).returncode == 0
+
+
+def test_c_library_builds_warning_free_and_tests_pass(tmp_path):
+    r = make(tmp_path, "test", "CFLAGS=-O2 -Werror")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "test_kernels: all passed" in r.stdout
+
+
+def test_c_tests_with_openmp(tmp_path):
+    r = make(tmp_path, "test", "OPENMP=1")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "all passed (openmp=1)" in r.stdout
+
+
+def test_c_tests_under_asan_and_ubsan(tmp_path):
+    if not sanitizers_work(tmp_path):
+        pytest.skip("the C compiler has no working -fsanitize=address,undefined")
+    r = make(tmp_path / "san", "test", "SANITIZE=1", "CFLAGS=-O1")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "test_kernels: all passed" in r.stdout
