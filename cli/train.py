@@ -78,8 +78,9 @@ def _write_json_atomic(path, obj):
               "to --steps, appending to progress.csv.")
 @click.option("--checkpoint-every", type=click.IntRange(min=1), default=1, show_default=True,
               help="Write model.npz every U updates (and always at the end).")
-@click.option("--threads", type=click.IntRange(min=1), default=None,
-              help="Threads of the C kernels (OpenMP) [default: the kernels' own].")
+@click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Threads of the C kernels (OpenMP). 1 is fastest here: the per-step "
+                   "kernels are too small to split, and use --num-envs for more cores.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @config_options
 def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads, quiet, preset,
@@ -119,8 +120,7 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
     from hdpg.agent import HDPG, EnvError, ObservationError
     from hdpg.modelio import ModelFormatError
 
-    if threads:
-        kernels.set_num_threads(threads)
+    kernels.set_num_threads(threads)
     try:
         if resume:
             try:

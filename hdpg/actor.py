@@ -19,11 +19,11 @@ class Adam:
     """Adam on one parameter array, updated in place (the state is saved with the model)."""
 
     def __init__(self, shape, dtype, beta1=0.9, beta2=0.999, eps=1e-8):
-        self.m = np.zeros(shape, dtype)
-        self.v = np.zeros(shape, dtype)
+        self.m = np.zeros(shape, dtype, order="F")
+        self.v = np.zeros(shape, dtype, order="F")
         self.t = 0
         self.beta1, self.beta2, self.eps = beta1, beta2, eps
-        self._tmp = np.zeros(shape, dtype)
+        self._tmp = np.zeros(shape, dtype, order="F")
 
     def step(self, param, grad, lr):
         """param -= lr·m̂/(√v̂ + ε), the bias-corrected Adam step on the LOSS gradient."""
@@ -49,7 +49,9 @@ class Actor:
     def __init__(self, D, m, cfg):
         self.D, self.m = int(D), int(m)
         self.cfg = cfg
-        self.C = np.zeros((self.D, self.m), np.float32)
+        # Fortran order: the kernels hold C as m model hypervectors (m x D rows),
+        # which is this array's memory, so no call copies or transposes it.
+        self.C = np.zeros((self.D, self.m), np.float32, order="F")
         self.log_sigma = np.full(self.m, math.log(cfg.sigma_init), np.float64)
         self.sigma32 = np.exp(self.log_sigma).astype(np.float32)
         b = (cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps)

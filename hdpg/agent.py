@@ -425,7 +425,8 @@ class HDPG:
         stats = self.actor.update(buf.cos, buf.actions, buf.logp, adv32, self.rng)
         t2 = time.perf_counter()
         self.critic.update(buf.cos, buf.sin, returns.astype(np.float32), cfg.critic_beta,
-                           cfg.critic_epochs, self.rng if cfg.critic_shuffle else None)
+                           cfg.critic_epochs, self.rng if cfg.critic_shuffle else None,
+                           cfg.critic_shuffle_block)
         t3 = time.perf_counter()
         self.normalizer.update(buf.raw_obs)
         self.num_updates += 1

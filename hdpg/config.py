@@ -83,6 +83,11 @@ class HDPGConfig:
     critic_shuffle: bool = _f(
         True, "Shuffle the critic's sample order every epoch (in trajectory order the "
               "critic tracks only the latest samples; SPEC.md).")
+    critic_shuffle_block: int = _f(
+        8, "Granularity of that shuffle: blocks of this many consecutive samples are visited "
+           "in a fresh random order every epoch; 1 shuffles single samples (which costs a "
+           "copy of the batch's encodings per epoch). 8 matched 1 on held-out MSE "
+           "(docs/algorithm.md) at a fifth of the time.")
 
     # ------------------------------------------------------------------
     def validate(self) -> "HDPGConfig":
@@ -92,7 +97,8 @@ class HDPGConfig:
 
         if self.dim is not None and (not isinstance(self.dim, int) or self.dim <= 0):
             bad("dim", "must be a positive integer")
-        for name in ("update_every", "epochs", "minibatch_size", "critic_epochs"):
+        for name in ("update_every", "epochs", "minibatch_size", "critic_epochs",
+                     "critic_shuffle_block"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
                 bad(name, "must be a positive integer")

@@ -16,19 +16,34 @@ class Critic:
     def value(self, cos_P, sin_P, out=None):
         return kernels.critic_value(cos_P, sin_P, self.M_re, self.M_im, out=out)
 
-    def update(self, cos_P, sin_P, targets, beta, epochs, rng=None):
+    def update(self, cos_P, sin_P, targets, beta, epochs, rng=None, block=1):
         """``epochs`` passes of paper eq. 6 over the batch.
 
-        With ``rng`` the sample order is a fresh permutation every epoch (SPEC.md:
-        in trajectory order the critic tracks only the latest samples); without
-        it, the trajectory order (the paper's). Shuffled copies go into scratch
-        buffers kept between calls, because the kernel walks rows in memory order.
+        Without ``rng``: trajectory order (the paper's). With ``rng`` the order is
+        reshuffled every epoch (SPEC.md: in trajectory order the critic tracks only
+        the latest samples). ``block`` = 1 shuffles single samples; the kernel walks
+        rows in memory order, so that gathers the encodings into scratch buffers
+        every epoch, which costs ten times the kernel. ``block`` = k > 1 visits
+        blocks of k consecutive rows in a fresh random order instead (one kernel
+        call per block, no copy); k = 8 matched single-sample shuffling on
+        held-out MSE (docs/algorithm.md).
         """
         targets = np.ascontiguousarray(targets, np.float32)
         N = cos_P.shape[0]
+        update = kernels.critic_update
+        M_re, M_im = self.M_re, self.M_im
         if rng is None:
             for _ in range(epochs):
-                kernels.critic_update(cos_P, sin_P, self.M_re, self.M_im, targets, beta)
+                update(cos_P, sin_P, M_re, M_im, targets, beta)
+            return
+        if block > 1:
+            bounds = list(range(0, N, block))
+            views = [(cos_P[b:b + block], sin_P[b:b + block], targets[b:b + block])
+                     for b in bounds]
+            for _ in range(epochs):
+                for i in rng.permutation(len(views)):
+                    c, s, t = views[i]
+                    update(c, s, M_re, M_im, t, beta)
             return
         if self._cos is None or self._cos.shape != cos_P.shape:
             self._cos = np.empty_like(cos_P)
@@ -39,4 +54,4 @@ class Critic:
             np.take(cos_P, perm, axis=0, out=self._cos)
             np.take(sin_P, perm, axis=0, out=self._sin)
             np.take(targets, perm, out=self._tgt)
-            kernels.critic_update(self._cos, self._sin, self.M_re, self.M_im, self._tgt, beta)
+            update(self._cos, self._sin, M_re, M_im, self._tgt, beta)

@@ -1,0 +1,87 @@
+"""Training throughput against the bare env, measured in one run.
+
+For each env: (1) the env stepped with random actions (pre-drawn, so the
+baseline pays for env.step and reset only), (2) HDPG training (collection and
+updates, everything), and the split of the agent's time: per-step overhead on
+top of env.step, and update time per step. The ratio train/random is the
+issue's goal (>= 0.85 single env).
+
+    python bench/train_throughput.py --env Walker2d-v4 --dim 1500 --steps 30000
+    python bench/train_throughput.py --env HalfCheetah-v4 --dim 1000 --num-envs 2
+"""
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+def random_steps_per_s(env_id, steps, seed=0):
+    import gymnasium as gym
+    env = gym.make(env_id)
+    env.reset(seed=seed)
+    low, high = env.action_space.low, env.action_space.high
+    acts = np.random.default_rng(seed).uniform(low, high, (steps, low.shape[0]))
+    t0 = time.perf_counter()
+    for t in range(steps):
+        _, _, term, trunc, _ = env.step(acts[t])
+        if term or trunc:
+            env.reset()
+    dt = time.perf_counter() - t0
+    env.close()
+    return steps / dt
+
+
+def train_steps_per_s(env_id, dim, steps, num_envs, seed=0, threads=None):
+    from hdpg import HDPG, kernels
+    if threads:
+        kernels.set_num_threads(threads)
+    model = HDPG(env_id, dim=dim, seed=seed, num_envs=num_envs)
+    model.learn(model.config.update_every)  # warm-up batch (first-touch of buffers)
+    upd = []
+    model_steps0 = model.num_timesteps
+    t0 = time.perf_counter()
+    model.learn(steps, callback=lambda m, s: upd.append(s["update_s"]))
+    dt = time.perf_counter() - t0
+    done = model.num_timesteps - model_steps0
+    model.close()
+    return done / dt, sum(upd) / done, dt
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--env", action="append", help="env id (repeatable)")
+    ap.add_argument("--dim", type=int, action="append", help="D per env (repeatable)")
+    ap.add_argument("--steps", type=int, default=30000)
+    ap.add_argument("--num-envs", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    envs = args.env or ["Walker2d-v4", "HalfCheetah-v4"]
+    dims = args.dim or [{"Walker2d-v4": 1500, "HalfCheetah-v4": 1000}.get(e, 1000) for e in envs]
+    rows = []
+    for env_id, dim in zip(envs, dims):
+        rnd = random_steps_per_s(env_id, args.steps)
+        trn, upd_per_step, dt = train_steps_per_s(env_id, dim, args.steps, args.num_envs,
+                                                  threads=args.threads)
+        per_step_total = 1e6 / trn
+        row = dict(env=env_id, dim=dim, num_envs=args.num_envs, steps=args.steps,
+                   random_steps_per_s=round(rnd, 1), train_steps_per_s=round(trn, 1),
+                   ratio=round(trn / rnd, 3),
+                   agent_us_per_step=round(per_step_total - 1e6 / rnd, 2),
+                   update_us_per_step=round(upd_per_step * 1e6, 2),
+                   collect_overhead_us_per_step=round(per_step_total - 1e6 / rnd
+                                                      - upd_per_step * 1e6, 2))
+        rows.append(row)
+        if not args.json:
+            print(f"{env_id} D={dim} K={args.num_envs}: random {rnd:.0f} steps/s, "
+                  f"train {trn:.0f} steps/s, ratio {trn / rnd:.3f}; agent "
+                  f"{row['agent_us_per_step']:.1f} us/step = update "
+                  f"{row['update_us_per_step']:.1f} + collection "
+                  f"{row['collect_overhead_us_per_step']:.1f}")
+    if args.json:
+        print(json.dumps(rows))
+
+
+if __name__ == "__main__":
+    main()
