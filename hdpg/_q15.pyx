@@ -212,6 +212,7 @@ cdef class Q15Model:
     """
     cdef hdpg_q15_model model
     cdef object _keep
+    cdef object _acc
     cdef readonly int n, D, m
 
     def __init__(self, policy, bint critic=True):
@@ -229,6 +230,7 @@ cdef class Q15Model:
                 or cf.shape[0] != m or mean.shape[0] != n or inv.shape[0] != n):
             raise ValueError("inconsistent shapes in the quantised model")
         self._keep = (H, B, Ct, cf, mr, mi, mean, inv)
+        self._acc = np.empty(m + 1, np.int64)
         cdef const int16_t[:, ::1] hv = H, cv = Ct
         cdef const uint16_t[::1] bv = B
         cdef const int8_t[::1] fv = cf
@@ -251,34 +253,42 @@ cdef class Q15Model:
         _ok(hdpg_q15_model_check(&self.model), "Q15Model")
 
     def act(self, obs, mu_out=None, V_out=None, s_out=None):
-        """obs (K x n float) -> (mu_q K x m int32, V_q K int32); outputs may be given."""
-        o = _obs("obs", obs, 2)
-        cdef int K = o.shape[0]
-        if o.shape[1] != self.n:
-            raise ValueError(f"obs must have {self.n} columns, got {o.shape[1]}")
-        mu = np.empty((K, self.m), np.int32) if mu_out is None else mu_out
-        V = np.empty(K, np.int32) if V_out is None else V_out
-        s = np.empty((K, self.n), np.int16) if s_out is None else s_out
-        if mu_out is not None or V_out is not None or s_out is not None:
-            for name, a, dt, shp in (("mu_out", mu, np.int32, (K, self.m)),
-                                     ("V_out", V, np.int32, (K,)),
-                                     ("s_out", s, np.int16, (K, self.n))):
-                if not isinstance(a, np.ndarray) or a.dtype != dt or a.shape != shp \
-                        or not a.flags.c_contiguous or not a.flags.writeable:
-                    raise ValueError(f"{name} must be a writable C-contiguous {np.dtype(dt).name} "
-                                     f"array of shape {shp}")
-        acc = np.empty(self.m + 1, np.int64)
+        """obs (K x n float) -> (mu_q K x m int32, V_q K int32); outputs may be given
+        (writable C-contiguous arrays of exactly those shapes and dtypes)."""
+        if not (isinstance(obs, np.ndarray) and cnp.PyArray_TYPE(<cnp.ndarray>obs) == cnp.NPY_FLOAT64
+                and (<cnp.ndarray>obs).ndim == 2 and cnp.PyArray_IS_C_CONTIGUOUS(obs)):
+            obs = _obs("obs", obs, 2)
+        cdef int K = obs.shape[0]
+        if obs.shape[1] != self.n or K < 1:
+            raise ValueError(f"obs must be K x {self.n} with K >= 1, got {obs.shape}")
+        mu = _out("mu_out", mu_out, np.int32, cnp.NPY_INT32, (K, self.m))
+        V = _out("V_out", V_out, np.int32, cnp.NPY_INT32, (K,))
+        s = _out("s_out", s_out, np.int16, cnp.NPY_INT16, (K, self.n))
         cdef int32_t[:, ::1] muv = mu
         cdef int32_t[::1] vv = V
         cdef int16_t[:, ::1] sv = s
-        cdef int64_t[::1] av = acc
-        cdef const double[:, ::1] ov = o
+        cdef int64_t[::1] av = self._acc
+        cdef const double[:, ::1] ov = obs
         cdef hdpg_status st
         cdef int32_t *vp = &vv[0] if self.model.M_re != NULL else NULL
         with nogil:
             st = hdpg_act_q15(&muv[0, 0], vp, &sv[0, 0], &av[0], &self.model, &ov[0, 0], K)
         _ok(st, "act")
         return mu, V
+
+
+cdef object _out(str name, object a, object dtype, int typenum, tuple shape):
+    """A new array, or `a` checked to be a writable C-contiguous array of `shape`."""
+    if a is None:
+        return np.empty(shape, dtype)
+    if not isinstance(a, np.ndarray):
+        raise TypeError(f"{name} must be a numpy.ndarray, got {type(a).__name__}")
+    cdef cnp.ndarray arr = <cnp.ndarray>a
+    if cnp.PyArray_TYPE(arr) != typenum:
+        raise TypeError(f"{name} must have dtype {np.dtype(dtype).name}, got {arr.dtype.name}")
+    if tuple(a.shape) != shape or not cnp.PyArray_IS_C_CONTIGUOUS(arr) or not a.flags.writeable:
+        raise ValueError(f"{name} must be a writable C-contiguous array of shape {shape}")
+    return arr
 
 
 def act(policy, obs):
