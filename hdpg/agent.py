@@ -486,18 +486,28 @@ class HDPG:
     def policy(self, precision="float32"):
         """A deterministic policy ``f(obs_rows (K x n)) -> actions (K x m)`` at ``precision``.
 
-        "float32" runs the float kernels. "int16" is provided by ``hdpg.quant``
-        (``hdpg.quant.policy_from_model(model)``) when that module has it.
+        "float32" runs the float kernels; "int16" quantises this model with
+        ``hdpg.quant.QuantizedPolicy`` (the FPGA fixed-point model,
+        docs/fixed-point.md). Actions are clipped to the bounds either way.
         """
         if precision == "float32":
             return lambda rows: np.clip(self.action_mean(rows), self.act_low, self.act_high)
         if precision == "int16":
+            if not self.config.normalize_obs:
+                raise ValueError("int16 needs a model trained with observation normalisation")
             try:
-                from .quant import policy_from_model
-            except ImportError:
-                raise ValueError("precision int16 is not available in this build "
-                                 "(hdpg.quant.policy_from_model missing)") from None
-            return policy_from_model(self)
+                from .quant import QuantizedPolicy
+            except ImportError as e:
+                raise ValueError(f"precision int16 is not available ({e})") from None
+            arrays, _ = self._arrays_and_meta()
+            qp = QuantizedPolicy.from_model(arrays, obs_clip=self.config.obs_clip)
+
+            def int16_policy(rows):
+                rows = np.asarray(rows, np.float64)
+                if not np.all(np.isfinite(rows)):
+                    raise ObservationError("observation holds NaN or inf")
+                return np.clip(qp.predict(rows).astype(np.float64), self.act_low, self.act_high)
+            return int16_policy
         raise ValueError(f"unknown precision {precision!r} (float32 or int16)")
 
     # ------------------------------------------------------------ save/load

@@ -1,0 +1,355 @@
+"""The HDPG agent: collection and bootstrapping, predict, save/load, resume,
+determinism, SIGINT, bad inputs. Small D and short batches keep it fast."""
+import os
+import signal
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from hdpg import HDPG, HDPGConfig, kernels
+from hdpg.agent import EnvError, ObservationError
+from hdpg.modelio import ModelFormatError, load_model, save_model
+
+kernels.set_num_threads(1)
+SMALL = dict(dim=64, update_every=200, minibatch_size=50, epochs=2, critic_epochs=2)
+
+
+class ToyEnv(gym.Env):
+    """3-D observations, 2-D actions; terminates after `terminate_at` steps (if set);
+    returns a NaN observation at step `nan_at` (if set)."""
+
+    def __init__(self, terminate_at=None, nan_at=None, truncate_at=None):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (3,), np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.terminate_at, self.nan_at, self.truncate_at = terminate_at, nan_at, truncate_at
+        self.total = 0
+        self.finals = []  # observations returned with truncated=True
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        self.x = self.np_random.standard_normal(3)
+        return self.x.copy(), {}
+
+    def step(self, action):
+        self.t += 1
+        self.total += 1
+        a = np.asarray(action, np.float64)
+        assert np.all(np.abs(a) <= 1.0), "the env must receive clipped actions"
+        self.x = 0.9 * self.x + 0.1 * np.array([a[0], a[1], a[0] * a[1]])
+        obs = self.x.copy()
+        if self.nan_at is not None and self.total >= self.nan_at:
+            obs[1] = np.nan
+        term = self.terminate_at is not None and self.t >= self.terminate_at
+        trunc = self.truncate_at is not None and self.t >= self.truncate_at
+        if trunc:
+            self.finals.append(obs.copy())
+        return obs, float(1.0 - a @ a), term, trunc, {}
+
+
+def toy(max_steps=None, **kw):
+    env = ToyEnv(**kw)
+    return gym.wrappers.TimeLimit(env, max_steps) if max_steps else env
+
+
+# ---------------------------------------------------------------- collection
+def test_collection_flags_and_truncation_bootstrap():
+    env = toy(max_steps=30, terminate_at=None)
+    model = HDPG(env, seed=3, **SMALL)
+    model.learn(200)  # one update, so that V is non-zero
+    buf = model._buffer
+    model._collect(buf)
+    trunc_steps = np.flatnonzero(buf.truncated[:, 0])
+    assert len(trunc_steps) >= 6 and not buf.terminated.any()
+    assert np.all(np.diff(trunc_steps) == 30)
+    t = trunc_steps[0]
+    assert buf.trunc_values[t, 0] != 0.0
+    assert buf.trunc_values[t, 0] != buf.values[t + 1]  # not the next episode's first state
+
+
+def test_truncation_bootstrap_is_value_of_final_observation():
+    env = ToyEnv(truncate_at=40)
+    model = HDPG(env, seed=4, **SMALL)
+    model.learn(200)
+    buf = model._buffer
+    env.finals.clear()
+    model._collect(buf)
+    steps = np.flatnonzero(buf.truncated[:, 0])
+    assert len(steps) == len(env.finals) >= 4
+    # the critic of this batch (frozen during collection) applied to each final observation
+    for t, final in zip(steps, env.finals):
+        s = model.normalizer.normalize(final.reshape(1, -1))
+        c, si = model.encoder.encode(s)
+        v = kernels.critic_value(c, si, model.critic.M_re, model.critic.M_im)
+        assert buf.trunc_values[t, 0] == pytest.approx(float(v[0]), rel=1e-5, abs=1e-6)
+
+
+def test_collection_termination():
+    model = HDPG(toy(terminate_at=7), seed=0, **SMALL)
+    buf = model._buffer = None
+    model.learn(200)
+    buf = model._buffer
+    assert np.array_equal(np.flatnonzero(buf.terminated[:, 0]) % 7, np.full(28, 6))
+    assert not buf.truncated.any() and not buf.trunc_values.any()
+    assert model.episodes == 28
+    assert model.recent_returns and len(model.recent_returns) == 28
+
+
+def test_stored_logp_matches_kernel_at_unchanged_policy():
+    model = HDPG(toy(), seed=1, **SMALL)
+    model.learn(200)
+    buf = model._buffer
+    model._collect(buf)
+    lp = np.zeros(buf.N, np.float32)
+    kernels.actor_grad(buf.cos, buf.actions, buf.logp, np.ones(buf.N, np.float32),
+                       model.actor.C, model.actor.sigma32, 0.2, logp_out=lp)
+    np.testing.assert_allclose(lp, buf.logp, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(buf.actions, buf.mu + buf.noise, rtol=1e-6)
+
+
+def test_normalizer_matches_numpy():
+    from hdpg.normalizer import RunningNormalizer
+    rng = np.random.default_rng(0)
+    data = rng.standard_normal((1000, 4)) * [1, 10, 0.1, 3] + [5, -2, 0, 1]
+    nz = RunningNormalizer(4)
+    for chunk in np.array_split(data, 7):
+        nz.update(chunk)
+    np.testing.assert_allclose(nz.mean, data.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(nz.var, data.var(0), rtol=1e-10)
+    assert nz.count == 1000
+
+
+def test_vector_env_same_step_autoreset():
+    fns = [lambda: toy(max_steps=25)] * 2
+    venv = gym.vector.SyncVectorEnv(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    model = HDPG(venv, seed=0, **SMALL)
+    model.learn(400)
+    assert model.num_timesteps == 400 and model.num_updates == 2
+    buf = model._buffer
+    assert buf.K == 2 and buf.T == 100
+    assert buf.truncated.sum() == 8 and np.all(buf.trunc_values[buf.truncated] != 0)
+    obs = np.zeros((5, 3))
+    a, _ = model.predict(obs, deterministic=True)
+    assert a.shape == (5, 2)
+
+
+# --------------------------------------------------------------- predict
+def test_predict_single_and_batched():
+    model = HDPG(toy(), seed=0, **SMALL).learn(400)
+    obs = np.random.default_rng(0).standard_normal((4, 3))
+    a_batch, state = model.predict(obs, deterministic=True)
+    assert a_batch.shape == (4, 2) and a_batch.dtype == np.float32 and state is None
+    for i in range(4):
+        a, _ = model.predict(obs[i], deterministic=True)
+        assert a.shape == (2,)
+        np.testing.assert_array_equal(a, a_batch[i])
+    st = ("anything",)
+    _, s2 = model.predict(obs, state=st, episode_start=np.ones(4, bool))
+    assert s2 is st
+    a1, _ = model.predict(obs[0])
+    assert np.all(np.abs(a1) <= 1.0)
+    rng_before = model.rng.bit_generator.state
+    model.predict(obs)
+    assert model.rng.bit_generator.state == rng_before
+
+
+def test_predict_bad_observations():
+    model = HDPG(toy(), seed=0, **SMALL)
+    with pytest.raises(ObservationError, match="shape"):
+        model.predict(np.zeros(4))
+    with pytest.raises(ObservationError, match="NaN"):
+        model.predict(np.array([0.0, np.nan, 1.0]))
+    with pytest.raises(ObservationError, match="NaN"):
+        model.predict(np.array([[0.0, np.inf, 1.0]]))
+
+
+# ------------------------------------------------------------ save / load
+def test_save_load_round_trip(tmp_path):
+    model = HDPG(toy(), seed=5, **SMALL).learn(600)
+    p = tmp_path / "model.npz"
+    model.save(p)
+    with np.load(p, allow_pickle=False) as z:
+        assert "__meta__" in z.files and "C" in z.files
+    loaded = HDPG.load(p)
+    for name in ("H", "B"):
+        np.testing.assert_array_equal(getattr(loaded.encoder, name), getattr(model.encoder, name))
+    np.testing.assert_array_equal(loaded.actor.C, model.actor.C)
+    np.testing.assert_array_equal(loaded.critic.M_re, model.critic.M_re)
+    np.testing.assert_array_equal(loaded.normalizer.mean32, model.normalizer.mean32)
+    assert loaded.num_timesteps == 600 and loaded.num_updates == 3
+    assert loaded.config == model.config and loaded.dim == 64
+    obs = np.random.default_rng(1).standard_normal((8, 3))
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0],
+                                  model.predict(obs, deterministic=True)[0])
+    # resaving gives the same bytes
+    loaded.save(tmp_path / "again.npz")
+    assert (tmp_path / "again.npz").read_bytes() == p.read_bytes()
+
+
+def test_load_checks_env_fit(tmp_path):
+    model = HDPG(toy(), seed=0, **SMALL)
+    model.save(tmp_path / "m.npz")
+    with pytest.raises(EnvError, match="observation size"):
+        HDPG.load(tmp_path / "m.npz", env=gym.make("InvertedPendulum-v4"))
+
+
+def test_resume_continues_counts_and_is_deterministic(tmp_path):
+    model = HDPG(toy(max_steps=50), seed=2, **SMALL).learn(400)
+    model.save(tmp_path / "ck.npz")
+    runs = []
+    for _ in range(2):
+        m = HDPG.load(tmp_path / "ck.npz", env=toy(max_steps=50))
+        m.learn(400)
+        assert m.num_timesteps == 800 and m.num_updates == 4
+        m.save(tmp_path / "r.npz")
+        runs.append((tmp_path / "r.npz").read_bytes())
+    assert runs[0] == runs[1]
+    # Adam's step count continued, not restarted
+    assert m.actor.opt.t == 4 * 2 * 4
+
+
+def test_determinism_same_seed_bit_identical(tmp_path):
+    """As SB3's test_deterministic: two runs, one seed, identical model files."""
+    files = []
+    for i in range(2):
+        m = HDPG("InvertedPendulum-v4", seed=7, dim=64, update_every=500, minibatch_size=100,
+                 epochs=2, critic_epochs=2)
+        m.learn(1500)
+        m.save(tmp_path / f"m{i}.npz")
+        m.close()
+        files.append((tmp_path / f"m{i}.npz").read_bytes())
+    assert files[0] == files[1]
+    m = HDPG("InvertedPendulum-v4", seed=8, dim=64, update_every=500, minibatch_size=100,
+             epochs=2, critic_epochs=2)
+    m.learn(1500)
+    m.save(tmp_path / "other.npz")
+    assert (tmp_path / "other.npz").read_bytes() != files[0]
+
+
+def _good(tmp_path):
+    model = HDPG(toy(), seed=0, **SMALL)
+    p = tmp_path / "m.npz"
+    model.save(p)
+    return p, load_model(p)
+
+
+@pytest.mark.parametrize("damage, match", [
+    (lambda a, m: a.pop("M_re"), "missing array"),
+    (lambda a, m: a.__setitem__("C", a["C"].astype(np.float64)), "dtype"),
+    (lambda a, m: a.__setitem__("B", a["B"][:-1]), "shape"),
+    (lambda a, m: a.__setitem__("C", np.full_like(a["C"], np.nan)), "NaN"),
+    (lambda a, m: m.__setitem__("format_version", 99), "version"),
+    (lambda a, m: m.pop("rng_state"), "lacks"),
+    (lambda a, m: m.__setitem__("format", "other"), "format"),
+])
+def test_load_rejects_damaged_models(tmp_path, damage, match):
+    p, (arrays, meta) = _good(tmp_path)
+    damage(arrays, meta)
+    save_model(p, arrays, meta)
+    with pytest.raises(ModelFormatError, match=match):
+        HDPG.load(p)
+
+
+def test_load_rejects_corrupt_and_truncated_files(tmp_path):
+    p, _ = _good(tmp_path)
+    data = p.read_bytes()
+    (tmp_path / "trunc.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ModelFormatError, match="corrupt or truncated"):
+        HDPG.load(tmp_path / "trunc.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip file at all")
+    with pytest.raises(ModelFormatError):
+        HDPG.load(tmp_path / "junk.npz")
+    np.savez(tmp_path / "nometa.npz", x=np.zeros(3))
+    with pytest.raises(ModelFormatError, match="__meta__"):
+        HDPG.load(tmp_path / "nometa.npz")
+    with pytest.raises(FileNotFoundError):
+        HDPG.load(tmp_path / "absent.npz")
+
+
+def test_atomic_save_leaves_old_file_on_failure(tmp_path, monkeypatch):
+    p, _ = _good(tmp_path)
+    before = p.read_bytes()
+    model = HDPG(toy(), seed=1, **SMALL)
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+    monkeypatch.setattr(np, "savez", boom)
+    with pytest.raises(OSError, match="disk full"):
+        model.save(p)
+    assert p.read_bytes() == before
+    assert os.listdir(tmp_path) == ["m.npz"]
+
+
+# ------------------------------------------------------------- bad inputs
+def test_bad_envs():
+    with pytest.raises(EnvError, match="unknown env id"):
+        HDPG("NoSuchEnv-v0")
+    with pytest.raises(EnvError, match="Box"):
+        HDPG("CartPole-v1")
+
+
+def test_bad_hyperparameters():
+    with pytest.raises(ValueError, match="dim"):
+        HDPG(toy(), dim=0)
+    with pytest.raises(ValueError, match="gamma"):
+        HDPG(toy(), gamma=1.5)
+    with pytest.raises(ValueError, match="unknown hyperparameter"):
+        HDPG(toy(), gamm=0.9)
+    with pytest.raises(ValueError, match="total_timesteps"):
+        HDPG(toy(), **SMALL).learn(0)
+    with pytest.raises(ValueError, match="unknown preset"):
+        HDPGConfig.preset("nope")
+    with pytest.raises(ValueError, match="sigma_mode"):
+        HDPGConfig(sigma_mode="random").validate()
+
+
+def test_nan_observation_during_training():
+    model = HDPG(toy(nan_at=50), seed=0, **SMALL)
+    with pytest.raises(ObservationError, match="NaN"):
+        model.learn(400)
+    assert model.num_timesteps == 0
+
+
+# ------------------------------------------------------------ control flow
+def test_callback_false_stops():
+    seen = []
+    model = HDPG(toy(), seed=0, **SMALL)
+    model.learn(2000, callback=lambda m, s: seen.append(s["env_steps"]) or False)
+    assert seen == [200] and model.num_timesteps == 200
+
+
+def test_sigint_stops_at_an_update_boundary():
+    model = HDPG(toy(), seed=0, **SMALL)
+
+    def cb(m, s):
+        if m.num_updates == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        model.learn(2000, callback=cb)
+    assert model.num_timesteps == 400 and model.num_updates == 2
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    model.learn(200)  # still usable
+    assert model.num_timesteps == 600
+
+
+def test_short_last_batch():
+    model = HDPG(toy(), seed=0, **SMALL)
+    model.learn(450)
+    assert model.num_timesteps == 450 and model.num_updates == 3
+
+
+def test_learned_sigma_and_sgd_run():
+    model = HDPG(toy(), seed=0, sigma_mode="learned", **SMALL).learn(400)
+    assert not np.allclose(model.actor.sigma, 0.6)
+    assert np.all(model.actor.sigma >= 0.05)
+    model = HDPG(toy(), seed=0, preset="paper", **SMALL).learn(400)
+    assert model.config.optimizer == "sgd" and model.config.bandwidth == 1.0
+
+
+def test_sigma_schedule_halves():
+    model = HDPG(toy(), seed=0, **SMALL)
+    a = model.actor
+    assert a.scheduled_sigma(0) == pytest.approx(0.6)
+    assert a.scheduled_sigma(300_000) == pytest.approx(0.3)
+    assert a.scheduled_sigma(10 ** 8) == pytest.approx(0.05)

@@ -1,0 +1,211 @@
+"""The hdpg CLI: train / eval / predict / info, and every bad input as a one-line error."""
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from hdpg.cli.main import main
+
+ENV = "InvertedPendulum-v4"
+FAST = ["--dim", "32", "--update-every", "500", "--epochs", "2", "--critic-epochs", "2",
+        "--minibatch-size", "100", "--quiet"]
+
+
+def run(*args, input=None):
+    return CliRunner().invoke(main, [str(a) for a in args], input=input)
+
+
+def assert_one_line_error(result, code=None, match=None):
+    assert result.exit_code != 0, result.output
+    if code is not None:
+        assert result.exit_code == code, result.output
+    # a click error (SystemExit), never an escaped exception with a traceback
+    assert result.exception is None or isinstance(result.exception, SystemExit), \
+        repr(result.exception)
+    assert "Traceback" not in result.output
+    lines = [l for l in result.output.splitlines() if l.strip()]
+    err = [l for l in lines if l.startswith("Error")]
+    assert len(err) == 1, result.output
+    if match:
+        assert match in err[0], err[0]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "pend"
+    r = run("train", "--env", ENV, "--steps", 1000, "--out", out, *FAST)
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def test_help_is_light():
+    code = ("import sys; from hdpg.cli.main import main\n"
+            "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "assert 'numpy' not in sys.modules and 'gymnasium' not in sys.modules, "
+            "sorted(m for m in sys.modules if m in ('numpy', 'gymnasium'))")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    for cmd in ("train", "eval", "predict", "info"):
+        r = run(cmd, "--help")
+        assert r.exit_code == 0 and "Examples" in r.output
+
+
+def test_train_writes_run_folder(trained):
+    files = set(os.listdir(trained))
+    assert {"model.npz", "progress.csv", "config.json"} <= files
+    with open(trained / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2
+    for col in ("env_steps", "wall_s", "mean_return_100", "episodes", "sigma"):
+        assert col in rows[0]
+    assert [int(float(r["env_steps"])) for r in rows] == [500, 1000]
+    cfg = json.loads((trained / "config.json").read_text())
+    assert cfg["env"] == ENV and cfg["dim"] == 32
+    assert cfg["hyperparameters"]["update_every"] == 500
+    assert cfg["hyperparameters"]["gae_lambda"] == 0.95
+
+
+def test_refuses_existing_run_folder(trained):
+    before = {p: os.path.getmtime(trained / p) for p in os.listdir(trained)}
+    r = run("train", "--env", ENV, "--steps", 1000, "--out", trained, *FAST)
+    assert_one_line_error(r, 1, "exists")
+    assert {p: os.path.getmtime(trained / p) for p in os.listdir(trained)} == before
+
+
+def test_resume_appends(tmp_path):
+    out = tmp_path / "run"
+    assert run("train", "--env", ENV, "--steps", 500, "--out", out, *FAST).exit_code == 0
+    r = run("train", "--env", ENV, "--steps", 1500, "--out", out, "--resume", *FAST)
+    assert r.exit_code == 0, r.output
+    with open(out / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(float(x["env_steps"])) for x in rows] == [500, 1000, 1500]
+    walls = [float(x["wall_s"]) for x in rows]
+    assert walls == sorted(walls)
+    r = run("info", out / "model.npz", "--json")
+    assert json.loads(r.output)["steps_trained"] == 1500
+    r = run("train", "--env", ENV, "--steps", 1500, "--out", out, "--resume", *FAST)
+    assert r.exit_code == 0 and "nothing to do" in r.output
+    r = run("train", "--env", "HalfCheetah-v4", "--steps", 3000, "--out", out, "--resume")
+    assert_one_line_error(r, 2, "trains InvertedPendulum-v4")
+    r = run("train", "--env", ENV, "--steps", 3000, "--out", tmp_path / "none", "--resume")
+    assert_one_line_error(r, 2, "no checkpoint")
+
+
+def test_eval_json(trained):
+    r = run("eval", trained / "model.npz", "--episodes", 2, "--json")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    for k in ("env", "episodes", "mean_return", "std_return", "precision"):
+        assert k in d
+    assert d["env"] == ENV and d["episodes"] == 2 and d["precision"] == "float32"
+    assert d["mean_return"] == pytest.approx(np.mean(d["returns"]))
+    r2 = run("eval", trained / "model.npz", "--episodes", 2, "--json")
+    assert json.loads(r2.output)["returns"] == d["returns"]
+    r = run("eval", trained / "model.npz", "--episodes", 1)
+    assert r.exit_code == 0 and "mean return" in r.output
+
+
+def test_predict_and_info(trained):
+    from hdpg import HDPG
+    model = HDPG.load(trained / "model.npz")
+    obs = np.random.default_rng(0).standard_normal((3, 4)) * 0.1
+    text = "\n".join(" ".join(repr(float(v)) for v in row) for row in obs) + "\n\n"
+    r = run("predict", trained / "model.npz", input=text)
+    assert r.exit_code == 0, r.output
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 3
+    want = model.predict(obs, deterministic=True)[0]
+    for line, row in zip(lines, obs):
+        mu = np.clip(model.action_mean(row.reshape(1, -1))[0], model.act_low, model.act_high)
+        assert line == " ".join("%.9g" % x for x in mu)
+    np.testing.assert_allclose([[float(x) for x in l.split()] for l in lines], want, rtol=1e-6)
+    r = run("info", trained / "model.npz")
+    assert r.exit_code == 0 and ENV in r.output and "D: 32" in r.output
+    d = json.loads(run("info", trained / "model.npz", "--json").output)
+    assert d["obs_size"] == 4 and d["action_size"] == 1 and d["format_version"] == 1
+
+
+def test_predict_bad_lines(trained):
+    m = trained / "model.npz"
+    assert_one_line_error(run("predict", m, input="1 2 3\n"), 1, "line 1: 3 values")
+    assert_one_line_error(run("predict", m, input="0 0 0 0\n1 x 2 3\n"), 1, "'x' is not a number")
+    assert_one_line_error(run("predict", m, input="0 nan 0 0\n"), 1, "NaN")
+    assert_one_line_error(run("predict", m, input="0 inf 0 0\n"), 1, "NaN or inf")
+
+
+@pytest.mark.parametrize("args, code, match", [
+    (["train", "--env", "NoSuchEnv-v9", "--steps", "10"], 2, "unknown env id"),
+    (["train", "--env", "CartPole-v1", "--steps", "10"], 2, "Box"),
+    (["train", "--env", ENV, "--dim", "0"], 2, "--dim"),
+    (["train", "--env", ENV, "--dim", "-5"], 2, "--dim"),
+    (["train", "--env", ENV, "--steps", "0"], 2, "--steps"),
+    (["train", "--env", ENV, "--gamma", "1.5"], 2, "gamma"),
+    (["train", "--env", ENV, "--sigma-mode", "wild"], 2, "--sigma-mode"),
+    (["eval", "/nonexistent/model.npz"], 2, "does not exist"),
+    (["info", "/nonexistent/model.npz"], 2, "does not exist"),
+    (["predict", "/nonexistent/model.npz"], 2, "does not exist"),
+])
+def test_bad_inputs(tmp_path, args, code, match):
+    if args[0] == "train":
+        args += ["--out", str(tmp_path / "x")]
+    r = run(*args)
+    assert_one_line_error(r, code, match)
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_model_files(tmp_path, trained):
+    data = (trained / "model.npz").read_bytes()
+    (tmp_path / "trunc.npz").write_bytes(data[: len(data) // 3])
+    (tmp_path / "junk.npz").write_bytes(os.urandom(300))
+    for name in ("trunc.npz", "junk.npz"):
+        for cmd in (["info"], ["eval"], ["predict"]):
+            assert_one_line_error(run(*cmd, tmp_path / name, input=""), 1, "corrupt or truncated")
+
+
+def test_model_that_does_not_fit_env(trained):
+    r = run("eval", trained / "model.npz", "--env", "HalfCheetah-v4", "--episodes", 1)
+    assert_one_line_error(r, 1, "does not fit")
+    r = run("eval", trained / "model.npz", "--env", "Nope-v0")
+    assert_one_line_error(r, 2, "unknown env id")
+
+
+def test_eval_int16(trained):
+    r = run("eval", trained / "model.npz", "--episodes", 1, "--precision", "int16", "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["precision"] == "int16"
+
+
+def test_sigint_checkpoints_and_resumes(tmp_path):
+    out = tmp_path / "sig"
+    cmd = [sys.executable, "-m", "hdpg.cli.main", "train", "--env", ENV, "--steps", "10000000",
+           "--out", str(out), "--dim", "32", "--update-every", "1000"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        p = out / "progress.csv"
+        if p.exists() and len(p.read_text().splitlines()) >= 3:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "resume with: hdpg train" in err and "--resume" in err
+    r = run("info", out / "model.npz", "--json")
+    steps = json.loads(r.output)["steps_trained"]
+    assert steps >= 2000 and steps % 1000 == 0
+    with open(out / "progress.csv") as f:
+        n_rows = len(list(csv.DictReader(f)))
+    assert n_rows * 1000 >= steps
+    r = run("train", "--env", ENV, "--steps", steps + 1000, "--out", out, "--resume",
+            "--dim", "32", "--update-every", "1000", "--quiet")
+    assert r.exit_code == 0, r.output
+    assert json.loads(run("info", out / "model.npz", "--json").output)["steps_trained"] == \
+        steps + 1000
