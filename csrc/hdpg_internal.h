@@ -79,18 +79,33 @@ static inline float hdpg_dot2(const float *restrict x1, const float *restrict y1
 }
 
 /* p[d] = B[d] + sum_k s[k] H[k, d0 + d] for d < len: one row of P, columns
- * d0..d0+len of a D-wide H. Terms are added in k order. */
+ * d0..d0+len of a D-wide H. Terms are added in k order. Blocks of
+ * HDPG_PBLOCK columns keep their sums in registers across all n terms, so
+ * only H streams from memory. */
+#define HDPG_PBLOCK 32
 static inline void hdpg_project_row(float *restrict p, const float *restrict s,
                                     const float *restrict H, const float *restrict B,
                                     int n, int D, int d0, int len)
 {
-    for (int d = 0; d < len; d++)
-        p[d] = B[d0 + d];
-    for (int k = 0; k < n; k++) {
-        const float sk = s[k];
-        const float *restrict h = H + (size_t)k * D + d0;
-        for (int d = 0; d < len; d++)
-            p[d] += sk * h[d];
+    int d = 0;
+    for (; d + HDPG_PBLOCK <= len; d += HDPG_PBLOCK) {
+        float acc[HDPG_PBLOCK];
+        for (int l = 0; l < HDPG_PBLOCK; l++)
+            acc[l] = B[d0 + d + l];
+        for (int k = 0; k < n; k++) {
+            const float sk = s[k];
+            const float *restrict h = H + (size_t)k * D + d0 + d;
+            for (int l = 0; l < HDPG_PBLOCK; l++)
+                acc[l] += sk * h[l];
+        }
+        for (int l = 0; l < HDPG_PBLOCK; l++)
+            p[d + l] = acc[l];
+    }
+    for (; d < len; d++) {
+        float acc = B[d0 + d];
+        for (int k = 0; k < n; k++)
+            acc += s[k] * H[(size_t)k * D + d0 + d];
+        p[d] = acc;
     }
 }
 
