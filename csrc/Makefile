@@ -4,6 +4,7 @@
 #   make OPENMP=1             with -fopenmp
 #   make CC=aarch64-linux-gnu-gcc CFLAGS="-O2"   cross-build
 #   make SANITIZE=1 test      AddressSanitizer + UndefinedBehaviorSanitizer
+#   make run                  the example runner hdpg_run (from run_hdpg.c)
 CC ?= cc
 AR ?= ar
 CFLAGS ?= -O3
@@ -40,10 +41,15 @@ $(BUILD)/libhdpg.a: $(LIB_OBJ)
 $(BUILD)/test_%: test_%.c $(BUILD)/libhdpg.a $(HEADERS)
 	$(CC) $(WARN) $(CFLAGS) $< $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
 
+$(BUILD)/hdpg_run: run_hdpg.c $(BUILD)/libhdpg.a $(HEADERS)
+	$(CC) $(WARN) $(CFLAGS) $< $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
+
+run: $(BUILD)/hdpg_run
+
 test: $(TEST_BIN)
 	@set -e; for t in $(TEST_BIN); do echo "== $$t"; $$t; done
 
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all test clean
+.PHONY: all run test clean
