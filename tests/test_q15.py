@@ -1,0 +1,207 @@
+"""The C int16 kernels (hdpg._q15) match the golden model (hdpg.quant) bit for bit,
+on random inputs and on the edges; the wrapper rejects bad arguments."""
+import numpy as np
+import pytest
+
+from hdpg import quant as q
+
+q15 = pytest.importorskip("hdpg._q15")
+
+ODD_D = (1, 3, 7, 17, 63, 64, 65, 129, 1500)
+
+
+def rand_i16(rng, shape, full=True):
+    lo = -32768 if full else -32767
+    return rng.integers(lo, 32768, shape).astype(np.int16)
+
+
+def policy(n=17, D=65, m=6, seed=0):
+    mdl = q.random_model(n=n, D=D, m=m, seed=seed)
+    return mdl, q.QuantizedPolicy.from_float(
+        mdl["H"], mdl["B"], mdl["C"], mdl["M_re"], mdl["M_im"], mdl["obs_mean"],
+        mdl["obs_inv_std"], 10.0, backend="numpy")
+
+
+def test_table_matches_golden():
+    np.testing.assert_array_equal(q15.cos_table(), q.cos_table())
+
+
+@pytest.mark.parametrize("D", ODD_D)
+def test_project_encode_bit_exact(D):
+    rng = np.random.default_rng(D)
+    for N, n in ((1, 1), (3, 17), (2, 4)):
+        S = rand_i16(rng, (N, n))                 # full int16 range, -32768 included
+        H = rand_i16(rng, (n, D))
+        B = rng.integers(0, 1 << 16, D).astype(np.uint16)
+        for sh in (0, 5, 31):
+            th = q15.project(S, H, B, sh)
+            np.testing.assert_array_equal(th, q.project(S, H, B, sh))
+            c, s = q15.encode(S, H, B, sh)
+            gc, gs = q.encode(S, H, B, sh)
+            np.testing.assert_array_equal(c, gc)
+            np.testing.assert_array_equal(s, gs)
+
+
+def test_sincos_bit_exact_everywhere():
+    rng = np.random.default_rng(0)
+    th = np.concatenate([rng.integers(0, 1 << 32, 200_000, dtype=np.uint64),
+                         np.arange(0, 1 << 32, 1 << 15, dtype=np.uint64),   # all table cells
+                         np.arange(-64, 64, dtype=np.int64).astype(np.uint64) % (1 << 32),
+                         (np.arange(-64, 64) + (1 << 30)).astype(np.uint64)]).astype(np.uint32)
+    c, s = q15.sincos(th)
+    gc, gs = q.sincos(th)
+    np.testing.assert_array_equal(c, gc)
+    np.testing.assert_array_equal(s, gs)
+    c2, s2 = q15.sincos(th.reshape(-1, 8))       # any shape
+    np.testing.assert_array_equal(c2.ravel(), gc)
+
+
+@pytest.mark.parametrize("D", ODD_D)
+def test_actor_critic_bit_exact(D):
+    rng = np.random.default_rng(100 + D)
+    for N, m in ((1, 1), (4, 6), (3, 3)):
+        X = rand_i16(rng, (N, D))
+        Y = rand_i16(rng, (N, D))
+        Ct = rand_i16(rng, (m, D))
+        cf = rng.integers(1, 41, m).astype(np.int8)
+        np.testing.assert_array_equal(q15.actor_mean(X, Ct, cf), q.actor_mean(X, Ct, cf))
+        Mr, Mi = rand_i16(rng, D), rand_i16(rng, D)
+        for mf in (1, 2, 17, 40):
+            np.testing.assert_array_equal(q15.critic_value(X, Y, Mr, Mi, mf),
+                                          q.critic_value(X, Y, Mr, Mi, mf))
+
+
+def test_accumulator_saturation_bit_exact():
+    D = 1500
+    X = np.full((2, D), -32768, np.int16)
+    X[1] = 32767
+    Ct = np.full((2, D), -32768, np.int16)
+    cf = np.array([1, 40], np.int8)
+    mu = q15.actor_mean(X, Ct, cf)
+    np.testing.assert_array_equal(mu, q.actor_mean(X, Ct, cf))
+    assert mu[0, 0] == q.INT32_MAX and mu[1, 0] == q.INT32_MIN     # saturated both ways
+    V = q15.critic_value(X, X, Ct[0], Ct[0], 1)
+    np.testing.assert_array_equal(V, q.critic_value(X, X, Ct[0], Ct[0], 1))
+    assert V[0] == q.INT32_MAX
+
+
+def test_quantize_obs_bit_exact_and_edges():
+    rng = np.random.default_rng(5)
+    mean = rng.standard_normal(17)
+    inv = rng.uniform(0.1, 10, 17)
+    obs = np.concatenate([rng.standard_normal((500, 17)) * 5,
+                          rng.standard_normal((50, 17)) * 1e6,               # clipped
+                          mean + np.array([0.5, 1.5, -0.5, -2.5])[:, None] / 2048 / inv,
+                          np.full((1, 17), 1e308), np.full((1, 17), -1e308)])
+    for clip, sf in ((10.0, 11), (5.0, 12), (1e4, 15), (0.5, 0)):
+        np.testing.assert_array_equal(q15.quantize_obs(obs, mean, inv, clip, sf),
+                                      q.quantize_obs(obs, mean, inv, clip, sf))
+    s = q15.quantize_obs(obs, mean, inv, 10.0, 11)
+    assert np.abs(s).max() == 20480                  # the largest |s| the clip lets through
+    for bad in (np.nan, np.inf):
+        o = obs[:2].copy()
+        o[1, 3] = bad
+        with pytest.raises(ValueError):
+            q15.quantize_obs(o, mean, inv, 10.0, 11)
+
+
+@pytest.mark.parametrize("D,n,m", [(1, 1, 1), (7, 3, 2), (64, 17, 6), (65, 17, 6),
+                                   (1500, 17, 6), (301, 11, 1)])
+def test_act_bit_exact(D, n, m):
+    mdl, p = policy(n=n, D=D, m=m, seed=D)
+    rng = np.random.default_rng(D)
+    obs = np.concatenate([mdl["obs_mean"] + rng.standard_normal((20, n)) * 3,
+                          mdl["obs_mean"] + 1e3 * np.sign(rng.standard_normal((2, n)))])
+    mu, V = q15.act(p, obs)
+    gmu, gV = q.golden_act(p, obs)
+    np.testing.assert_array_equal(mu, gmu)
+    np.testing.assert_array_equal(V, gV)
+    # one observation at a time, and without the critic
+    model = q15.Q15Model(p, critic=False)
+    for i in (0, len(obs) - 1):
+        mu1, _ = model.act(obs[i:i + 1])
+        np.testing.assert_array_equal(mu1[0], gmu[i])
+
+
+def test_policy_backends_agree():
+    mdl, p = policy(D=129)
+    pc = q.QuantizedPolicy.from_float(mdl["H"], mdl["B"], mdl["C"], mdl["M_re"], mdl["M_im"],
+                                      mdl["obs_mean"], mdl["obs_inv_std"], 10.0, backend="c")
+    obs = np.random.default_rng(1).standard_normal((9, 17)) * 4
+    np.testing.assert_array_equal(pc.predict(obs), p.predict(obs))
+    np.testing.assert_array_equal(pc.value(obs), p.value(obs))
+    np.testing.assert_array_equal(pc.predict(obs[0]), p.predict(obs[0]))
+
+
+def test_act_into_given_outputs_and_errors():
+    mdl, p = policy(D=33, m=2)
+    model = q15.Q15Model(p)
+    obs = np.zeros((2, 17))
+    mu = np.empty((2, 2), np.int32)
+    V = np.empty(2, np.int32)
+    s = np.empty((2, 17), np.int16)
+    r = model.act(obs, mu, V, s)
+    assert r[0] is mu and r[1] is V
+    np.testing.assert_array_equal(s, q.quantize_obs(obs, p.obs_mean, p.obs_inv_std, 10.0, 11))
+    with pytest.raises(TypeError):
+        model.act(obs, mu.astype(np.int64), V, s)
+    with pytest.raises(ValueError):
+        model.act(obs, mu[:1], V, s)
+    with pytest.raises(ValueError):
+        model.act(np.zeros((2, 5)))
+    with pytest.raises(ValueError):
+        model.act(np.full((1, 17), np.nan))
+    with pytest.raises(TypeError):
+        model.act(np.zeros((1, 17), np.int64))
+    with pytest.raises(TypeError):
+        model.act([[0.0] * 17])
+
+
+def test_wrapper_rejects_bad_arguments():
+    S = np.zeros((2, 3), np.int16)
+    H = np.zeros((3, 5), np.int16)
+    B = np.zeros(5, np.uint16)
+    with pytest.raises(TypeError):
+        q15.project(S.astype(np.int32), H, B, 4)
+    with pytest.raises(TypeError):
+        q15.project(S, H.astype(np.float32), B, 4)
+    with pytest.raises(TypeError):
+        q15.project(S, H, B.astype(np.int16), 4)
+    with pytest.raises(ValueError):
+        q15.project(S, H[:2], B, 4)
+    with pytest.raises(ValueError):
+        q15.project(S, H, B[:4], 4)
+    for sh in (-1, 32):
+        with pytest.raises(ValueError):
+            q15.encode(S, H, B, sh)
+    with pytest.raises(ValueError):
+        q15.project(np.zeros((0, 3), np.int16), H, B, 4)
+    with pytest.raises(TypeError):
+        q15.sincos(np.zeros(4, np.int32))
+    with pytest.raises(TypeError):
+        q15.sincos([1, 2])
+    X = np.zeros((2, 5), np.int16)
+    with pytest.raises(ValueError):
+        q15.actor_mean(X, np.zeros((3, 4), np.int16), np.ones(3, np.int8))
+    with pytest.raises(ValueError):
+        q15.actor_mean(X, np.zeros((3, 5), np.int16), np.ones(2, np.int8))
+    with pytest.raises(ValueError):          # exponent out of [1, 40]: the C status
+        q15.actor_mean(X, np.zeros((3, 5), np.int16), np.zeros(3, np.int8))
+    with pytest.raises(ValueError):
+        q15.critic_value(X, X, B.astype(np.int16), B.astype(np.int16), 0)
+    with pytest.raises(ValueError):
+        q15.critic_value(X, X[:1], B.astype(np.int16), B.astype(np.int16), 3)
+    with pytest.raises(ValueError):
+        q15.quantize_obs(np.zeros((1, 3)), np.zeros(3), np.ones(3), 10.0, 16)
+    with pytest.raises(ValueError):
+        q15.quantize_obs(np.zeros((1, 3)), np.zeros(2), np.ones(3), 10.0, 11)
+    with pytest.raises(ValueError):
+        q15.quantize_obs(np.zeros((1, 3)), np.zeros(3), np.ones(3), np.inf, 11)
+
+
+def test_non_contiguous_inputs_are_accepted():
+    rng = np.random.default_rng(2)
+    S = rand_i16(rng, (4, 6))[:, ::2]
+    H = rand_i16(rng, (6, 10))[::2]
+    B = rng.integers(0, 1 << 16, 20).astype(np.uint16)[::2]
+    np.testing.assert_array_equal(q15.project(S, H, B, 3), q.project(S, H, B, 3))
