@@ -115,10 +115,12 @@ class Actor:
             for idx in np.array_split(rng.permutation(N), n_mb):
                 k = idx.shape[0]
                 x, a, lo, ad, lp = Xb[:k], Ab[:k], Lb[:k], Gb[:k], Pb[:k]
-                np.take(X, idx, axis=0, out=x)
-                np.take(actions, idx, axis=0, out=a)
-                np.take(logp_old, idx, out=lo)
-                np.take(adv, idx, out=ad)
+                # mode="clip": with out=, the default mode="raise" buffers the
+                # whole gather (3x slower here); the indices are valid anyway.
+                np.take(X, idx, axis=0, out=x, mode="clip")
+                np.take(actions, idx, axis=0, out=a, mode="clip")
+                np.take(logp_old, idx, out=lo, mode="clip")
+                np.take(adv, idx, out=ad, mode="clip")
                 _, loss = kernels.actor_grad(
                     x, a, lo, ad, self.C, self.sigma32, cfg.clip_eps, grad_out=self._grad,
                     logp_out=lp, grad_log_sigma_out=self._gls if learned else None)

@@ -51,7 +51,7 @@ class Critic:
             self._tgt = np.empty(N, np.float32)
         for _ in range(epochs):
             perm = rng.permutation(N)
-            np.take(cos_P, perm, axis=0, out=self._cos)
-            np.take(sin_P, perm, axis=0, out=self._sin)
-            np.take(targets, perm, out=self._tgt)
+            np.take(cos_P, perm, axis=0, out=self._cos, mode="clip")  # see Actor.update
+            np.take(sin_P, perm, axis=0, out=self._sin, mode="clip")
+            np.take(targets, perm, out=self._tgt, mode="clip")
             update(self._cos, self._sin, M_re, M_im, self._tgt, beta)
