@@ -1,0 +1,179 @@
+/*
+ * test_q15.c -- C tests of the int16 kernels (no Python): table error bound,
+ * exact modular projection, fused act == batch kernels, edge sizes, status
+ * codes. The bit-exact comparison with the golden model is tests/test_q15.py.
+ * Run: make -C csrc test   (and make SANITIZE=1 test for ASan + UBSan).
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "hdpg_q15.h"
+
+static int failures = 0;
+#define CHECK(cond) do { if (!(cond)) { failures++; \
+    fprintf(stderr, "%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond); } } while (0)
+
+/* xorshift64*: deterministic test data, state passed explicitly. */
+static uint32_t rnd(uint64_t *st)
+{
+    *st ^= *st >> 12; *st ^= *st << 25; *st ^= *st >> 27;
+    return (uint32_t)((*st * 2685821657736338717ull) >> 32);
+}
+static int16_t rnd16(uint64_t *st) { return (int16_t)((int32_t)(rnd(st) & 0xFFFF) - 32768); }
+
+static void test_table_error(void)
+{
+    const double two_pi = 6.283185307179586;
+    double emax = 0.0;
+    /* every 2^-21 turn (2^21 phases, all table cells and interpolation points
+     * at 2^-12 cell resolution), plus odd low bits */
+    for (uint32_t k = 0; k < (1u << 21); k++) {
+        const uint32_t th = (k << 11) | (k & 0x7FF);
+        int16_t c, s;
+        CHECK(hdpg_sincos_q15(&c, &s, &th, 1) == HDPG_OK);
+        const double a = two_pi * (double)th / 4294967296.0;
+        const double ec = fabs(c - 32768.0 * cos(a)), es = fabs(s - 32768.0 * sin(a));
+        if (ec > emax) emax = ec;
+        if (es > emax) emax = es;
+        CHECK(c >= -32767 && s >= -32767);
+    }
+    printf("  cos/sin max error %.3f LSB (bound 1.5)\n", emax);
+    CHECK(emax <= 1.5);
+    CHECK(hdpg_q15_cos_table[0] == 32767 && hdpg_q15_cos_table[HDPG_Q15_LUT_SIZE] == 32767);
+    CHECK(hdpg_q15_cos_table[HDPG_Q15_LUT_SIZE / 2] == -32767);
+}
+
+static void test_project_modular(void)
+{
+    uint64_t st = 1;
+    enum { N = 3, n = 5, D = 7 };
+    int16_t S[N * n], H[n * D];
+    uint16_t B[D];
+    uint32_t th[N * D];
+    for (int i = 0; i < N * n; i++) S[i] = rnd16(&st);
+    for (int i = 0; i < n * D; i++) H[i] = rnd16(&st);
+    for (int i = 0; i < D; i++) B[i] = (uint16_t)rnd(&st);
+    S[0] = H[0] = -32768;                      /* the extreme product, 2^30 */
+    for (int sh = 0; sh <= 31; sh += 31) {
+        CHECK(hdpg_project_q15(th, S, H, B, sh, N, n, D) == HDPG_OK);
+        for (int i = 0; i < N; i++)
+            for (int d = 0; d < D; d++) {
+                int64_t dot = 0;
+                for (int k = 0; k < n; k++)
+                    dot += (int64_t)S[i * n + k] * H[k * D + d];
+                const uint64_t want = (((uint64_t)dot << sh) + ((uint64_t)B[d] << 16)) & 0xFFFFFFFFu;
+                CHECK(th[i * D + d] == (uint32_t)want);
+            }
+    }
+}
+
+/* hdpg_act_q15 equals quantize_obs + encode + actor_mean + critic_value. */
+static void check_act_composition(int n, int D, int m, uint64_t seed)
+{
+    uint64_t st = seed;
+    int16_t *H = malloc(sizeof(int16_t) * n * D), *Ct = malloc(sizeof(int16_t) * m * D);
+    int16_t *Mr = malloc(sizeof(int16_t) * D), *Mi = malloc(sizeof(int16_t) * D);
+    uint16_t *B = malloc(sizeof(uint16_t) * D);
+    int16_t *c = malloc(sizeof(int16_t) * D), *s = malloc(sizeof(int16_t) * D);
+    int16_t *sq = malloc(sizeof(int16_t) * n), *sq2 = malloc(sizeof(int16_t) * n);
+    double *obs = malloc(sizeof(double) * n), *mean = malloc(sizeof(double) * n);
+    double *inv = malloc(sizeof(double) * n);
+    int8_t *cf = malloc((size_t)m);
+    int32_t *mu = malloc(sizeof(int32_t) * m), *mu2 = malloc(sizeof(int32_t) * m), V, V2;
+    int64_t *acc = malloc(sizeof(int64_t) * (m + 1));
+    for (int i = 0; i < n * D; i++) H[i] = (int16_t)(rnd16(&st) / 2);
+    for (int i = 0; i < m * D; i++) Ct[i] = rnd16(&st);
+    for (int i = 0; i < D; i++) { Mr[i] = rnd16(&st); Mi[i] = rnd16(&st); B[i] = (uint16_t)rnd(&st); }
+    for (int k = 0; k < n; k++) {
+        mean[k] = (rnd(&st) % 2001 - 1000) / 100.0;
+        inv[k] = 0.05 + (rnd(&st) % 1000) / 100.0;
+        obs[k] = mean[k] + (rnd(&st) % 20001 - 10000) / 1000.0;
+    }
+    obs[0] = 1e300;                            /* clipped to +clip */
+    for (int j = 0; j < m; j++) cf[j] = (int8_t)(1 + rnd(&st) % 40);
+    hdpg_q15_model M = {n, D, m, 11, 17, 12, cf, 10.0, mean, inv, H, B, Ct, Mr, Mi};
+    CHECK(hdpg_q15_model_check(&M) == HDPG_OK);
+    CHECK(hdpg_act_q15(mu, &V, sq, acc, &M, obs, 1) == HDPG_OK);
+    CHECK(sq[0] == 20480);
+    CHECK(hdpg_quantize_obs_q15(sq2, obs, mean, inv, 10.0, 11, 1, n) == HDPG_OK);
+    CHECK(memcmp(sq, sq2, sizeof(int16_t) * n) == 0);
+    CHECK(hdpg_encode_q15(c, s, sq, H, B, 32 - 11 - 17, 1, n, D) == HDPG_OK);
+    CHECK(hdpg_actor_mean_q15(mu2, c, Ct, cf, 1, D, m) == HDPG_OK);
+    CHECK(hdpg_critic_value_q15(&V2, c, s, Mr, Mi, 12, 1, D) == HDPG_OK);
+    CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0);
+    CHECK(V == V2);
+    /* without the critic: same actions, V untouched */
+    M.M_re = M.M_im = NULL;
+    V2 = 12345;
+    CHECK(hdpg_act_q15(mu2, &V2, sq2, acc, &M, obs, 1) == HDPG_OK);
+    CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0 && V2 == 12345);
+    free(H); free(Ct); free(Mr); free(Mi); free(B); free(c); free(s); free(sq); free(sq2);
+    free(obs); free(mean); free(inv); free(cf); free(mu); free(mu2); free(acc);
+}
+
+static void test_rounding_and_quantize(void)
+{
+    const double mean[4] = {0, 0, 0, 0}, inv[4] = {1, 1, 1, 1};
+    const double obs[4] = {0.5 / 2048, 1.5 / 2048, -0.5 / 2048, -2.5 / 2048};
+    int16_t s[4];
+    CHECK(hdpg_quantize_obs_q15(s, obs, mean, inv, 10.0, 11, 1, 4) == HDPG_OK);
+    CHECK(s[0] == 0 && s[1] == 2 && s[2] == 0 && s[3] == -2);      /* half to even */
+    /* round half up in the output shift: acc = 3 * 2^(F-1) ... */
+    const int16_t x[2] = {1, -1}, ct[2] = {3, 3};
+    const int8_t cf2[1] = {2};                  /* shift F_c - 1 = 1 */
+    int32_t mu;
+    CHECK(hdpg_actor_mean_q15(&mu, x, ct, cf2, 1, 1, 1) == HDPG_OK && mu == 2);   /* 1.5 -> 2 */
+    CHECK(hdpg_actor_mean_q15(&mu, x + 1, ct, cf2, 1, 1, 1) == HDPG_OK && mu == -1); /* -1.5 -> -1 */
+}
+
+static void test_status_codes(void)
+{
+    int16_t a[4] = {0}; uint16_t b[2] = {0}; uint32_t th[4]; int32_t o[4]; int64_t acc[4];
+    int8_t cf[2] = {1, 1}; double d[2] = {0, 0}, one[2] = {1, 1};
+    CHECK(hdpg_project_q15(NULL, a, a, b, 0, 1, 1, 1) == HDPG_ERR_NULL);
+    CHECK(hdpg_project_q15(th, a, a, b, 0, 0, 1, 1) == HDPG_ERR_SIZE);
+    CHECK(hdpg_project_q15(th, a, a, b, 32, 1, 1, 1) == HDPG_ERR_VALUE);
+    CHECK(hdpg_sincos_q15(a, a, th, 0) == HDPG_ERR_SIZE);
+    CHECK(hdpg_actor_mean_q15(o, a, a, cf, 1, 1, 0) == HDPG_ERR_SIZE);
+    cf[1] = 41;
+    CHECK(hdpg_actor_mean_q15(o, a, a, cf, 1, 1, 2) == HDPG_ERR_VALUE);
+    CHECK(hdpg_critic_value_q15(o, a, a, a, a, 0, 1, 1) == HDPG_ERR_VALUE);
+    cf[1] = 1;
+    CHECK(hdpg_quantize_obs_q15(a, d, d, one, 10.0, 16, 1, 2) == HDPG_ERR_VALUE);
+    CHECK(hdpg_quantize_obs_q15(a, d, d, one, NAN, 11, 1, 2) == HDPG_ERR_VALUE);
+    double bad[2] = {0, INFINITY};
+    CHECK(hdpg_quantize_obs_q15(a, bad, d, one, 10.0, 11, 1, 2) == HDPG_ERR_VALUE);
+    hdpg_q15_model M = {2, 2, 2, 11, 17, 11, cf, 10.0, d, one, a, b, a, a, a};
+    CHECK(hdpg_q15_model_check(&M) == HDPG_OK);
+    CHECK(hdpg_act_q15(o, o + 2, a, acc, &M, bad, 1) == HDPG_ERR_VALUE);
+    CHECK(hdpg_act_q15(o, o + 2, a, acc, &M, d, 0) == HDPG_ERR_SIZE);
+    CHECK(hdpg_act_q15(o, o + 2, a, acc, NULL, d, 1) == HDPG_ERR_NULL);
+    M.h_frac = 22;                              /* F_s + F_h = 33 */
+    CHECK(hdpg_q15_model_check(&M) == HDPG_ERR_VALUE);
+    M.h_frac = 17; M.obs_clip = INFINITY;
+    CHECK(hdpg_q15_model_check(&M) == HDPG_ERR_VALUE);
+    M.obs_clip = 10.0; M.M_im = NULL;
+    CHECK(hdpg_q15_model_check(&M) == HDPG_ERR_NULL);
+    M.M_im = a; M.D = 0;
+    CHECK(hdpg_q15_model_check(&M) == HDPG_ERR_SIZE);
+    CHECK(hdpg_act_q15_work_bytes(17, 6) > 0);
+}
+
+int main(void)
+{
+    test_table_error();
+    test_project_modular();
+    const int dims[][3] = {{1, 1, 1}, {3, 7, 2}, {17, 63, 6}, {17, 64, 6}, {17, 65, 6},
+                           {17, 1500, 6}, {5, 129, 1}};
+    for (size_t i = 0; i < sizeof dims / sizeof dims[0]; i++)
+        check_act_composition(dims[i][0], dims[i][1], dims[i][2], 7 + i);
+    test_rounding_and_quantize();
+    test_status_codes();
+    if (failures) {
+        fprintf(stderr, "test_q15: %d failure(s)\n", failures);
+        return 1;
+    }
+    printf("test_q15: ok\n");
+    return 0;
+}
