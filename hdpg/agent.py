@@ -333,8 +333,7 @@ class HDPG:
         stop = self._interrupted
         obs = self._obs[0]
         ep_ret, ep_len = float(self._ep_ret[0]), int(self._ep_len[0])
-        returns = self.recent_returns
-        episodes = 0
+        finished = []
         for t, (o, s, c, si, mu, v, a, noise) in enumerate(buf.step_views):
             if stop[0]:
                 return False
@@ -353,14 +352,14 @@ class HDPG:
                 else:
                     truncated[t] = True
                     trunc_values[t] = self._value_of(np.asarray(obs, np.float64).reshape(1, -1))[0]
-                returns.append(ep_ret)
-                episodes += 1
+                finished.append(ep_ret)
                 ep_ret, ep_len = 0.0, 0
                 obs, _ = env.reset()
         obs = np.asarray(obs, np.float64)
         self._obs = obs.reshape(1, -1).copy()
         self._ep_ret[0], self._ep_len[0] = ep_ret, ep_len
-        self.episodes += episodes
+        self.recent_returns.extend(finished)
+        self.episodes += len(finished)
         self.num_timesteps += buf.T
         buf.last_values[:] = self._value_of(self._obs)
         return True
@@ -374,6 +373,7 @@ class HDPG:
         env_action = np.zeros((K, self.m), np.float64)
         stop = self._interrupted
         obs = self._obs
+        finished = []
         for t, (o, s, c, si, mu, v, a, noise) in enumerate(buf.step_views):
             if stop[0]:
                 return False
@@ -396,11 +396,13 @@ class HDPG:
                     rows = np.stack([np.asarray(final[k], np.float64) for k in idx])
                     buf.trunc_values[t, idx] = self._value_of(rows)
                 for k in np.flatnonzero(ended):
-                    self.recent_returns.append(float(self._ep_ret[k]))
-                    self.episodes += 1
+                    finished.append(float(self._ep_ret[k]))
                     self._ep_ret[k] = 0.0
                     self._ep_len[k] = 0
             obs = np.asarray(obs, np.float64)
+        # Episodes count only once the batch is complete (an interrupted batch is dropped).
+        self.recent_returns.extend(finished)
+        self.episodes += len(finished)
         self._obs = np.array(obs, np.float64).reshape(K, self.n)
         self.num_timesteps += buf.T * K
         buf.last_values[:] = self._value_of(self._obs)

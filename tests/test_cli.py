@@ -209,3 +209,12 @@ def test_sigint_checkpoints_and_resumes(tmp_path):
     assert r.exit_code == 0, r.output
     assert json.loads(run("info", out / "model.npz", "--json").output)["steps_trained"] == \
         steps + 1000
+
+
+def test_train_num_envs_async(tmp_path):
+    out = tmp_path / "vec"
+    r = run("train", "--env", ENV, "--steps", 1000, "--num-envs", 2, "--out", out, *FAST)
+    assert r.exit_code == 0, r.output
+    d = json.loads(run("info", out / "model.npz", "--json").output)
+    assert d["steps_trained"] == 1000 and d["updates"] == 2
+    assert json.loads((out / "config.json").read_text())["num_envs"] == 2
