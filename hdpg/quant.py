@@ -101,7 +101,8 @@ def quantize_obs(obs, obs_mean, obs_inv_std, obs_clip, s_frac):
     obs = np.asarray(obs, np.float64)
     if not np.all(np.isfinite(obs)):
         raise ValueError("observation holds NaN or inf")
-    t = (obs - np.asarray(obs_mean, np.float64)) * np.asarray(obs_inv_std, np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):     # +-inf is clipped below
+        t = (obs - np.asarray(obs_mean, np.float64)) * np.asarray(obs_inv_std, np.float64)
     clip = float(obs_clip)
     if np.any(np.isnan(t)):
         raise ValueError("(obs - mean) * inv_std is NaN")
