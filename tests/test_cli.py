@@ -59,6 +59,13 @@ def test_help_is_light():
 def test_train_writes_run_folder(trained):
     files = set(os.listdir(trained))
     assert {"model.npz", "progress.csv", "config.json"} <= files
+    try:
+        import matplotlib  # noqa: F401
+        assert "curve.png" in files
+        assert (trained / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    except ImportError:
+        assert "curve.png" not in files
+    assert not [f for f in files if f.startswith(".")]  # no temporary files left
     with open(trained / "progress.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2
