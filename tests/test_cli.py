@@ -45,12 +45,14 @@ def trained(tmp_path_factory):
     return out
 
 
-def test_help_is_light():
+def test_help_is_light(tmp_path):
     code = ("import sys; from hdpg.cli.main import main\n"
             "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
             "assert 'numpy' not in sys.modules and 'gymnasium' not in sys.modules, "
             "sorted(m for m in sys.modules if m in ('numpy', 'gymnasium'))")
-    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    # cwd outside the checkout: `python -c/-m` puts cwd on sys.path, and the
+    # source tree's hdpg/ (no compiled extension, no hdpg.cli) would shadow the install.
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, cwd=tmp_path)
     for cmd in ("train", "eval", "predict", "info"):
         r = run(cmd, "--help")
         assert r.exit_code == 0 and "Examples" in r.output
@@ -193,7 +195,8 @@ def test_sigint_checkpoints_and_resumes(tmp_path):
     out = tmp_path / "sig"
     cmd = [sys.executable, "-m", "hdpg.cli.main", "train", "--env", ENV, "--steps", "10000000",
            "--out", str(out), "--dim", "32", "--update-every", "1000"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path)  # not the checkout: see test_help_is_light
     deadline = time.time() + 60
     while time.time() < deadline:
         p = out / "progress.csv"
