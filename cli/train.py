@@ -25,6 +25,29 @@ def _last_wall_s(path):
         return 0.0
 
 
+def _trim_progress(path, max_steps):
+    """Drop rows past the checkpoint (written after it, before a kill), atomically."""
+    if not os.path.isfile(path):
+        return
+    with open(path, newline="") as f:
+        lines = f.read().splitlines(keepends=True)
+    if not lines:
+        return
+    keep = [lines[0]]
+    for line in lines[1:]:
+        try:
+            steps = float(line.split(",", 1)[0])
+        except ValueError:
+            continue  # a row cut short by a kill
+        if steps <= max_steps and line.endswith("\n"):
+            keep.append(line)
+    if len(keep) != len(lines):
+        tmp = path + ".tmp"
+        with open(tmp, "w", newline="") as f:
+            f.writelines(keep)
+        os.replace(tmp, path)
+
+
 def write_curve(run_dir):
     """curve.png from progress.csv; a one-line note when matplotlib is missing."""
     try:
@@ -146,6 +169,7 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
                 click.echo(f"{out} is already trained to {model.num_timesteps} steps "
                            f"(--steps {steps}); nothing to do", err=True)
                 return
+            _trim_progress(progress_path, model.num_timesteps)
             wall0 = _last_wall_s(progress_path)
         else:
             os.makedirs(out)

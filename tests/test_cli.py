@@ -228,3 +228,18 @@ def test_train_num_envs_async(tmp_path):
     d = json.loads(run("info", out / "model.npz", "--json").output)
     assert d["steps_trained"] == 1000 and d["updates"] == 2
     assert json.loads((out / "config.json").read_text())["num_envs"] == 2
+
+
+def test_resume_drops_progress_rows_past_the_checkpoint(tmp_path):
+    """After a kill between a progress row and the next checkpoint (or mid-row),
+    --resume keeps progress.csv consistent with model.npz."""
+    out = tmp_path / "kill"
+    assert run("train", "--env", ENV, "--steps", 1000, "--out", out, *FAST).exit_code == 0
+    with open(out / "progress.csv", "a") as f:
+        f.write("1500,9.9,1,1,0.6,3,1,0,0,0,2,0.1\n1800,9")  # rows the checkpoint lacks
+    r = run("train", "--env", ENV, "--steps", 1500, "--out", out, "--resume", *FAST)
+    assert r.exit_code == 0, r.output
+    with open(out / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(float(x["env_steps"])) for x in rows] == [500, 1000, 1500]
+    assert float(rows[-1]["wall_s"]) < 9.9
