@@ -170,6 +170,9 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
                            f"(--steps {steps}); nothing to do", err=True)
                 return
             _trim_progress(progress_path, model.num_timesteps)
+            for name in os.listdir(out):  # temporary files of a save that a kill cut short
+                if name.startswith(".tmp-model.npz-"):
+                    os.unlink(os.path.join(out, name))
             wall0 = _last_wall_s(progress_path)
         else:
             os.makedirs(out)

@@ -243,3 +243,31 @@ def test_resume_drops_progress_rows_past_the_checkpoint(tmp_path):
         rows = list(csv.DictReader(f))
     assert [int(float(x["env_steps"])) for x in rows] == [500, 1000, 1500]
     assert float(rows[-1]["wall_s"]) < 9.9
+
+
+def test_sigkill_leaves_a_loadable_checkpoint(tmp_path):
+    """Kill -9 at arbitrary moments of a run that checkpoints every update: the model
+    file is always the last complete checkpoint, never half a file."""
+    from hdpg import HDPG
+    out = tmp_path / "k9"
+    cmd = [sys.executable, "-m", "hdpg.cli.main", "train", "--env", ENV, "--steps", "10000000",
+           "--out", str(out), "--dim", "64", "--update-every", "200", "--epochs", "1",
+           "--critic-epochs", "1", "--minibatch-size", "200", "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while not (out / "model.npz").exists() and time.time() < deadline:
+        time.sleep(0.01)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        time.sleep(float(rng.uniform(0.0, 0.05)))
+        HDPG.load(out / "model.npz")  # readable while being rewritten
+    time.sleep(float(rng.uniform(0.0, 0.05)))
+    proc.kill()
+    proc.wait(timeout=30)
+    model = HDPG.load(out / "model.npz")
+    assert model.num_timesteps % 200 == 0 and model.num_timesteps > 0
+    # a temporary file the kill left behind is removed when the run resumes
+    r = run("train", "--env", ENV, "--steps", model.num_timesteps + 200, "--out", out, "--resume",
+            "--dim", "64", "--update-every", "200", "--quiet")
+    assert r.exit_code == 0, r.output
+    assert not [f for f in os.listdir(out) if f.startswith(".tmp-")]
