@@ -51,21 +51,30 @@ static inline float update_and_dot_next(float *restrict M_re, float *restrict M_
 HDPG_HOT
 hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
                                    const float *cos_P, const float *sin_P,
-                                   const float *targets, float beta,
-                                   int N, int D)
+                                   const float *targets, const int64_t *rows,
+                                   int count, float beta, int N, int D)
 {
     HDPG_CHECK(M_re && M_im && cos_P && sin_P && targets, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);
+    if (!rows)
+        count = N;
+    HDPG_CHECK(count > 0, HDPG_ERR_SIZE);
+    if (rows)
+        for (int i = 0; i < count; i++)
+            HDPG_CHECK(rows[i] >= 0 && rows[i] < N, HDPG_ERR_VALUE);
     const float inv_D = 1.0f / (float)D;
     /* The dot with sample i is computed while applying the update of i-1;
-     * hdpg_dot2 gives the very same sums for sample 0 (same lanes, same order). */
-    float dot = hdpg_dot2(cos_P, M_re, sin_P, M_im, D);
-    for (int i = 0; i < N; i++) {
-        const float *c = cos_P + (size_t)i * D, *s = sin_P + (size_t)i * D;
-        const float step = beta * (targets[i] - dot * inv_D);
+     * hdpg_dot2 gives the very same sums for the first (same lanes, same order). */
+    size_t r = rows ? (size_t)rows[0] : 0;
+    float dot = hdpg_dot2(cos_P + r * D, M_re, sin_P + r * D, M_im, D);
+    for (int i = 0; i < count; i++) {
+        const float *c = cos_P + r * D, *s = sin_P + r * D;
+        const float step = beta * (targets[r] - dot * inv_D);
         /* The last sample has no successor: dot with itself, discarded. */
-        const size_t next = (size_t)(i + 1 < N ? i + 1 : i) * D;
-        dot = update_and_dot_next(M_re, M_im, c, s, step, cos_P + next, sin_P + next, D);
+        const int in = i + 1 < count ? i + 1 : i;
+        const size_t next = rows ? (size_t)rows[in] : (size_t)in;
+        dot = update_and_dot_next(M_re, M_im, c, s, step, cos_P + next * D, sin_P + next * D, D);
+        r = next;
     }
     return HDPG_OK;
 }

@@ -24,6 +24,8 @@
 #ifndef HDPG_H
 #define HDPG_H
 
+#include <stdint.h>
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -80,15 +82,18 @@ hdpg_status hdpg_critic_value_f32(float *V, const float *cos_P,
                                   const float *sin_P, const float *M_re,
                                   const float *M_im, int N, int D);
 
-/* Paper eq. 6, sample by sample in the order given, i = 0..N-1:
- *   delta = targets[i] - V(i)   (V with the model as updated so far)
- *   M_re += beta * delta * cos_P[i,:];  M_im += beta * delta * sin_P[i,:]
- * M_re, M_im (D) are updated in place. Serial over samples by definition;
- * vectorised over D. */
+/* Paper eq. 6, sample by sample, i = 0..count-1, on row r = rows[i]
+ * (r = i when rows is NULL, and then count = N):
+ *   delta = targets[r] - V(r)   (V with the model as updated so far)
+ *   M_re += beta * delta * cos_P[r,:];  M_im += beta * delta * sin_P[r,:]
+ * M_re, M_im (D) are updated in place. rows lets a caller shuffle the visiting
+ * order per epoch without copying rows; every index must be in [0, N)
+ * (HDPG_ERR_VALUE otherwise, before anything is written). Serial over
+ * samples by definition; vectorised over D. */
 hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
                                    const float *cos_P, const float *sin_P,
-                                   const float *targets, float beta,
-                                   int N, int D);
+                                   const float *targets, const int64_t *rows,
+                                   int count, float beta, int N, int D);
 
 /* Clipped policy loss and its analytic gradient w.r.t. C (SPEC.md):
  *   mu = X.C;  logp_t = sum_j -(a_tj-mu_tj)^2/(2 sigma_j^2) - log sigma_j - log(2 pi)/2
@@ -99,9 +104,12 @@ hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
  *   grad = dL/dC = -(1/N) X^T G, written transposed: gradT (m x D)
  *   grad_log_sigma_j = dL/dlog sigma_j
  *                    = -(1/N) sum_t active_t A_t r_t ((a_tj-mu_tj)^2/sigma_j^2 - 1)
- * Outputs: gradT (m x D) and loss are required; logp_new (N) and
+ * The sums run over the T samples t = rows[0..count-1] of the N rows of X,
+ * actions, logp_old and adv (all N rows, T = N, when rows is NULL): a
+ * minibatch without copying. Indices must be in [0, N) (HDPG_ERR_VALUE).
+ * Outputs: gradT (m x D) and loss are required; logp_new (T) and
  * grad_log_sigma (m) are optional (NULL to skip). scratch must hold
- * hdpg_actor_grad_scratch_f32(N, m) floats. sigma_j > 0, clip_eps >= 0.
+ * hdpg_actor_grad_scratch_f32(T, m) floats. sigma_j > 0, clip_eps >= 0.
  * Parallel over D for the gradient and over samples for G; every sum over
  * samples runs in sample order, so the result does not depend on threads. */
 int hdpg_actor_grad_scratch_f32(int N, int m);
@@ -110,6 +118,7 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
                                 const float *X, const float *actions,
                                 const float *logp_old, const float *adv,
                                 const float *Ct, const float *sigma,
+                                const int64_t *rows, int count,
                                 float clip_eps, int N, int D, int m);
 
 /* The per-step act path, fused, for K observations (K = 1 for one env):

@@ -14,6 +14,7 @@ C-ordered C is accepted and transposed into a temporary.
 """
 import numpy as np
 cimport numpy as cnp
+from libc.stdint cimport int64_t
 
 from hdpg.chdpg cimport *
 
@@ -44,7 +45,7 @@ cdef cnp.ndarray _check(str name, object a, int dtype, int ndim, bint writable=F
         raise TypeError(f"{name} must be a numpy.ndarray, got {type(a).__name__}")
     cdef cnp.ndarray arr = <cnp.ndarray>a
     if cnp.PyArray_TYPE(arr) != dtype:
-        want = "float32" if dtype == cnp.NPY_FLOAT32 else "float64"
+        want = {cnp.NPY_FLOAT32: "float32", cnp.NPY_FLOAT64: "float64"}.get(dtype, "int64")
         raise TypeError(f"{name} must have dtype {want}, got {a.dtype}")
     if cnp.PyArray_NDIM(arr) != ndim:
         raise ValueError(f"{name} must be {ndim}-D, got shape {a.shape}")
@@ -110,6 +111,12 @@ cdef cnp.ndarray _model_t(object C, Py_ssize_t D):
     if not cnp.PyArray_IS_C_CONTIGUOUS(arr):
         raise ValueError("C must be contiguous (Fortran order avoids a copy)")
     return np.asfortranarray(C)
+
+
+cdef cnp.ndarray _rows(str name, object rows):
+    """A non-empty 1-D C-contiguous int64 array of row indices (range checked in C)."""
+    cdef cnp.ndarray r = _check(name, rows, cnp.NPY_INT64, 1)
+    return r
 
 
 cdef inline int _m(cnp.ndarray Ct):
@@ -204,11 +211,14 @@ def critic_value(cos_P, sin_P, M_re, M_im, out=None):
     return V
 
 
-def critic_update(cos_P, sin_P, M_re, M_im, targets, double beta):
+def critic_update(cos_P, sin_P, M_re, M_im, targets, double beta, rows=None):
     """Paper eq. 6, sample by sample in the order given; updates M_re, M_im in place.
 
     For each i: delta = targets[i] - V_i; M += beta * delta * (cos P_i, sin P_i).
     beta must be finite and > 0 (beta = 1 moves V_i onto its target).
+    rows (int64, optional): visit rows rows[0], rows[1], ... instead of 0..N-1
+    (e.g. a fresh permutation per epoch), without copying them; repeats allowed,
+    every index in [0, N).
     """
     cdef cnp.ndarray c = _f32("cos_P", cos_P, 2), s = _f32("sin_P", sin_P, 2)
     cdef int N = c.shape[0], D = c.shape[1]
@@ -223,22 +233,34 @@ def critic_update(cos_P, sin_P, M_re, M_im, targets, double beta):
     _shape("targets", t, N)
     if not (beta > 0.0 and beta < float("inf")):
         raise ValueError(f"beta must be finite and > 0, got {beta}")
+    cdef const int64_t *rp = NULL
+    cdef int count = N
+    cdef cnp.ndarray ra
+    if rows is not None:
+        ra = _rows("rows", rows)
+        rp = <const int64_t *>cnp.PyArray_DATA(ra)
+        count = ra.shape[0]
     cdef hdpg_status st
     with nogil:
-        st = hdpg_critic_update_f32(_p(mr), _p(mi), _p(c), _p(s), _p(t), <float>beta, N, D)
+        st = hdpg_critic_update_f32(_p(mr), _p(mi), _p(c), _p(s), _p(t), rp, count,
+                                    <float>beta, N, D)
+    if st == HDPG_ERR_VALUE:
+        raise ValueError(f"critic_update: rows must be in [0, {N})")
     _raise_status(st, "critic_update")
 
 
 def actor_grad(X, actions, logp_old, adv, C, sigma, double clip_eps,
-               grad_out=None, logp_out=None, grad_log_sigma_out=None):
+               grad_out=None, logp_out=None, grad_log_sigma_out=None, rows=None):
     """Clipped policy loss L and its analytic gradient w.r.t. C (SPEC.md).
 
     X (N, D), actions (N, m), logp_old (N,), adv (N,), C (D, m), sigma (m,) > 0.
     L = -(1/N) sum_t min(r_t A_t, clip(r_t, 1-eps, 1+eps) A_t),
     r_t = exp(logp_new_t - logp_old_t). Returns (grad, loss): grad (D, m) in
     Fortran order (grad_out, if given, must be a Fortran-ordered (D, m) float32
-    array), loss a float. logp_out (N,) receives logp_new;
+    array), loss a float. logp_out (T,) receives logp_new;
     grad_log_sigma_out (m,) receives dL/dlog sigma.
+    rows (int64, optional): take the T samples rows[0..T-1] of the N rows of
+    X, actions, logp_old, adv (a minibatch without copying); T = N without it.
     """
     cdef cnp.ndarray x = _f32("X", X, 2)
     cdef int N = x.shape[0], D = x.shape[1]
@@ -262,18 +284,28 @@ def actor_grad(X, actions, logp_old, adv, C, sigma, double clip_eps,
         if not cnp.PyArray_Check(grad_out) or grad_out.shape != (D, m):
             raise ValueError(f"grad_out must be a ({D}, {m}) array")
         gT = _out("grad_out.T (grad_out in Fortran order)", grad_out.T, m, D)
+    cdef const int64_t *rp = NULL
+    cdef int T = N
+    cdef cnp.ndarray ra
+    if rows is not None:
+        ra = _rows("rows", rows)
+        rp = <const int64_t *>cnp.PyArray_DATA(ra)
+        T = ra.shape[0]
     cdef float *lp_ptr = NULL
     cdef float *gl_ptr = NULL
     if logp_out is not None:
-        lp_ptr = _p(_out("logp_out", logp_out, N))
+        lp_ptr = _p(_out("logp_out", logp_out, T))
     if grad_log_sigma_out is not None:
         gl_ptr = _p(_out("grad_log_sigma_out", grad_log_sigma_out, m))
-    cdef cnp.ndarray scratch = _out("scratch", None, hdpg_actor_grad_scratch_f32(N, m))
+    cdef cnp.ndarray scratch = _out("scratch", None, hdpg_actor_grad_scratch_f32(T, m))
     cdef double loss = 0.0
     cdef hdpg_status st
     with nogil:
         st = hdpg_actor_grad_f32(_p(gT), &loss, lp_ptr, gl_ptr, _p(scratch), _p(x), _p(a),
-                                 _p(lo), _p(ad), _p(ct), _p(sg), <float>clip_eps, N, D, m)
+                                 _p(lo), _p(ad), _p(ct), _p(sg), rp, T, <float>clip_eps,
+                                 N, D, m)
+    if st == HDPG_ERR_VALUE and rp != NULL:
+        raise ValueError(f"actor_grad: rows must be in [0, {N})")
     _raise_status(st, "actor_grad")
     return gT.T, loss
 

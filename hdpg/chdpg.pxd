@@ -1,4 +1,6 @@
 # Declarations of csrc/hdpg.h for Cython (float32 kernels and status codes).
+from libc.stdint cimport int64_t
+
 cdef extern from "hdpg.h" nogil:
     ctypedef enum hdpg_status:
         HDPG_OK
@@ -25,6 +27,7 @@ cdef extern from "hdpg.h" nogil:
                                       const float *M_re, const float *M_im, int N, int D)
     hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im, const float *cos_P,
                                        const float *sin_P, const float *targets,
+                                       const int64_t *rows, int count,
                                        float beta, int N, int D)
     int hdpg_actor_grad_scratch_f32(int N, int m)
     hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
@@ -32,6 +35,7 @@ cdef extern from "hdpg.h" nogil:
                                     const float *X, const float *actions,
                                     const float *logp_old, const float *adv,
                                     const float *Ct, const float *sigma,
+                                    const int64_t *rows, int count,
                                     float clip_eps, int N, int D, int m)
     hdpg_status hdpg_act_f32(float *mu, float *V, float *s, float *cos_P, float *sin_P,
                              const double *obs, const float *obs_mean,

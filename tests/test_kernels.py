@@ -349,3 +349,51 @@ def test_act_rejects_non_finite_observations():
     with pytest.raises(ValueError, match="v_out must have shape"):
         K.act(np.zeros((1, 3)), np.zeros(3, F32), np.ones(3, F32), 10.0, p["H"], p["B"], p["C"],
               p["M_re"], p["M_im"], *outs[:4], np.empty(2, F32))
+
+
+# ---- row selection: shuffles and minibatches without copies ---------------------
+
+def test_critic_update_rows_equals_the_gathered_batch():
+    p = make(50, 4, 33, 1)
+    c, s = K.encode(p["S"], p["H"], p["B"])
+    targets = (p["rng"].standard_normal(50) * 20).astype(F32)
+    rows = p["rng"].permutation(50)[:37]  # a partial permutation
+    M1 = [p["M_re"].copy(), p["M_im"].copy()]
+    M2 = [p["M_re"].copy(), p["M_im"].copy()]
+    K.critic_update(c, s, *M1, targets, 0.05, rows=rows)
+    K.critic_update(np.ascontiguousarray(c[rows]), np.ascontiguousarray(s[rows]), *M2,
+                    np.ascontiguousarray(targets[rows]), 0.05)
+    np.testing.assert_array_equal(M1[0], M2[0])
+    np.testing.assert_array_equal(M1[1], M2[1])
+
+
+def test_actor_grad_rows_equals_the_gathered_minibatch():
+    X, a, lo, adv, C, sigma = ppo_batch(300, 64, 3, seed=4)
+    rows = np.random.default_rng(0).permutation(300)[:120]
+    lp1, lp2 = np.empty(120, F32), np.empty(120, F32)
+    g1, l1 = K.actor_grad(X, a, lo, adv, C, sigma, 0.2, logp_out=lp1, rows=rows)
+    g2, l2 = K.actor_grad(np.ascontiguousarray(X[rows]), np.ascontiguousarray(a[rows]),
+                          np.ascontiguousarray(lo[rows]), np.ascontiguousarray(adv[rows]),
+                          C, sigma, 0.2, logp_out=lp2)
+    np.testing.assert_array_equal(g1, g2)
+    np.testing.assert_array_equal(lp1, lp2)
+    assert l1 == l2
+
+
+def test_rows_out_of_range_or_wrong_type_are_refused():
+    p, c, s = _args()
+    M_re, M_im = p["M_re"].copy(), p["M_im"].copy()
+    before = M_re.copy()
+    for bad in (np.array([0, 4]), np.array([-1])):
+        with pytest.raises(ValueError, match=r"rows must be in \[0, 4\)"):
+            K.critic_update(c, s, M_re, M_im, np.zeros(4, F32), 0.1, rows=bad)
+    np.testing.assert_array_equal(M_re, before)  # nothing written on error
+    with pytest.raises(TypeError, match="rows must have dtype int64"):
+        K.critic_update(c, s, M_re, M_im, np.zeros(4, F32), 0.1, rows=np.array([0, 1], np.int32))
+    a = np.zeros((4, 2), F32)
+    z = np.zeros(4, F32)
+    with pytest.raises(ValueError, match=r"rows must be in \[0, 4\)"):
+        K.actor_grad(c, a, z, z, p["C"], p["sigma"], 0.2, rows=np.array([3, 9]))
+    with pytest.raises(ValueError, match="logp_out must have shape"):
+        K.actor_grad(c, a, z, z, p["C"], p["sigma"], 0.2, rows=np.array([1, 2]),
+                     logp_out=np.empty(4, F32))
