@@ -5,6 +5,11 @@
 #   make CC=aarch64-linux-gnu-gcc CFLAGS="-O2"   cross-build
 #   make SANITIZE=1 test      AddressSanitizer + UndefinedBehaviorSanitizer
 #   make run                  the example runner hdpg_run (from run_hdpg.c)
+#   make STATIC=1 CC=aarch64-linux-gnu-gcc run    static runner for qemu-user
+#   make m4 MODEL_C=policy.c  bare-metal Cortex-M4 image of an exported model
+#                             (hdpg export --format c), sized by arm-none-eabi-size;
+#                             M4_FLASH / M4_RAM / M4_STACK: the memory map
+#                             (the link fails when the image does not fit)
 CC ?= cc
 AR ?= ar
 CFLAGS ?= -O3
@@ -15,6 +20,9 @@ BUILD ?= build
 ifeq ($(OPENMP),1)
   CFLAGS += -fopenmp
   LDFLAGS += -fopenmp
+endif
+ifeq ($(STATIC),1)
+  LDFLAGS += -static
 endif
 ifeq ($(SANITIZE),1)
   CFLAGS += -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g
@@ -49,7 +57,55 @@ run: $(BUILD)/hdpg_run
 test: $(TEST_BIN)
 	@set -e; for t in $(TEST_BIN); do echo "== $$t"; $$t; done
 
+# ---- bare-metal Cortex-M4 (no OS): the library with -Os, float32 compiled
+# out of the model loader, the int16 table without its int32 copy, unused
+# code dropped by --gc-sections; the model in flash as a const array.
+M4_CC ?= arm-none-eabi-gcc
+M4_SIZE ?= arm-none-eabi-size
+M4_CFLAGS = -std=c99 -Wall -Wextra -Wno-unknown-pragmas -fno-math-errno -fno-trapping-math \
+  -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -Os \
+  -ffunction-sections -fdata-sections -fstack-usage \
+  -DHDPG_Q15_COMPACT -DHDPG_MODEL_NO_F32 -I.
+M4_FLASH ?= 64K
+M4_RAM ?= 4K
+M4_STACK ?= 1536
+M4_DIMS ?= -DOBS_DIM=17 -DACT_DIM=6
+M4 = $(BUILD)/m4
+
+$(M4):
+	mkdir -p $(M4)
+
+$(M4)/%.o: %.c $(HEADERS) | $(M4)
+	$(M4_CC) $(M4_CFLAGS) -c $< -o $@
+
+$(M4)/libhdpg_m4.a: $(LIB_SRC:%.c=$(M4)/%.o)
+	$(AR) rcs $@ $^
+
+$(M4)/cortex_m4.ld: Makefile | $(M4)
+	printf '%s\n' 'MEMORY {' \
+	  '  FLASH (rx) : ORIGIN = 0x08000000, LENGTH = $(M4_FLASH)' \
+	  '  RAM (rwx) : ORIGIN = 0x20000000, LENGTH = $(M4_RAM)' '}' \
+	  'ENTRY(Reset_Handler)' 'SECTIONS {' \
+	  '  .text : { KEEP(*(.isr_vector)) *(.text*) *(.rodata*) . = ALIGN(8); } > FLASH' \
+	  '  .ARM.exidx : { *(.ARM.exidx*) } > FLASH' \
+	  '  _sidata = LOADADDR(.data);' \
+	  '  .data : { . = ALIGN(4); _sdata = .; *(.data*) . = ALIGN(4); _edata = .; } > RAM AT > FLASH' \
+	  '  .bss (NOLOAD) : { . = ALIGN(4); _sbss = .; *(.bss*) *(COMMON) . = ALIGN(4); _ebss = .; } > RAM' \
+	  '  .stack (NOLOAD) : { . = ALIGN(8); . = . + $(M4_STACK); _estack = .; } > RAM' \
+	  '}' > $@
+
+$(M4)/hdpg_m4.elf: embed/main_m4.c $(M4)/libhdpg_m4.a $(M4)/cortex_m4.ld $(MODEL_C) $(HEADERS)
+	@test -n "$(MODEL_C)" || { echo "make m4: set MODEL_C=<hdpg export --format c output>"; exit 2; }
+	$(M4_CC) $(M4_CFLAGS) $(M4_DIMS) -c embed/main_m4.c -o $(M4)/main_m4.o
+	$(M4_CC) $(M4_CFLAGS) -c $(MODEL_C) -o $(M4)/model_data.o
+	$(M4_CC) $(M4_CFLAGS) -nostartfiles --specs=nano.specs -T $(M4)/cortex_m4.ld \
+	  -Wl,--gc-sections -Wl,-Map=$(M4)/hdpg_m4.map \
+	  $(M4)/main_m4.o $(M4)/model_data.o $(M4)/libhdpg_m4.a -lm -o $@
+	$(M4_SIZE) -A $@
+
+m4: $(M4)/hdpg_m4.elf
+
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all run test clean
+.PHONY: all run test clean m4

@@ -97,6 +97,9 @@ typedef struct {
 #define HDPG_MODEL_WORK_BYTES(n, m) \
     (12 * ((size_t)(m) + 1) + 4 * (size_t)(n) + 3 * 4 * HDPG_MODEL_F32_BLOCK)
 #define HDPG_MODEL_WORK_WORDS(n, m) ((HDPG_MODEL_WORK_BYTES(n, m) + 7) / 8)
+/* The exact need of an int16 model (acc int64[m+1], mu_q int32[m], s_q int16[n]). */
+#define HDPG_MODEL_WORK_BYTES_Q15(n, m) (12 * (size_t)(m) + 8 + 2 * (size_t)(n))
+#define HDPG_MODEL_WORK_WORDS_Q15(n, m) ((HDPG_MODEL_WORK_BYTES_Q15(n, m) + 7) / 8)
 
 /* Check a header (the first >= 64 bytes of a blob: magic, version, header
  * checksum, sizes) and write the blob's total size to *total, so a reader

@@ -163,6 +163,7 @@ hdpg_status hdpg_model_blob_size(size_t *total, const void *header, size_t len)
     return HDPG_OK;
 }
 
+#ifndef HDPG_MODEL_NO_F32
 static int all_finite_f32(const float *x, size_t len)
 {
     for (size_t i = 0; i < len; i++)
@@ -170,6 +171,7 @@ static int all_finite_f32(const float *x, size_t len)
             return 0;
     return 1;
 }
+#endif
 
 static hdpg_status load(hdpg_model *M, const unsigned char *p, size_t size)
 {
@@ -223,7 +225,12 @@ static hdpg_status load(hdpg_model *M, const unsigned char *p, size_t size)
         st = hdpg_q15_model_check(q);
         if (st != HDPG_OK)
             return st == HDPG_ERR_NULL ? HDPG_ERR_FORMAT : st;
+        for (int k = 0; k < n; k++)   /* 1 / std: positive (0 would make inf * 0 = NaN) */
+            MODEL_CHECK(q->obs_inv_std[k] > 0.0, HDPG_ERR_VALUE);
     } else {
+#ifdef HDPG_MODEL_NO_F32
+        return HDPG_ERR_FORMAT;   /* float32 support compiled out (firmware build) */
+#else
         MODEL_CHECK(h.obs_clip <= 3.4e38, HDPG_ERR_VALUE);   /* fits float32 */
         M->f32.obs_clip = (float)h.obs_clip;
         MODEL_CHECK(M->f32.obs_clip > 0.0f, HDPG_ERR_VALUE);
@@ -238,9 +245,12 @@ static hdpg_status load(hdpg_model *M, const unsigned char *p, size_t size)
                     all_finite_f32(M->f32.obs_inv_std, (size_t)n) &&
                     all_finite_f32(M->f32.H, (size_t)n * D) && all_finite_f32(M->f32.B, (size_t)D) &&
                     all_finite_f32(M->f32.Ct, (size_t)m * D), HDPG_ERR_VALUE);
+        for (int k = 0; k < n; k++)
+            MODEL_CHECK(M->f32.obs_inv_std[k] > 0.0f, HDPG_ERR_VALUE);
         if (M->has_critic)
             MODEL_CHECK(all_finite_f32(M->f32.M_re, (size_t)D) &&
                         all_finite_f32(M->f32.M_im, (size_t)D), HDPG_ERR_VALUE);
+#endif
     }
     return HDPG_OK;
 }
@@ -283,6 +293,10 @@ size_t hdpg_model_work_bytes(const hdpg_model *model)
  * kernels, so results agree with them to float32 rounding (~1e-6), not bits. */
 static hdpg_status f32_forward(float *work, int critic, const hdpg_model *M, const double *obs)
 {
+#ifdef HDPG_MODEL_NO_F32
+    (void)work; (void)critic; (void)M; (void)obs;
+    return HDPG_ERR_FORMAT;
+#else
     const int n = M->n, D = M->D, m = M->m;
     float *acc = work;                 /* m + 1 */
     float *s = acc + m + 1;            /* n */
@@ -327,6 +341,7 @@ static hdpg_status f32_forward(float *work, int critic, const hdpg_model *M, con
     }
     acc[m] *= 1.0f / (float)D;    /* V, as hdpg_act_f32 */
     return HDPG_OK;
+#endif
 }
 
 hdpg_status hdpg_model_act(double *action, double *value, void *work, size_t work_bytes,
