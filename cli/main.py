@@ -17,6 +17,7 @@ COMMANDS = {
     "info": ("info", "info", "What a model file is: env, sizes, D, steps trained."),
     "export": ("export", "export", "A model -> the embeddable C runtime's binary or C array."),
     "bench": ("bench", "bench", "Speed, int16-vs-float32 accuracy and cost of the kernels."),
+    "sweep": ("sweep", "sweep", "Train over a grid of envs, D, seeds, hyperparameters; Ray."),
 }
 
 

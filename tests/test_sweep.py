@@ -1,0 +1,208 @@
+"""The sweep runner: grid expansion, the local pool, resume, the summary, the CLI and
+the Ray backend (10 seeds x 2 envs on a local Ray instance; skipped without ray).
+
+Budgets are tiny (D = 32, a few thousand steps): these test the runner, not learning.
+"""
+import csv
+import json
+import os
+import sys
+import time
+
+import pytest
+from click.testing import CliRunner
+
+from hdpg.cli.main import main
+from hdpg.cli.sweep import parse_param, parse_seeds
+from hdpg.sweep import (MissingExtra, SweepError, expand_grid, run_sweep, summarise_curve,
+                        trial_id)
+
+ENV = "InvertedPendulum-v4"
+TINY = {"update_every": [500], "epochs": [2], "critic_epochs": [2], "minibatch_size": [100]}
+
+
+def read_summary(out):
+    with open(os.path.join(out, "summary.csv"), newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_parse_seeds_and_params():
+    assert parse_seeds("0-3") == [0, 1, 2, 3]
+    assert parse_seeds("0,5,2-3") == [0, 5, 2, 3]
+    assert parse_param("lr=1e-4,3e-4") == ("lr", [1e-4, 3e-4])
+    assert parse_param("sigma-mode=learned") == ("sigma_mode", ["learned"])
+    assert parse_param("norm_adv=false,true") == ("norm_adv", [False, True])
+
+
+def test_expand_grid_is_the_product_and_checks_values():
+    trials = expand_grid(["A-v0", "B-v0"], range(3), dims=[32, 64],
+                         params={"lr": [1e-4, 3e-4], "gamma": [0.9]})
+    assert len(trials) == 2 * 2 * 2 * 3
+    ids = [t["id"] for t in trials]
+    assert len(set(ids)) == len(ids)
+    assert "A-v0-d32-s0-gamma=0.9-lr=0.0001" in ids
+    assert trial_id(dict(env="x/Y-v1", dim=None, seed=4)) == "x_Y-v1-dauto-s4"
+    with pytest.raises(SweepError, match="gamma"):
+        expand_grid(["A-v0"], [0], params={"gamma": [1.5]})
+    with pytest.raises(SweepError, match="unknown"):
+        expand_grid(["A-v0"], [0], params={"no_such_field": [1]})
+    with pytest.raises(SweepError, match="repeats"):
+        expand_grid(["A-v0"], [0, 0])
+
+
+def test_summarise_curve_goal_and_costs():
+    curve = [dict(env_steps=3000 * i, wall_s=2.0 * i, episodes=3 * i, mean_return_100=r,
+                  batch_steps=3000, actor_s=a, critic_s=0.01) for i, (r, a) in
+             enumerate([(float("nan"), 0.1), (500.0, 0.3), (1200.0, 0.2), (900.0, 9.0)], 1)]
+    curve.append(dict(env_steps=13000, wall_s=9.0, episodes=13, mean_return_100=950.0,
+                      batch_steps=1000, actor_s=50.0, critic_s=50.0))
+    s = summarise_curve(curve, goal=1000.0)
+    assert (s["goal_steps"], s["goal_episodes"], s["goal_wall_s"]) == (9000, 9, 6.0)
+    assert s["final_mean_return_100"] == 950.0
+    assert s["actor_s_per_batch"] == pytest.approx(0.25)   # median of the full batches only
+    assert s["critic_s_per_batch"] == pytest.approx(0.01)
+    assert s["steps_per_s"] == pytest.approx(13000 / 9.0)
+    assert summarise_curve(curve, goal=5000.0)["goal_steps"] is None
+
+
+def test_local_pool_runs_summarises_and_resumes(tmp_path):
+    out = str(tmp_path / "sw")
+    trials = expand_grid([ENV], [0, 1, 2], dims=[32], params=TINY)
+    rows = run_sweep(trials, out, steps=1000, workers=2, log=lambda m: None)
+    assert [r["seed"] for r in rows] == [0, 1, 2]
+    summary = read_summary(out)
+    assert [r["trial"] for r in summary] == [t["id"] for t in trials]
+    for t, r in zip(trials, summary):
+        d = os.path.join(out, t["id"])
+        assert sorted(os.listdir(d)) == ["model.npz", "params.json", "progress.csv", "result.json"]
+        with open(os.path.join(d, "progress.csv")) as f:
+            progress = list(csv.DictReader(f))
+        assert [int(p["env_steps"]) for p in progress] == [500, 1000]
+        assert int(r["steps"]) == 1000 and int(r["dim"]) == 32
+        assert float(r["final_mean_return_100"]) > 0
+        assert float(r["actor_s_per_batch"]) > 0 and float(r["critic_s_per_batch"]) > 0
+    # Interrupt: trial 1 never finished (no result.json, a stale partial folder).
+    done0 = os.path.join(out, trials[0]["id"], "result.json")
+    mtime0 = os.stat(done0).st_mtime_ns
+    with open(os.path.join(out, trials[1]["id"], "result.json")) as f:
+        before = json.load(f)
+    os.remove(os.path.join(out, trials[1]["id"], "result.json"))
+    with open(os.path.join(out, trials[1]["id"], "stale.txt"), "w") as f:
+        f.write("left by a killed run\n")
+    os.remove(os.path.join(out, "summary.csv"))
+    logs = []
+    time.sleep(0.01)
+    rows = run_sweep(trials, out, steps=1000, workers=1, log=logs.append)
+    assert any("2 of 3 trials already finished" in m for m in logs), logs
+    assert sum("after 1000 steps" in m for m in logs) == 1          # only trial 1 ran again
+    assert os.stat(done0).st_mtime_ns == mtime0                     # finished: not redone
+    assert not os.path.exists(os.path.join(out, trials[1]["id"], "stale.txt"))
+    with open(os.path.join(out, trials[1]["id"], "result.json")) as f:
+        after = json.load(f)
+    # the rerun is the same trial: same seed, same numbers
+    assert after["final_mean_return_100"] == before["final_mean_return_100"]
+    assert after["episodes"] == before["episodes"]
+    assert len(read_summary(out)) == 3
+    # a second sweep over a superset only runs the new trials
+    more = expand_grid([ENV], [0, 1, 2, 3], dims=[32], params=TINY)
+    logs.clear()
+    run_sweep(more, out, steps=1000, workers=1, log=logs.append)
+    assert sum("after 1000 steps" in m for m in logs) == 1
+    assert len(read_summary(out)) == 4
+
+
+def test_budget_mismatch_is_refused(tmp_path):
+    out = str(tmp_path / "sw")
+    trials = expand_grid([ENV], [0], dims=[32], params=TINY)
+    run_sweep(trials, out, steps=500, workers=1, log=lambda m: None)
+    with pytest.raises(SweepError, match="500 steps"):
+        run_sweep(trials, out, steps=1000, workers=1, log=lambda m: None)
+
+
+def test_failed_trial_is_reported_and_others_finish(tmp_path):
+    out = str(tmp_path / "sw")
+    trials = expand_grid([ENV], [0], dims=[32], params=TINY)
+    bad = dict(trials[0], env="CartPole-v1", id="CartPole-v1-d32-s0")  # discrete: refused
+    with pytest.raises(SweepError, match="1 of 2 trials failed.*CartPole"):
+        run_sweep(trials + [bad], out, steps=500, workers=1, log=lambda m: None)
+    assert [r["trial"] for r in read_summary(out)] == [trials[0]["id"]]
+    with open(os.path.join(out, bad["id"], "error.txt")) as f:
+        assert "continuous" in f.read()
+
+
+def run_cli(*args):
+    return CliRunner().invoke(main, ["sweep", *map(str, args)])
+
+
+def test_cli_runs_and_dry_run_shows_state(tmp_path):
+    out = str(tmp_path / "sw")
+    common = ["--env", ENV, "--dim", 32, "--seeds", "0-1", "--steps", 500, "--out", out,
+              "--param", "update_every=500", "--param", "epochs=2", "--workers", 1]
+    r = run_cli(*common, "--param", "critic_epochs=1,2")
+    assert r.exit_code == 0, r.output
+    assert len(read_summary(out)) == 4
+    r = run_cli(*common, "--param", "critic_epochs=1,2,3", "--dry-run")
+    assert r.exit_code == 0, r.output
+    states = [line.split()[0] for line in r.output.splitlines() if line.startswith(("done", "todo"))]
+    assert sorted(states) == ["done"] * 4 + ["todo"] * 2
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--param", "nope=1"], "unknown hyperparameter"),
+    (["--param", "dim=32"], "use --dim"),
+    (["--param", "gamma=2"], "gamma"),
+    (["--seeds", "3-1"], "seeds like"),
+    (["--address", "auto"], "--backend ray"),
+    (["--env", "NoSuchEnv-v9"], "unknown env id"),
+])
+def test_cli_bad_values_are_one_line_errors(tmp_path, args, match):
+    base = ["--steps", 500, "--out", str(tmp_path / "sw")]
+    if "--env" not in args:
+        base += ["--env", ENV]
+    r = run_cli(*base, *args)
+    assert r.exit_code == 2, r.output
+    assert match in r.output
+    assert "Traceback" not in r.output
+
+
+def test_ray_missing_says_what_to_install(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    trials = expand_grid([ENV], [0], dims=[32])
+    with pytest.raises(MissingExtra, match=r'pip install "hdpg\[ray\]"'):
+        run_sweep(trials, str(tmp_path / "sw"), steps=500, backend="ray")
+    assert not os.path.exists(tmp_path / "sw")  # nothing written
+    r = run_cli("--env", ENV, "--steps", 500, "--out", tmp_path / "sw", "--backend", "ray")
+    assert r.exit_code == 1
+    assert r.output.strip().splitlines() == ['Error: the ray backend needs Ray Tune: '
+                                             'pip install "hdpg[ray]"']
+
+
+def test_ray_backend_ten_seeds_two_envs(tmp_path):
+    pytest.importorskip("ray.tune")
+    out = str(tmp_path / "ray")
+    t0 = time.perf_counter()
+    r = run_cli("--env", ENV, "--env", "HalfCheetah-v4", "--dim", 32, "--seeds", "0-9",
+                "--steps", 2000, "--out", out, "--backend", "ray", "--workers", 2)
+    elapsed = time.perf_counter() - t0
+    assert r.exit_code == 0, r.output
+    summary = read_summary(out)
+    assert len(summary) == 20
+    assert {r["env"] for r in summary} == {ENV, "HalfCheetah-v4"}
+    assert sorted({int(r["seed"]) for r in summary}) == list(range(10))
+    for row in summary:
+        assert int(row["steps"]) == 2000
+        assert os.path.isfile(os.path.join(out, row["trial"], "model.npz"))
+    # Ray runs the same trial as the local pool: same seed, same result.
+    local = str(tmp_path / "local")
+    run_sweep(expand_grid(["HalfCheetah-v4"], [3], dims=[32]), local, steps=2000, workers=1,
+              log=lambda m: None)
+    ray_row = next(r for r in summary if r["trial"] == "HalfCheetah-v4-d32-s3")
+    assert read_summary(local)[0]["final_mean_return_100"] == ray_row["final_mean_return_100"]
+    # resume: nothing left to do, so Ray is not even started
+    t1 = time.perf_counter()
+    r = run_cli("--env", ENV, "--env", "HalfCheetah-v4", "--dim", 32, "--seeds", "0-9",
+                "--steps", 2000, "--out", out, "--backend", "ray", "--workers", 2)
+    assert r.exit_code == 0, r.output
+    assert "20 of 20 trials already finished" in r.output
+    assert time.perf_counter() - t1 < 10
+    print(f"ray sweep of 20 trials: {elapsed:.1f} s")
