@@ -1,0 +1,192 @@
+"""The C runtime of an exported model against `hdpg predict`: the host runner
+hdpg_run (int16 bit-identical, float32 to 1e-5), the linked-in C array, the
+runner's errors; cross builds for aarch64 and armhf run under qemu-user
+(bit-identical int16), and the bare-metal Cortex-M4 image of a D = 1000 int16
+HalfCheetah-sized policy links into 64 KB of flash and 4 KB of RAM. The
+cross / bare-metal tests are skipped when their tools are not installed."""
+import os
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from embedded_models import obs_text, observations, synthetic_model, trained_model
+from hdpg.cli.main import main
+
+CSRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "csrc")
+pytestmark = pytest.mark.skipif(
+    not os.path.isfile(os.path.join(CSRC, "Makefile")) or shutil.which("make") is None
+    or shutil.which("cc") is None, reason="needs the source tree's csrc/, make and a C compiler")
+
+CROSS = {  # name: (compiler, archiver, qemu-user)
+    "aarch64": ("aarch64-linux-gnu-gcc", "aarch64-linux-gnu-ar", "qemu-aarch64"),
+    "armhf": ("arm-linux-gnueabihf-gcc", "arm-linux-gnueabihf-ar", "qemu-arm"),
+}
+
+
+def cli(*args, input=None):
+    r = CliRunner().invoke(main, [str(a) for a in args], input=input)
+    assert r.exit_code == 0, r.output
+    return r.output
+
+
+def make(build, *args):
+    r = subprocess.run(["make", "-C", CSRC, f"BUILD={build}", *args], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r.stdout
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """Models (trained pendulum, synthetic HalfCheetah-sized), their exports,
+    observations, the `hdpg predict` lines, and the host runner."""
+    d = tmp_path_factory.mktemp("embedded")
+    models = {
+        "pendulum": (trained_model(d / "pendulum.npz"), 4, 0.5),
+        # C scaled so that about a third of the action means leave [-1, 1]
+        "cheetah": (synthetic_model(d / "cheetah.npz", n=17, D=1000, m=6, mu_scale=3.0), 17, 3.0),
+    }
+    out = {"dir": d, "models": {}}
+    for name, (path, n, scale) in models.items():
+        obs = observations(n, 300, seed=len(name), scale=scale)
+        text = obs_text(obs)
+        entry = {"npz": path, "obs": text}
+        for precision in ("int16", "float32"):
+            blob = d / f"{name}_{precision}.bin"
+            cli("export", path, "--precision", precision, "-o", blob)
+            entry[precision] = blob
+            entry["predict_" + precision] = cli("predict", path, "--precision", precision,
+                                                input=text)
+        out["models"][name] = entry
+    make(d / "host", "run", "CFLAGS=-O2 -Werror")
+    out["runner"] = [str(d / "host" / "hdpg_run")]
+    return out
+
+
+def run_c(cmd, blob, text, check=True):
+    r = subprocess.run(cmd + [str(blob)], input=text, capture_output=True, text=True, timeout=120)
+    if check:
+        assert r.returncode == 0, r.stderr
+    return r
+
+
+def assert_float32_close(c_out, py_out):
+    c = np.array([[float(v) for v in l.split()] for l in c_out.splitlines()])
+    p = np.array([[float(v) for v in l.split()] for l in py_out.splitlines()])
+    assert c.shape == p.shape and c.shape[0] == 300
+    np.testing.assert_allclose(c, p, rtol=0, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["pendulum", "cheetah"])
+def test_host_runner_matches_predict(work, name):
+    e = work["models"][name]
+    out = run_c(work["runner"], e["int16"], e["obs"]).stdout
+    assert out.count("\n") == 300
+    assert out == e["predict_int16"]                      # bit for bit, line for line
+    assert_float32_close(run_c(work["runner"], e["float32"], e["obs"]).stdout,
+                         e["predict_float32"])
+
+
+def test_clipping_is_exercised(work):
+    vals = np.array([[float(v) for v in l.split()]
+                     for l in work["models"]["cheetah"]["predict_int16"].splitlines()])
+    at_bound = np.mean(np.abs(vals) == 1.0)
+    assert 0.1 < at_bound < 0.9, at_bound
+
+
+def test_runner_errors_like_predict(work):
+    e = work["models"]["pendulum"]
+    cases = [("0 1 2\n", "3 values; the model expects observations of 4"),
+             ("0 1 x 2\n", "'x' is not a number"),
+             ("0 nan 0 0\n", "observation holds NaN or inf"),
+             ("0 1e999 0 0\n", "observation holds NaN or inf")]
+    for text, msg in cases:
+        r = run_c(work["runner"], e["int16"], "0 0 0 0\n\n" + text, check=False)
+        assert r.returncode == 1 and f"line 3: {msg}" in r.stderr, (text, r.stderr)
+        assert r.stdout.count("\n") == 1                 # the good line came out first
+    blob = bytearray(e["int16"].read_bytes())
+    blob[-5] ^= 0x10
+    bad = work["dir"] / "corrupt.bin"
+    bad.write_bytes(bytes(blob))
+    r = run_c(work["runner"], bad, "0 0 0 0\n", check=False)
+    assert r.returncode == 1 and "checksum" in r.stderr and r.stdout == ""
+    r = run_c(work["runner"], work["dir"] / "absent.bin", "", check=False)
+    assert r.returncode == 1 and "cannot read" in r.stderr
+    assert subprocess.run(work["runner"], capture_output=True).returncode == 2
+
+
+def test_linked_in_c_array(work, tmp_path):
+    """`--format c` compiled into a program: the same action as hdpg_run."""
+    e = work["models"]["cheetah"]
+    src = tmp_path / "policy.c"
+    cli("export", e["npz"], "--precision", "int16", "--format", "c", "--name", "policy", "-o", src)
+    main_c = tmp_path / "main.c"
+    main_c.write_text(r'''
+#include <stdio.h>
+#include "hdpg_model.h"
+extern const uint64_t policy[];
+extern const size_t policy_size;
+int main(void) {
+    hdpg_model model;
+    static uint64_t work[HDPG_MODEL_WORK_WORDS_Q15(17, 6)];
+    double obs[17], a[6];
+    hdpg_status st = hdpg_model_load(&model, policy, policy_size);
+    if (st != HDPG_OK) { printf("%s\n", hdpg_status_str(st)); return 1; }
+    for (int k = 0; k < 17; k++) obs[k] = 0.25 * k - 2.0;
+    if (hdpg_model_act(a, NULL, work, sizeof work, &model, obs) != HDPG_OK) return 1;
+    for (int j = 0; j < 6; j++) printf(j ? " %.9g" : "%.9g", a[j]);
+    printf("\n");
+    return 0;
+}
+''')
+    exe = tmp_path / "linked"
+    lib = work["dir"] / "host" / "libhdpg.a"
+    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", f"-I{CSRC}",
+                    str(main_c), str(src), str(lib), "-lm", "-o", str(exe)], check=True)
+    got = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+    obs = " ".join(repr(0.25 * k - 2.0) for k in range(17)) + "\n"
+    assert got == run_c(work["runner"], e["int16"], obs).stdout
+    assert got == cli("predict", e["npz"], "--precision", "int16", input=obs)
+
+
+@pytest.mark.parametrize("arch", sorted(CROSS))
+def test_cross_build_under_qemu_is_bit_identical(work, arch):
+    cc, ar, qemu = CROSS[arch]
+    if shutil.which(cc) is None or shutil.which(qemu) is None:
+        pytest.skip(f"needs {cc} and {qemu} (apt-get install gcc-{cc[:-4]} qemu-user)")
+    build = work["dir"] / arch
+    make(build, "run", f"CC={cc}", f"AR={ar}", "STATIC=1", "CFLAGS=-O2 -Werror")
+    runner = [qemu, str(build / "hdpg_run")]
+    for e in work["models"].values():
+        assert run_c(runner, e["int16"], e["obs"]).stdout == e["predict_int16"]
+        assert_float32_close(run_c(runner, e["float32"], e["obs"]).stdout, e["predict_float32"])
+
+
+def test_cortex_m4_image_fits_64k_flash_4k_ram(work, tmp_path):
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("arm-none-eabi-size") is None:
+        pytest.skip("needs gcc-arm-none-eabi")
+    e = work["models"]["cheetah"]
+    src = tmp_path / "cheetah_model.c"
+    cli("export", e["npz"], "--precision", "int16", "--format", "c", "-o", src)
+    # The memory map is 64K / 4K: the link itself fails when the image does not fit.
+    out = make(tmp_path / "m4", "m4", f"MODEL_C={src}", "M4_FLASH=64K", "M4_RAM=4K")
+    sizes = {m.group(1): int(m.group(2))
+             for m in re.finditer(r"^(\.\w+)\s+(\d+)\s+\d+", out, re.M)}
+    flash = sizes[".text"] + sizes.get(".data", 0)
+    ram = sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"]
+    blob = (work["models"]["cheetah"]["int16"]).stat().st_size
+    assert blob < flash <= 64 * 1024, sizes
+    assert ram <= 4 * 1024, sizes
+    # the stack reserve covers the deepest call chain the compiler reports
+    su = {}
+    for f in (tmp_path / "m4" / "m4").glob("*.su"):
+        for line in f.read_text().splitlines():
+            loc, nbytes, _ = line.split("\t")
+            su[loc.rsplit(":", 1)[-1]] = int(nbytes)
+    chain = sum(su[f] for f in ("Reset_Handler", "main", "hdpg_model_act", "hdpg_act_q15",
+                                "q15_forward", "q15_phase_block"))
+    assert chain + 128 <= sizes[".stack"], (chain, sizes[".stack"])
