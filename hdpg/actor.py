@@ -59,7 +59,6 @@ class Actor:
         self.opt_sigma = Adam(self.m, np.float64, *b)
         self._grad = np.zeros_like(self.C)
         self._gls = np.zeros(self.m, np.float32)
-        self._buf = None
 
     # ---- σ ---------------------------------------------------------------
     def set_sigma(self, sigma):
@@ -85,13 +84,6 @@ class Actor:
                 - self.log_sigma.sum() - 0.5 * self.m * LOG_2PI)
 
     # ---- update ------------------------------------------------------------
-    def _buffers(self, mb):
-        if self._buf is None or self._buf[0].shape[0] < mb:
-            self._buf = (np.empty((mb, self.D), np.float32), np.empty((mb, self.m), np.float32),
-                         np.empty(mb, np.float32), np.empty(mb, np.float32),
-                         np.empty(mb, np.float32))
-        return self._buf
-
     def update(self, X, actions, logp_old, adv, rng):
         """Epochs x minibatches of the clipped objective on one batch.
 
@@ -102,7 +94,8 @@ class Actor:
         cfg = self.cfg
         N = X.shape[0]
         n_mb = max(1, int(round(N / cfg.minibatch_size)))
-        Xb, Ab, Lb, Gb, Pb = self._buffers(-(-N // n_mb))
+        logp_new = np.empty(N, np.float32)
+        logp_old64 = logp_old.astype(np.float64)
         sig_ratio = float(np.exp(self.log_sigma).mean()) / cfg.sigma_init
         lr = cfg.lr * sig_ratio ** cfg.lr_sigma_power
         learned = cfg.sigma_mode == "learned"
@@ -112,18 +105,15 @@ class Actor:
         kls, clips = [], []
         for _ in range(cfg.epochs):
             kls, clips = [], []
-            for idx in np.array_split(rng.permutation(N), n_mb):
+            for idx in np.array_split(rng.permutation(N).astype(np.int64), n_mb):
                 k = idx.shape[0]
-                x, a, lo, ad, lp = Xb[:k], Ab[:k], Lb[:k], Gb[:k], Pb[:k]
-                # mode="clip": with out=, the default mode="raise" buffers the
-                # whole gather (3x slower here); the indices are valid anyway.
-                np.take(X, idx, axis=0, out=x, mode="clip")
-                np.take(actions, idx, axis=0, out=a, mode="clip")
-                np.take(logp_old, idx, out=lo, mode="clip")
-                np.take(adv, idx, out=ad, mode="clip")
+                lp = logp_new[:k]
+                # rows=idx: the kernel reads the minibatch's rows in place (no gather).
                 _, loss = kernels.actor_grad(
-                    x, a, lo, ad, self.C, self.sigma32, cfg.clip_eps, grad_out=self._grad,
-                    logp_out=lp, grad_log_sigma_out=self._gls if learned else None)
+                    X, actions, logp_old, adv, self.C, self.sigma32, cfg.clip_eps,
+                    grad_out=self._grad, logp_out=lp,
+                    grad_log_sigma_out=self._gls if learned else None, rows=idx)
+                lo = logp_old64[idx]
                 logr = lp.astype(np.float64) - lo
                 r = np.exp(logr)
                 kls.append(float(np.mean((r - 1.0) - logr)))

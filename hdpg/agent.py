@@ -423,12 +423,21 @@ class HDPG:
         if cfg.norm_adv:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         adv32 = adv.astype(np.float32)
+        returns32 = returns.astype(np.float32)
+        # The actor and critic updates are independent given the advantages (both
+        # read the batch, neither reads the other's model), so the critic runs in a
+        # second thread while the actor runs here: the kernels release the GIL.
+        # Its visiting order is drawn first, so the random stream (and the result)
+        # is the same as running the two one after the other.
+        plan = Critic.plan(buf.N, cfg.critic_epochs, self.rng if cfg.critic_shuffle else None,
+                           cfg.critic_shuffle_block)
         t1 = time.perf_counter()
+        critic_job = _Job(self.critic.update, buf.cos, buf.sin, returns32, cfg.critic_beta, plan)
+        if cfg.parallel_update:
+            critic_job.start()
         stats = self.actor.update(buf.cos, buf.actions, buf.logp, adv32, self.rng)
         t2 = time.perf_counter()
-        self.critic.update(buf.cos, buf.sin, returns.astype(np.float32), cfg.critic_beta,
-                           cfg.critic_epochs, self.rng if cfg.critic_shuffle else None,
-                           cfg.critic_shuffle_block)
+        critic_job.join() if cfg.parallel_update else critic_job.run()
         t3 = time.perf_counter()
         self.normalizer.update(buf.raw_obs)
         self.num_updates += 1
@@ -436,7 +445,7 @@ class HDPG:
             env_steps=self.num_timesteps, updates=self.num_updates, episodes=self.episodes,
             mean_return_100=self.mean_return_100, sigma=float(self.actor.sigma.mean()),
             explained_variance=explained_var, returns_s=t1 - t0, actor_s=t2 - t1,
-            critic_s=t3 - t2, update_s=time.perf_counter() - t0)
+            critic_s=critic_job.seconds, critic_wait_s=t3 - t2, update_s=time.perf_counter() - t0)
         return stats
 
     @property
@@ -618,6 +627,35 @@ class HDPG:
     def __repr__(self):
         return (f"HDPG(env={self.env_id!r}, dim={getattr(self, 'dim', None)}, "
                 f"steps={self.num_timesteps})")
+
+
+class _Job:
+    """A function run in a thread (start/join) or inline (run), re-raising its error."""
+
+    def __init__(self, fn, *args):
+        self.fn, self.args = fn, args
+        self.error = None
+        self.seconds = 0.0
+        self.thread = None
+
+    def run(self):
+        t = time.perf_counter()
+        try:
+            self.fn(*self.args)
+        except BaseException as e:  # re-raised in the caller's thread
+            self.error = e
+        self.seconds = time.perf_counter() - t
+        if self.thread is None and self.error is not None:
+            raise self.error
+
+    def start(self):
+        self.thread = threading.Thread(target=self.run, name="hdpg-critic", daemon=True)
+        self.thread.start()
+
+    def join(self):
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
 
 
 class _ProgressBar:

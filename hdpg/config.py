@@ -84,10 +84,12 @@ class HDPGConfig:
         True, "Shuffle the critic's sample order every epoch (in trajectory order the "
               "critic tracks only the latest samples; SPEC.md).")
     critic_shuffle_block: int = _f(
-        8, "Granularity of that shuffle: blocks of this many consecutive samples are visited "
-           "in a fresh random order every epoch; 1 shuffles single samples (which costs a "
-           "copy of the batch's encodings per epoch). 8 matched 1 on held-out MSE "
-           "(docs/algorithm.md) at a fifth of the time.")
+        1, "Granularity of that shuffle: 1 shuffles single samples; k > 1 visits blocks of k "
+           "consecutive samples in a fresh random order (an option from before the kernel "
+           "read rows by index; 8 matched 1 on held-out MSE, docs/algorithm.md).")
+    parallel_update: bool = _f(
+        True, "Run the critic's update in a second thread while the actor's runs (they are "
+              "independent given the advantages; the result is bit-identical either way).")
 
     # ------------------------------------------------------------------
     def validate(self) -> "HDPGConfig":

@@ -353,3 +353,28 @@ def test_sigma_schedule_halves():
     assert a.scheduled_sigma(0) == pytest.approx(0.6)
     assert a.scheduled_sigma(300_000) == pytest.approx(0.3)
     assert a.scheduled_sigma(10 ** 8) == pytest.approx(0.05)
+
+
+def test_parallel_update_is_bit_identical_to_serial():
+    models = []
+    for par in (False, True):
+        m = HDPG(toy(max_steps=40), seed=11, parallel_update=par, **SMALL)
+        m.learn(600)
+        models.append(m)
+    a, b = models
+    np.testing.assert_array_equal(a.actor.C, b.actor.C)
+    np.testing.assert_array_equal(a.critic.M_re, b.critic.M_re)
+    np.testing.assert_array_equal(a.critic.M_im, b.critic.M_im)
+    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+
+
+def test_critic_plans():
+    from hdpg.critic import Critic
+    rng = np.random.default_rng(0)
+    assert Critic.plan(10, 3) == [None, None, None]
+    for p in Critic.plan(10, 3, rng):
+        assert sorted(p.tolist()) == list(range(10)) and p.dtype == np.int64
+    for p in Critic.plan(10, 3, rng, block=4):
+        assert sorted(p.tolist()) == list(range(10))
+        starts = [x for x in p.tolist() if x % 4 == 0]
+        assert len(starts) == 3
