@@ -3,7 +3,7 @@
 and the bare-metal Cortex-M4 footprint of int16 policies (arm-none-eabi-size
 of `make -C csrc m4`: flash = .text + .data, RAM = .data + .bss + the stack
 reserve; the stack reserve is checked against the deepest call chain of
--fstack-usage).
+GCC's -fcallgraph-info=su).
 
     python bench/bench_embedded.py [--dims 1000 1500] [--latency-dim 1500] [--json]
 
@@ -68,14 +68,8 @@ def footprint(tmp, D, critic):
                "M4_RAM=128K"])
     sizes = {m.group(1): int(m.group(2))
              for m in re.finditer(r"^(\.\w+)\s+(\d+)\s+\d+", text, re.M)}
-    su = {}
-    for f in os.listdir(os.path.join(build, "m4")):
-        if f.endswith(".su"):
-            for line in open(os.path.join(build, "m4", f)):
-                loc, nbytes, _ = line.split("\t")
-                su[loc.rsplit(":", 1)[-1]] = int(nbytes)
-    chain = sum(su[f] for f in ("Reset_Handler", "main", "hdpg_model_act", "hdpg_act_q15",
-                                "q15_forward", "q15_phase_block"))
+    from embedded_models import deepest_stack
+    chain, _ = deepest_stack(os.path.join(build, "m4"))
     return {"D": D, "critic": critic, "blob": _blob_size(npz, tmp, critic),
             "flash": sizes[".text"] + sizes.get(".data", 0),
             "ram": sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"],

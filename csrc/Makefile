@@ -64,7 +64,7 @@ M4_CC ?= arm-none-eabi-gcc
 M4_SIZE ?= arm-none-eabi-size
 M4_CFLAGS = -std=c99 -Wall -Wextra -Wno-unknown-pragmas -fno-math-errno -fno-trapping-math \
   -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -Os \
-  -ffunction-sections -fdata-sections -fstack-usage \
+  -ffunction-sections -fdata-sections -fcallgraph-info=su \
   -DHDPG_Q15_COMPACT -DHDPG_MODEL_NO_F32 -I.
 M4_FLASH ?= 64K
 M4_RAM ?= 4K

@@ -70,3 +70,49 @@ def observations(n, count, seed=0, scale=3.0):
 def obs_text(obs):
     """Observations as `hdpg predict` reads them: one line each, repr (exact) floats."""
     return "".join(" ".join(repr(float(v)) for v in row) + "\n" for row in obs)
+
+
+def deepest_stack(folder, root="Reset_Handler"):
+    """(bytes, call chain) of the deepest stack from ``root``, from the GCC
+    ``-fcallgraph-info=su`` files (*.ci) in ``folder``: the sum of the static
+    frame sizes along the worst call path. Functions without a frame size
+    (libgcc's soft-float helpers, libc) count 0: allow for them separately.
+    Raises ValueError on recursion or a dynamic frame (neither is bounded)."""
+    import glob
+    import re
+    frames, edges = {}, {}
+    for path in glob.glob(f"{folder}/*.ci"):
+        text = open(path).read()
+        for title, label in re.findall(r'node: \{ title: "([^"]+)" label: "([^"]*)"', text):
+            m = re.search(r"\\n(\d+) bytes \((\w+)", label)
+            if m:
+                if m.group(2) != "static":
+                    raise ValueError(f"{title}: {m.group(2)} stack frame")
+                frames[title] = int(m.group(1))
+        for src, dst in re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"', text):
+            edges.setdefault(src, set()).add(dst)
+
+    def name(t):   # static functions are titled "file.c:fn"
+        return t.rsplit(":", 1)[-1]
+
+    by_name = {}
+    for t in list(frames) + list(edges):
+        by_name.setdefault(name(t), set()).add(t)
+    memo = {}
+
+    def depth(t, stack):
+        if t in stack:
+            raise ValueError("recursion through " + " -> ".join(stack + (t,)))
+        if t not in memo:
+            best = (0, ())
+            for c in edges.get(t, ()):
+                targets = by_name.get(name(c), {c}) if c not in frames else {c}
+                for u in targets:
+                    best = max(best, depth(u, stack + (t,)))
+            memo[t] = (frames.get(t, 0) + best[0], (name(t),) + best[1])
+        return memo[t]
+
+    roots = by_name.get(root)
+    if not roots:
+        raise ValueError(f"no {root} in {folder}")
+    return max(depth(r, ()) for r in roots)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from embedded_models import obs_text, observations, synthetic_model, trained_model
+from embedded_models import deepest_stack, obs_text, observations, synthetic_model, trained_model
 from hdpg.cli.main import main
 
 CSRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "csrc")
@@ -181,12 +181,7 @@ def test_cortex_m4_image_fits_64k_flash_4k_ram(work, tmp_path):
     blob = (work["models"]["cheetah"]["int16"]).stat().st_size
     assert blob < flash <= 64 * 1024, sizes
     assert ram <= 4 * 1024, sizes
-    # the stack reserve covers the deepest call chain the compiler reports
-    su = {}
-    for f in (tmp_path / "m4" / "m4").glob("*.su"):
-        for line in f.read_text().splitlines():
-            loc, nbytes, _ = line.split("\t")
-            su[loc.rsplit(":", 1)[-1]] = int(nbytes)
-    chain = sum(su[f] for f in ("Reset_Handler", "main", "hdpg_model_act", "hdpg_act_q15",
-                                "q15_forward", "q15_phase_block"))
-    assert chain + 128 <= sizes[".stack"], (chain, sizes[".stack"])
+    # the stack reserve covers the deepest call chain GCC's call graph shows,
+    # plus 128 bytes for the frameless leaves it cannot see (libgcc soft-float)
+    chain, path = deepest_stack(tmp_path / "m4" / "m4")
+    assert "hdpg_model_act" in path and chain + 128 <= sizes[".stack"], (chain, path, sizes)
