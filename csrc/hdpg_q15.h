@@ -114,6 +114,11 @@ hdpg_status hdpg_forward_q15(int32_t *mu_q, int32_t *V_q, int64_t *acc,
 hdpg_status hdpg_act_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
                          const hdpg_q15_model *model, const double *obs, int K);
 
+/* hdpg_act_q15 in portable C only (no SIMD): the reference the SIMD paths
+ * (AVX2, SSE2, NEON) are tested against; identical outputs. */
+hdpg_status hdpg_act_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
+                             const hdpg_q15_model *model, const double *obs, int K);
+
 /* Bytes of working memory hdpg_act_q15 needs besides its outputs: acc and
  * its own stack buffers (for the static cost model). */
 int hdpg_act_q15_work_bytes(int n, int m);

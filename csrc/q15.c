@@ -16,6 +16,7 @@
  */
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 #include "hdpg_q15.h"
 
 #ifdef _OPENMP
@@ -29,6 +30,35 @@
 #define Q15_HOT __attribute__((target_clones("avx2", "default")))
 #else
 #define Q15_HOT
+#endif
+
+/* Hand-vectorised act path (the arithmetic is exact integer, so every
+ * version gives the bits of the portable C, hdpg_act_q15_ref):
+ *   x86-64 gcc/clang: AVX2 (chosen at run time, __builtin_cpu_supports), else SSE2;
+ *   __ARM_NEON (aarch64, armhf with NEON): NEON;
+ *   anything else (Cortex-M, -DHDPG_Q15_PORTABLE): portable C. */
+#if !defined(HDPG_Q15_PORTABLE) && defined(__SSE2__) && \
+    (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
+#define Q15_SSE2 1
+#include <emmintrin.h>
+#if defined(__x86_64__) && !defined(HDPG_Q15_COMPACT) && !defined(HDPG_NO_CLONES) && \
+    (defined(__clang__) || __GNUC__ >= 5)
+#define Q15_AVX2 1
+#include <immintrin.h>
+#define Q15_TARGET_AVX2 __attribute__((target("avx2")))
+#endif
+#elif !defined(HDPG_Q15_PORTABLE) && defined(__ARM_NEON)
+#define Q15_NEON 1
+#include <arm_neon.h>
+#endif
+#ifndef Q15_SSE2
+#define Q15_SSE2 0
+#endif
+#ifndef Q15_AVX2
+#define Q15_AVX2 0
+#endif
+#ifndef Q15_NEON
+#define Q15_NEON 0
 #endif
 
 #define Q15_CHECK(cond, code) do { if (!(cond)) return (code); } while (0)
@@ -112,14 +142,79 @@ static inline int32_t q15_sat32(int64_t x)
 
 const int16_t hdpg_q15_cos_table[HDPG_Q15_LUT_SIZE + 1] = {Q15_COS_VALUES};
 
-/* The same values as int32, so that x86-64 can gather 8 at a time (AVX2
- * vpgatherdd has no 16-bit form). -DHDPG_Q15_COMPACT (e.g. for a
- * microcontroller) drops this 2 KB copy and reads the int16 table. */
-#ifndef HDPG_Q15_COMPACT
-static const int32_t q15_cos32[HDPG_Q15_LUT_SIZE + 1] = {Q15_COS_VALUES};
-#define Q15_TABLE q15_cos32
-#else
-#define Q15_TABLE hdpg_q15_cos_table
+/* The same table packed for SIMD gathers: entry i holds T[i] in its low 16
+ * bits (two's complement) and T[i+1] - T[i] in its high 16 bits, so that one
+ * 32-bit read (AVX2 vpgatherdd) gives both operands of the interpolation.
+ * A storage layout, not a new format: hdpg.quant.packed_table() generates it
+ * and csrc/test_q15.c checks it against hdpg_q15_cos_table. x86-64 only
+ * (-DHDPG_Q15_COMPACT drops it and the AVX2 path with it). */
+#if Q15_AVX2
+static const int32_t q15_packed[HDPG_Q15_LUT_SIZE] = {
+    -32769, -491522, -753674, -1081366, -1409063, -1736765, -2130008, -2326649,
+    -2719901, -3047623, -3375350, -3637546, -4030818, -4293024, -4620770, -4948521,
+    -5276277, -5604038, -5866268, -6259574, -6521814, -6849594, -7111843, -7505168,
+    -7767427, -8095226, -8357494, -8685302, -9013115, -9275397, -9603219, -9931046,
+    -10193342, -10521178, -10783483, -11111328, -11373642, -11701496, -11963819, -12226146,
+    -12554013, -12816349, -13078689, -13406569, -13668918, -13931271, -14193628, -14455989,
+    -14783890, -14980724, -15308633, -15505475, -15833392, -16030242, -16358167, -16555025,
+    -16817422, -17079823, -17276692, -17539100, -17801512, -18063928, -18260812, -18457699,
+    -18720125, -18982555, -19179453, -19376354, -19638794, -19835702, -20032613, -20229527,
+    -20426444, -20688900, -20820288, -21082750, -21214144, -21476612, -21608012, -21804950,
+    -22001891, -22133299, -22330245, -22527194, -22658610, -22855564, -22986985, -23118408,
+    -23315369, -23446797, -23578227, -23775195, -23841094, -24038066, -24169505, -24235410,
+    -24432388, -24498297, -24629743, -24761191, -24827105, -24958556, -25090009, -25155928,
+    -25221848, -25353305, -25419228, -25550688, -25616614, -25617005, -25748468, -25814397,
+    -25880327, -25946258, -25946654, -26078122, -26078520, -26144454, -26144853, -26210788,
+    -26276724, -26211589, -26343061, -26277927, -26343864, -26344266, -26344668, -26345070,
+    -26345472, -26280338, -26280740, -26281142, -26216008, -26281945, -26151275, -26217211,
+    -26152076, -26086940, -26087339, -26022202, -26022600, -25891926, -25892322, -25827182,
+    -25762041, -25696899, -25566220, -25566611, -25501466, -25370784, -25305636, -25174951,
+    -25109800, -25044648, -24913959, -24783268, -24718111, -24587417, -24456721, -24391559,
+    -24195324, -24130158, -23999455, -23803214, -23738042, -23541797, -23411085, -23280371,
+    -23084119, -22953400, -22822679, -22626420, -22495694, -22299430, -22103163, -21972429,
+    -21776157, -21579882, -21449140, -21187324, -21056576, -20794754, -20664000, -20402172,
+    -20205876, -20009577, -19813275, -19616970, -19355126, -19158814, -18962499, -18700645,
+    -18438787, -18242461, -18046132, -17784264, -17522392, -17260516, -17064172, -16802289,
+    -16540402, -16344047, -16016617, -15820254, -15492816, -15296445, -14968999, -14772620,
+    -14445166, -14183243, -13921316, -13659385, -13397450, -13069975, -12808031, -12546083,
+    -12218595, -11956638, -11694677, -11367176, -11105206, -10777696, -10515717, -10188198,
+    -9926210, -9598682, -9271149, -9009147, -8681605, -8354058, -8092042, -7764486,
+    -7502461, -7109360, -6847325, -6519750, -6257706, -5864586, -5602532, -5274938,
+    -4947339, -4619735, -4292126, -4030048, -3636894, -3374806, -3047178, -2719545,
+    -2326371, -2129799, -1736616, -1408963, -1081305, -753642, -491510, -32766,
+    98305, 557058, 819210, 1146902, 1474599, 1802301, 2195544, 2392185,
+    2785437, 3113159, 3440886, 3703082, 4096354, 4358560, 4686306, 5014057,
+    5341813, 5669574, 5931804, 6325110, 6587350, 6915130, 7177379, 7570704,
+    7832963, 8160762, 8423030, 8750838, 9078651, 9340933, 9668755, 9996582,
+    10258878, 10586714, 10849019, 11176864, 11439178, 11767032, 12029355, 12291682,
+    12619549, 12881885, 13144225, 13472105, 13734454, 13996807, 14259164, 14521525,
+    14849426, 15046260, 15374169, 15571011, 15898928, 16095778, 16423703, 16620561,
+    16882958, 17145359, 17342228, 17604636, 17867048, 18129464, 18326348, 18523235,
+    18785661, 19048091, 19244989, 19441890, 19704330, 19901238, 20098149, 20295063,
+    20491980, 20754436, 20885824, 21148286, 21279680, 21542148, 21673548, 21870486,
+    22067427, 22198835, 22395781, 22592730, 22724146, 22921100, 23052521, 23183944,
+    23380905, 23512333, 23643763, 23840731, 23906630, 24103602, 24235041, 24300946,
+    24497924, 24563833, 24695279, 24826727, 24892641, 25024092, 25155545, 25221464,
+    25287384, 25418841, 25484764, 25616224, 25682150, 25682541, 25814004, 25879933,
+    25945863, 26011794, 26012190, 26143658, 26144056, 26209990, 26210389, 26276324,
+    26342260, 26277125, 26408597, 26343463, 26409400, 26409802, 26410204, 26410606,
+    26345472, 26345874, 26346276, 26346678, 26281544, 26347481, 26216811, 26282747,
+    26217612, 26152476, 26152875, 26087738, 26088136, 25957462, 25957858, 25892718,
+    25827577, 25762435, 25631756, 25632147, 25567002, 25436320, 25371172, 25240487,
+    25175336, 25110184, 24979495, 24848804, 24783647, 24652953, 24522257, 24457095,
+    24260860, 24195694, 24064991, 23868750, 23803578, 23607333, 23476621, 23345907,
+    23149655, 23018936, 22888215, 22691956, 22561230, 22364966, 22168699, 22037965,
+    21841693, 21645418, 21514676, 21252860, 21122112, 20860290, 20729536, 20467708,
+    20271412, 20075113, 19878811, 19682506, 19420662, 19224350, 19028035, 18766181,
+    18504323, 18307997, 18111668, 17849800, 17587928, 17326052, 17129708, 16867825,
+    16605938, 16409583, 16082153, 15885790, 15558352, 15361981, 15034535, 14838156,
+    14510702, 14248779, 13986852, 13724921, 13462986, 13135511, 12873567, 12611619,
+    12284131, 12022174, 11760213, 11432712, 11170742, 10843232, 10581253, 10253734,
+    9991746, 9664218, 9336685, 9074683, 8747141, 8419594, 8157578, 7830022,
+    7567997, 7174896, 6912861, 6585286, 6323242, 5930122, 5668068, 5340474,
+    5012875, 4685271, 4357662, 4095584, 3702430, 3440342, 3112714, 2785081,
+    2391907, 2195335, 1802152, 1474499, 1146841, 819178, 557046, 98302
+};
 #endif
 
 /* cos_q of a phase: table + linear interpolation (see hdpg_sincos_q15).
@@ -127,8 +222,8 @@ static const int32_t q15_cos32[HDPG_Q15_LUT_SIZE + 1] = {Q15_COS_VALUES};
  * floor shift is a plain >> and the 2^30 comes back out as 2^14. */
 static inline int32_t q15_interp(uint32_t i, int32_t f)
 {
-    const int32_t t0 = Q15_TABLE[i];
-    const int32_t dt = Q15_TABLE[i + 1] - t0;
+    const int32_t t0 = hdpg_q15_cos_table[i];
+    const int32_t dt = hdpg_q15_cos_table[i + 1] - t0;
     return t0 + ((dt * f + (1 << 15) + (1 << 30)) >> HDPG_Q15_LUT_FRAC) - (1 << 14);
 }
 
@@ -416,28 +511,38 @@ hdpg_status hdpg_critic_value_q15(int32_t *V_q, const int16_t *cos_q, const int1
 
 /*
  * Scaling and Overflow Behavior (hdpg_forward_q15):
- *   The act path of one observation, streamed over D in blocks of
- *   HDPG_Q15_BLOCK: phase (as hdpg_project_q15) -> table (as hdpg_sincos_q15)
- *   -> partial sums added to acc[0..m-1] (actor) and acc[m] (critic), int64
- *   and exact; at the end the same rounding shifts and saturation as
- *   hdpg_actor_mean_q15 / hdpg_critic_value_q15. Identical bits to the
- *   batch kernels; O(n + m) memory besides the model.
+ *   The act path of one observation, streamed over D: phase (as
+ *   hdpg_project_q15) -> table (as hdpg_sincos_q15) -> partial sums added to
+ *   acc[0..m-1] (actor) and acc[m] (critic), int64 and exact; at the end the
+ *   same rounding shifts and saturation as hdpg_actor_mean_q15 /
+ *   hdpg_critic_value_q15. Identical bits to the batch kernels; O(n + m)
+ *   memory besides the model (and Q15_VBLOCK columns of stack).
+ *
+ * The SIMD versions use two exact identities:
+ *   - phase: pmaddwd / vmlal of (H[k,d], H[k+1,d]) with (s[k], s[k+1]) is the
+ *     sum of two products mod 2^32 (its one overflow, 2 (-2^15)^2 = 2^31,
+ *     wraps to the right residue), and every addition is mod 2^32;
+ *   - actor / critic: with |cos_q|, |sin_q| <= 32767 a pair sum p of two
+ *     products satisfies |p| < 2^31 (pmaddwd is exact). Pair sums are
+ *     accumulated as hi = sum (p >> 16) (arithmetic) and sum p (mod 2^32)
+ *     per lane; then sum (p & 0xFFFF) = sum p - 2^16 hi (mod 2^32), which is
+ *     exact while a lane adds fewer than 2^16 terms (<= 2 Q15_VBLOCK / 8
+ *     here), and the total is 2^16 hi + lo in int64. NEON widens instead
+ *     (vmull + vpadal into int64 lanes).
  */
-Q15_HOT
-static hdpg_status q15_forward(int32_t *restrict mu_q, int32_t *restrict V_q,
-                               int64_t *restrict acc, const hdpg_q15_model *p,
-                               const int16_t *restrict s_q)
+#define Q15_VBLOCK 256          /* columns per pass of the SIMD paths (stack: 1 KB) */
+
+/* The portable forward pass of columns [d0, d1) into acc (int64, exact). */
+static void q15_forward_cols(int64_t *restrict acc, const hdpg_q15_model *p,
+                             const int16_t *restrict s_q, int critic, int d0, int d1)
 {
     const int n = p->n, D = p->D, m = p->m;
     const int sh = 32 - p->s_frac - p->h_frac;
-    const int critic = V_q != NULL && p->M_re != NULL;
     uint32_t th[HDPG_Q15_BLOCK];
     int16_t cb[HDPG_Q15_BLOCK], sb[HDPG_Q15_BLOCK];
-    for (int j = 0; j <= m; j++)
-        acc[j] = 0;
-    for (int d0 = 0; d0 < D; d0 += HDPG_Q15_BLOCK) {
-        const int len = D - d0 < HDPG_Q15_BLOCK ? D - d0 : HDPG_Q15_BLOCK;
-        q15_phase_block(th, s_q, p->H, p->B, sh, n, D, d0, len);
+    for (int b0 = d0; b0 < d1; b0 += HDPG_Q15_BLOCK) {
+        const int len = d1 - b0 < HDPG_Q15_BLOCK ? d1 - b0 : HDPG_Q15_BLOCK;
+        q15_phase_block(th, s_q, p->H, p->B, sh, n, D, b0, len);
         if (critic)
             for (int d = 0; d < len; d++)
                 q15_cos_sin(cb + d, sb + d, th[d]);
@@ -445,11 +550,190 @@ static hdpg_status q15_forward(int32_t *restrict mu_q, int32_t *restrict V_q,
             for (int d = 0; d < len; d++)
                 cb[d] = q15_cos(th[d]);
         for (int j = 0; j < m; j++)
-            acc[j] += q15_dot_cos(cb, p->Ct + (size_t)j * D + d0, len);
-        if (critic) {
-            acc[m] += q15_dot_cos(cb, p->M_re + d0, len) + q15_dot_cos(sb, p->M_im + d0, len);
-        }
+            acc[j] += q15_dot_cos(cb, p->Ct + (size_t)j * D + b0, len);
+        if (critic)
+            acc[m] += q15_dot_cos(cb, p->M_re + b0, len) + q15_dot_cos(sb, p->M_im + b0, len);
     }
+}
+
+#if Q15_AVX2
+/* cos_q of 8 phases from packed entries e (T | dt << 16) and fractions f:
+ * floor((T 2^16 + dt f + 2^15) / 2^16) = T + rsr(dt f, 16). T 2^16 + dt f lies
+ * between T[i] 2^16 and T[i+1] 2^16, so with the 2^15 it stays below 2^31. */
+Q15_TARGET_AVX2
+static inline __m256i q15_interp8_avx2(__m256i e, __m256i f)
+{
+    const __m256i x = _mm256_add_epi32(_mm256_slli_epi32(e, 16),
+                                       _mm256_mullo_epi32(_mm256_srai_epi32(e, 16), f));
+    return _mm256_srai_epi32(_mm256_add_epi32(x, _mm256_set1_epi32(1 << 15)), 16);
+}
+
+/* Sum of the 8 int32 lanes (|lanes| small: see the fold bounds). */
+Q15_TARGET_AVX2
+static inline int32_t q15_hsum8_avx2(__m256i v)
+{
+    __m128i x = _mm_add_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+    x = _mm_add_epi32(x, _mm_shuffle_epi32(x, 0x4E));
+    x = _mm_add_epi32(x, _mm_shuffle_epi32(x, 0xB1));
+    return _mm_cvtsi128_si32(x);
+}
+
+/* 2^16 sum(hi) + sum(lo) with lo = sum - (hi << 16) per lane (see above). */
+Q15_TARGET_AVX2
+static inline int64_t q15_fold_avx2(__m256i hi, __m256i sum)
+{
+    const __m256i lo = _mm256_sub_epi32(sum, _mm256_slli_epi32(hi, 16));
+    return (int64_t)q15_hsum8_avx2(hi) * 65536 + (int64_t)q15_hsum8_avx2(lo);
+}
+
+/* Phases of the 16 columns [d, d + 16) as two vectors of 8: lo holds columns
+ * d + {0..3, 8..11}, hi d + {4..7, 12..15} (the lane order of unpack; the
+ * packs in the caller restores the natural order). */
+Q15_TARGET_AVX2
+static inline void q15_phase16_avx2(__m256i *lo, __m256i *hi, const int16_t *s,
+                                    const int16_t *H, const uint16_t *B, __m128i sh,
+                                    int n, size_t D, size_t d)
+{
+    __m256i a0 = _mm256_setzero_si256(), a1 = _mm256_setzero_si256();
+    const int16_t *h = H + d;
+    int k = 0;
+    for (; k + 1 < n; k += 2, h += 2 * D) {
+        int32_t pair;                           /* s[k] | s[k+1] << 16 (little-endian) */
+        memcpy(&pair, s + k, sizeof pair);
+        const __m256i sp = _mm256_set1_epi32(pair);
+        const __m256i h0 = _mm256_loadu_si256((const __m256i *)h);
+        const __m256i h1 = _mm256_loadu_si256((const __m256i *)(h + D));
+        a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(_mm256_unpacklo_epi16(h0, h1), sp));
+        a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(_mm256_unpackhi_epi16(h0, h1), sp));
+    }
+    if (k < n) {
+        const __m256i sp = _mm256_set1_epi32((int32_t)(uint16_t)s[k]);
+        const __m256i h0 = _mm256_loadu_si256((const __m256i *)h);
+        const __m256i z = _mm256_setzero_si256();
+        a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(_mm256_unpacklo_epi16(h0, z), sp));
+        a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(_mm256_unpackhi_epi16(h0, z), sp));
+    }
+    const __m256i b = _mm256_loadu_si256((const __m256i *)(B + d));
+    const __m256i z = _mm256_setzero_si256();
+    *lo = _mm256_add_epi32(_mm256_sll_epi32(a0, sh), _mm256_unpacklo_epi16(z, b));
+    *hi = _mm256_add_epi32(_mm256_sll_epi32(a1, sh), _mm256_unpackhi_epi16(z, b));
+}
+
+/* cos_q (and sin_q) of the 16 phases (lo, hi), as 16 int16 in column order. */
+Q15_TARGET_AVX2
+static inline void q15_table16_avx2(__m256i *c, __m256i *s, __m256i lo, __m256i hi, int want_sin)
+{
+    const __m256i m16 = _mm256_set1_epi32(0xFFFF), m9 = _mm256_set1_epi32(HDPG_Q15_LUT_SIZE - 1);
+    const __m256i quarter = _mm256_set1_epi32(3 * HDPG_Q15_LUT_SIZE / 4);   /* -1/4 turn */
+    const __m256i ilo = _mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS);
+    const __m256i ihi = _mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS);
+    const __m256i flo = _mm256_and_si256(_mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
+    const __m256i fhi = _mm256_and_si256(_mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
+    const int *tab = (const int *)q15_packed;
+    *c = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, ilo, 4), flo),
+                            q15_interp8_avx2(_mm256_i32gather_epi32(tab, ihi, 4), fhi));
+    if (want_sin) {
+        const __m256i jlo = _mm256_and_si256(_mm256_add_epi32(ilo, quarter), m9);
+        const __m256i jhi = _mm256_and_si256(_mm256_add_epi32(ihi, quarter), m9);
+        *s = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, jlo, 4), flo),
+                                q15_interp8_avx2(_mm256_i32gather_epi32(tab, jhi, 4), fhi));
+    }
+}
+
+/* sum_d x[d] w[d] over len (a multiple of 16, <= Q15_VBLOCK) columns, exact,
+ * for |x[d]| <= 32767. */
+Q15_TARGET_AVX2
+static inline int64_t q15_dot_cos_avx2(const int16_t *x, const int16_t *w, int len)
+{
+    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
+    for (int d = 0; d < len; d += 16) {
+        const __m256i pr = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(x + d)),
+                                             _mm256_loadu_si256((const __m256i *)(w + d)));
+        hi = _mm256_add_epi32(hi, _mm256_srai_epi32(pr, 16));
+        sum = _mm256_add_epi32(sum, pr);
+    }
+    return q15_fold_avx2(hi, sum);
+}
+
+/* sum_d c[d] u[d] + s[d] v[d], the same way (two pair sums per lane and step). */
+Q15_TARGET_AVX2
+static inline int64_t q15_dot2_cos_avx2(const int16_t *c, const int16_t *u, const int16_t *s,
+                                        const int16_t *v, int len)
+{
+    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
+    for (int d = 0; d < len; d += 16) {
+        const __m256i p0 = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(c + d)),
+                                             _mm256_loadu_si256((const __m256i *)(u + d)));
+        const __m256i p1 = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(s + d)),
+                                             _mm256_loadu_si256((const __m256i *)(v + d)));
+        hi = _mm256_add_epi32(hi, _mm256_add_epi32(_mm256_srai_epi32(p0, 16),
+                                                    _mm256_srai_epi32(p1, 16)));
+        sum = _mm256_add_epi32(sum, _mm256_add_epi32(p0, p1));
+    }
+    return q15_fold_avx2(hi, sum);
+}
+
+/* Columns [0, D & ~15) into acc; the caller does the tail. */
+Q15_TARGET_AVX2
+static void q15_forward_avx2(int64_t *restrict acc, const hdpg_q15_model *p,
+                             const int16_t *restrict s_q, int critic)
+{
+    const int n = p->n, D = p->D, m = p->m, D16 = D & ~15;
+    const __m128i sh = _mm_cvtsi32_si128(32 - p->s_frac - p->h_frac);
+    int16_t cb[Q15_VBLOCK] __attribute__((aligned(32))), sb[Q15_VBLOCK] __attribute__((aligned(32)));
+    for (int d0 = 0; d0 < D16; d0 += Q15_VBLOCK) {
+        const int len = D16 - d0 < Q15_VBLOCK ? D16 - d0 : Q15_VBLOCK;
+        for (int g = 0; g < len; g += 16) {
+            __m256i lo, hi, c, s = _mm256_setzero_si256();
+            q15_phase16_avx2(&lo, &hi, s_q, p->H, p->B, sh, n, (size_t)D, (size_t)(d0 + g));
+            q15_table16_avx2(&c, &s, lo, hi, critic);
+            _mm256_store_si256((__m256i *)(cb + g), c);
+            _mm256_store_si256((__m256i *)(sb + g), s);
+        }
+        for (int j = 0; j < m; j++)
+            acc[j] += q15_dot_cos_avx2(cb, p->Ct + (size_t)j * D + d0, len);
+        if (critic)
+            acc[m] += q15_dot2_cos_avx2(cb, p->M_re + d0, sb, p->M_im + d0, len);
+    }
+}
+#endif /* Q15_AVX2 */
+
+/* 0 portable, 1 SSE2 / NEON, 2 AVX2: the widest path this CPU runs. */
+static int q15_simd_level(void)
+{
+#if Q15_AVX2
+    if (__builtin_cpu_supports("avx2"))
+        return 2;
+#endif
+    return Q15_SSE2 || Q15_NEON;
+}
+
+/* acc[0..m] = the exact actor and critic sums of one observation. */
+static void q15_forward_acc(int64_t *restrict acc, const hdpg_q15_model *p,
+                            const int16_t *restrict s_q, int critic, int simd)
+{
+    const int m = p->m;
+    int done = 0;
+    for (int j = 0; j <= m; j++)
+        acc[j] = 0;
+#if Q15_AVX2
+    if (simd >= 2) {
+        q15_forward_avx2(acc, p, s_q, critic);
+        done = p->D & ~15;
+    }
+#endif
+    (void)simd;
+    if (done < p->D)
+        q15_forward_cols(acc, p, s_q, critic, done, p->D);
+}
+
+static hdpg_status q15_forward(int32_t *restrict mu_q, int32_t *restrict V_q,
+                               int64_t *restrict acc, const hdpg_q15_model *p,
+                               const int16_t *restrict s_q, int simd)
+{
+    const int m = p->m;
+    const int critic = V_q != NULL && p->M_re != NULL;
+    q15_forward_acc(acc, p, s_q, critic, simd);
     for (int j = 0; j < m; j++)
         mu_q[j] = q15_sat32(q15_rsr64(acc[j], p->c_frac[j] + 15 - HDPG_Q15_OUT_FRAC));
     if (critic)
@@ -464,11 +748,11 @@ hdpg_status hdpg_forward_q15(int32_t *mu_q, int32_t *V_q, int64_t *acc,
     hdpg_status st = hdpg_q15_model_check(model);
     if (st != HDPG_OK)
         return st;
-    return q15_forward(mu_q, V_q, acc, model, s_q);
+    return q15_forward(mu_q, V_q, acc, model, s_q, q15_simd_level());
 }
 
-hdpg_status hdpg_act_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
-                         const hdpg_q15_model *model, const double *obs, int K)
+static hdpg_status q15_act(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
+                           const hdpg_q15_model *model, const double *obs, int K, int simd)
 {
     Q15_CHECK(mu_q && s_q && acc && obs, HDPG_ERR_NULL);
     Q15_CHECK(K >= 1, HDPG_ERR_SIZE);
@@ -483,14 +767,27 @@ hdpg_status hdpg_act_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc
         if (st != HDPG_OK)
             return st;
         q15_forward(mu_q + (size_t)i * m, V_q ? V_q + i : NULL, acc, model,
-                    s_q + (size_t)i * n);
+                    s_q + (size_t)i * n, simd);
     }
     return HDPG_OK;
+}
+
+hdpg_status hdpg_act_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
+                         const hdpg_q15_model *model, const double *obs, int K)
+{
+    return q15_act(mu_q, V_q, s_q, acc, model, obs, K, q15_simd_level());
+}
+
+hdpg_status hdpg_act_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
+                             const hdpg_q15_model *model, const double *obs, int K)
+{
+    return q15_act(mu_q, V_q, s_q, acc, model, obs, K, 0);
 }
 
 int hdpg_act_q15_work_bytes(int n, int m)
 {
     (void)n;
-    return (int)((m + 1) * sizeof(int64_t)
-                 + HDPG_Q15_BLOCK * (sizeof(uint32_t) + 2 * sizeof(int16_t)));
+    const int portable = HDPG_Q15_BLOCK * (sizeof(uint32_t) + 2 * sizeof(int16_t));
+    const int simd = Q15_AVX2 ? Q15_VBLOCK * 2 * (int)sizeof(int16_t) : 0;
+    return (int)((m + 1) * sizeof(int64_t)) + (portable > simd ? portable : simd);
 }

@@ -103,6 +103,10 @@ static void check_act_composition(int n, int D, int m, uint64_t seed)
     CHECK(hdpg_critic_value_q15(&V2, c, s, Mr, Mi, 12, 1, D) == HDPG_OK);
     CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0);
     CHECK(V == V2);
+    /* the SIMD path (whatever this CPU runs) against the portable reference */
+    int32_t mu3[256], V3;
+    CHECK(hdpg_act_q15_ref(mu3, &V3, sq2, acc, &M, obs, 1) == HDPG_OK);
+    CHECK(memcmp(mu, mu3, sizeof(int32_t) * m) == 0 && V == V3);
     /* without the critic: same actions, V untouched */
     M.M_re = M.M_im = NULL;
     V2 = 12345;
@@ -110,6 +114,49 @@ static void check_act_composition(int n, int D, int m, uint64_t seed)
     CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0 && V2 == 12345);
     free(H); free(Ct); free(Mr); free(Mi); free(B); free(c); free(s); free(sq); free(sq2);
     free(obs); free(mean); free(inv); free(cf); free(mu); free(mu2); free(acc);
+}
+
+/* Extreme weights: every H, Ct, M entry at -32768 or +32767 and |s_q| at its
+ * limit, so pair sums reach the one pmaddwd overflow (2 (-2^15)^2 = 2^31) in
+ * the phase and the largest actor / critic pair sums; SIMD == portable. */
+static void check_act_extremes(int n, int D, int m, uint64_t seed)
+{
+    uint64_t st = seed;
+    int16_t *H = malloc(sizeof(int16_t) * n * D), *Ct = malloc(sizeof(int16_t) * m * D);
+    int16_t *Mr = malloc(sizeof(int16_t) * D), *Mi = malloc(sizeof(int16_t) * D);
+    uint16_t *B = malloc(sizeof(uint16_t) * D);
+    int16_t sq[64], sq2[64];
+    double obs[64], mean[64], inv[64];
+    int8_t cf[8];
+    int32_t mu[8], mu2[8], V, V2;
+    int64_t acc[9];
+    for (int i = 0; i < n * D; i++) H[i] = (rnd(&st) & 1) ? -32768 : 32767;
+    for (int i = 0; i < m * D; i++) Ct[i] = (rnd(&st) & 3) ? -32768 : 32767;
+    for (int i = 0; i < D; i++) {
+        Mr[i] = (rnd(&st) & 3) ? -32768 : 32767;
+        Mi[i] = (rnd(&st) & 3) ? -32768 : 32767;
+        B[i] = (uint16_t)rnd(&st);
+    }
+    for (int k = 0; k < n; k++) {
+        mean[k] = 0.0; inv[k] = 1.0;
+        obs[k] = (rnd(&st) & 1) ? -1e9 : 1e9;   /* clipped to -+16 -> s_q = -+32767 */
+    }
+    for (int j = 0; j < m; j++) cf[j] = (int8_t)(1 + j);
+    hdpg_q15_model M = {n, D, m, 11, 21, 40, cf, 16.0, mean, inv, H, B, Ct, Mr, Mi};
+    CHECK(hdpg_q15_model_check(&M) == HDPG_OK);
+    CHECK(hdpg_act_q15(mu, &V, sq, acc, &M, obs, 1) == HDPG_OK);
+    CHECK(hdpg_act_q15_ref(mu2, &V2, sq2, acc, &M, obs, 1) == HDPG_OK);
+    CHECK(sq[0] == -32767 || sq[0] == 32767);
+    CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0 && V == V2);
+    /* s_q = -32768 is outside what quantize_obs gives but valid for forward */
+    for (int k = 0; k < n; k++) sq[k] = -32768;
+    CHECK(hdpg_forward_q15(mu, &V, acc, &M, sq) == HDPG_OK);
+    int16_t *c = malloc(sizeof(int16_t) * D), *s = malloc(sizeof(int16_t) * D);
+    CHECK(hdpg_encode_q15(c, s, sq, H, B, 0, 1, n, D) == HDPG_OK);
+    CHECK(hdpg_actor_mean_q15(mu2, c, Ct, cf, 1, D, m) == HDPG_OK);
+    CHECK(hdpg_critic_value_q15(&V2, c, s, Mr, Mi, 40, 1, D) == HDPG_OK);
+    CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0 && V == V2);
+    free(H); free(Ct); free(Mr); free(Mi); free(B); free(c); free(s);
 }
 
 static void test_rounding_and_quantize(void)
@@ -165,9 +212,14 @@ int main(void)
     test_table_error();
     test_project_modular();
     const int dims[][3] = {{1, 1, 1}, {3, 7, 2}, {17, 63, 6}, {17, 64, 6}, {17, 65, 6},
-                           {17, 1500, 6}, {5, 129, 1}};
+                           {17, 1500, 6}, {5, 129, 1}, {2, 16, 1}, {16, 256, 3}, {16, 257, 3},
+                           {17, 272, 6}, {9, 531, 7}};
     for (size_t i = 0; i < sizeof dims / sizeof dims[0]; i++)
         check_act_composition(dims[i][0], dims[i][1], dims[i][2], 7 + i);
+    const int edims[][3] = {{1, 1, 1}, {2, 16, 1}, {17, 15, 6}, {17, 16, 6}, {16, 257, 3},
+                            {3, 513, 2}, {17, 1500, 6}, {4, 4111, 8}};
+    for (size_t i = 0; i < sizeof edims / sizeof edims[0]; i++)
+        check_act_extremes(edims[i][0], edims[i][1], edims[i][2], 99 + i);
     test_rounding_and_quantize();
     test_status_codes();
     if (failures) {

@@ -254,39 +254,56 @@ cdef class Q15Model:
 
     def act(self, obs, mu_out=None, V_out=None, s_out=None):
         """obs (K x n float) -> (mu_q K x m int32, V_q K int32); outputs may be given
-        (writable C-contiguous arrays of exactly those shapes and dtypes)."""
-        if not (isinstance(obs, np.ndarray) and cnp.PyArray_TYPE(<cnp.ndarray>obs) == cnp.NPY_FLOAT64
-                and (<cnp.ndarray>obs).ndim == 2 and cnp.PyArray_IS_C_CONTIGUOUS(obs)):
-            obs = _obs("obs", obs, 2)
-        cdef int K = obs.shape[0]
-        if obs.shape[1] != self.n or K < 1:
-            raise ValueError(f"obs must be K x {self.n} with K >= 1, got {obs.shape}")
-        mu = _out("mu_out", mu_out, np.int32, cnp.NPY_INT32, (K, self.m))
-        V = _out("V_out", V_out, np.int32, cnp.NPY_INT32, (K,))
-        s = _out("s_out", s_out, np.int16, cnp.NPY_INT16, (K, self.n))
-        cdef int32_t[:, ::1] muv = mu
-        cdef int32_t[::1] vv = V
-        cdef int16_t[:, ::1] sv = s
-        cdef int64_t[::1] av = self._acc
-        cdef const double[:, ::1] ov = obs
+        (writable C-contiguous arrays of exactly those shapes and dtypes).
+
+        The per-step path: arguments are checked with the NumPy C API only
+        (no Python attribute access), as in hdpg._kernels."""
+        cdef cnp.ndarray o
+        if (cnp.PyArray_Check(obs) and cnp.PyArray_TYPE(<cnp.ndarray>obs) == cnp.NPY_FLOAT64
+                and cnp.PyArray_NDIM(<cnp.ndarray>obs) == 2
+                and cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray>obs)):
+            o = <cnp.ndarray>obs
+        else:
+            o = _obs("obs", obs, 2)
+        cdef cnp.npy_intp *dims = cnp.PyArray_DIMS(o)
+        if dims[1] != self.n or dims[0] < 1 or dims[0] > INT_MAX:
+            raise ValueError(f"obs must be K x {self.n} with K >= 1, got {(<object>o).shape}")
+        cdef int K = <int>dims[0]
+        cdef cnp.ndarray mu = _out("mu_out", mu_out, cnp.NPY_INT32, K, self.m)
+        cdef cnp.ndarray V = _out("V_out", V_out, cnp.NPY_INT32, K, -1)
+        cdef cnp.ndarray s = _out("s_out", s_out, cnp.NPY_INT16, K, self.n)
+        cdef int32_t *vp = <int32_t *>cnp.PyArray_DATA(V) if self.model.M_re != NULL else NULL
+        cdef int64_t *ap = <int64_t *>cnp.PyArray_DATA(<cnp.ndarray>self._acc)
         cdef hdpg_status st
-        cdef int32_t *vp = &vv[0] if self.model.M_re != NULL else NULL
         with nogil:
-            st = hdpg_act_q15(&muv[0, 0], vp, &sv[0, 0], &av[0], &self.model, &ov[0, 0], K)
+            st = hdpg_act_q15(<int32_t *>cnp.PyArray_DATA(mu), vp,
+                              <int16_t *>cnp.PyArray_DATA(s), ap, &self.model,
+                              <const double *>cnp.PyArray_DATA(o), K)
         _ok(st, "act")
         return mu, V
 
 
-cdef object _out(str name, object a, object dtype, int typenum, tuple shape):
-    """A new array, or `a` checked to be a writable C-contiguous array of `shape`."""
+_DTYPE_NAMES = {cnp.NPY_INT32: "int32", cnp.NPY_INT16: "int16"}
+
+
+cdef cnp.ndarray _out(str name, object a, int typenum, Py_ssize_t d0, Py_ssize_t d1):
+    """A new array of shape (d0,) (d1 < 0) or (d0, d1), or `a` checked to be a
+    writable C-contiguous array of exactly that shape and dtype (C API only)."""
+    cdef int ndim = 1 if d1 < 0 else 2
+    cdef cnp.npy_intp dims[2]
     if a is None:
-        return np.empty(shape, dtype)
-    if not isinstance(a, np.ndarray):
+        dims[0] = d0
+        dims[1] = d1
+        return cnp.PyArray_EMPTY(ndim, dims, typenum, 0)
+    if not cnp.PyArray_Check(a):
         raise TypeError(f"{name} must be a numpy.ndarray, got {type(a).__name__}")
     cdef cnp.ndarray arr = <cnp.ndarray>a
     if cnp.PyArray_TYPE(arr) != typenum:
-        raise TypeError(f"{name} must have dtype {np.dtype(dtype).name}, got {arr.dtype.name}")
-    if tuple(a.shape) != shape or not cnp.PyArray_IS_C_CONTIGUOUS(arr) or not a.flags.writeable:
+        raise TypeError(f"{name} must have dtype {_DTYPE_NAMES[typenum]}, got {a.dtype.name}")
+    shape = (<object>(d0,)) if d1 < 0 else (<object>(d0, d1))
+    if (cnp.PyArray_NDIM(arr) != ndim or cnp.PyArray_DIMS(arr)[0] != d0
+            or (d1 >= 0 and cnp.PyArray_DIMS(arr)[1] != d1)
+            or not cnp.PyArray_IS_C_CONTIGUOUS(arr) or not cnp.PyArray_ISWRITEABLE(arr)):
         raise ValueError(f"{name} must be a writable C-contiguous array of shape {shape}")
     return arr
 

@@ -44,4 +44,6 @@ cdef extern from "hdpg_q15.h" nogil:
                                  const hdpg_q15_model *model, const int16_t *s_q)
     hdpg_status hdpg_act_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
                              const hdpg_q15_model *model, const double *obs, int K)
+    hdpg_status hdpg_act_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
+                                 const hdpg_q15_model *model, const double *obs, int K)
     int hdpg_act_q15_work_bytes(int n, int m)

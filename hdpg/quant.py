@@ -497,12 +497,26 @@ def random_model(n=17, D=1500, m=6, seed=0, bandwidth=3.0):
     }
 
 
+def packed_table():
+    """The table as 512 int32 (value, slope) pairs: T[i] in the low 16 bits (two's
+    complement) and T[i+1] - T[i] in the high 16 bits (|.| <= 403), so that one
+    32-bit read (an AVX2 gather) gives both operands of the interpolation. A
+    storage layout only: the arithmetic is that of :func:`sincos`."""
+    t = cos_table().astype(np.int64)
+    e = (t[:-1] & 0xFFFF) | ((t[1:] - t[:-1]) << 16)
+    return (((e + (1 << 31)) % (1 << 32)) - (1 << 31)).astype(np.int32)
+
+
 def c_table_source():
-    """The C source of the cosine table (pasted into csrc/q15.c)."""
+    """The C source of the cosine tables (pasted into csrc/q15.c)."""
     t = cos_table()
     rows = [", ".join(f"{int(v):6d}" for v in t[i:i + 10]) for i in range(0, len(t), 10)]
+    e = packed_table()
+    prow = [", ".join(f"{int(v)}" for v in e[i:i + 8]) for i in range(0, len(e), 8)]
     return ("const int16_t hdpg_q15_cos_table[HDPG_Q15_LUT_SIZE + 1] = {\n    "
-            + ",\n    ".join(rows) + "\n};\n")
+            + ",\n    ".join(rows) + "\n};\n\n"
+            + "static const int32_t q15_packed[HDPG_Q15_LUT_SIZE] = {\n    "
+            + ",\n    ".join(prow) + "\n};\n")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -106,7 +106,8 @@ def test_quantize_obs_bit_exact_and_edges():
 
 
 @pytest.mark.parametrize("D,n,m", [(1, 1, 1), (7, 3, 2), (64, 17, 6), (65, 17, 6),
-                                   (1500, 17, 6), (301, 11, 1)])
+                                   (1500, 17, 6), (301, 11, 1), (16, 2, 1), (256, 16, 3),
+                                   (257, 16, 3), (527, 17, 7)])
 def test_act_bit_exact(D, n, m):
     mdl, p = policy(n=n, D=D, m=m, seed=D)
     rng = np.random.default_rng(D)
@@ -205,3 +206,21 @@ def test_non_contiguous_inputs_are_accepted():
     H = rand_i16(rng, (6, 10))[::2]
     B = rng.integers(0, 1 << 16, 20).astype(np.uint16)[::2]
     np.testing.assert_array_equal(q15.project(S, H, B, 3), q.project(S, H, B, 3))
+
+
+@pytest.mark.parametrize("D,n,m", [(16, 2, 1), (1500, 17, 6), (531, 9, 3)])
+def test_act_extreme_weights_bit_exact(D, n, m):
+    """Every weight at -32768 or +32767 and |s_q| = 32767: the largest pair sums of the
+    SIMD paths (pmaddwd) in the phase, actor and critic, against the golden model."""
+    rng = np.random.default_rng(D)
+    ext = lambda shape: np.where(rng.random(shape) < 0.6, -32768, 32767).astype(np.int16)
+    p = q.QuantizedPolicy(H_q=ext((n, D)), B_q=rng.integers(0, 1 << 16, D).astype(np.uint16),
+                          Ct_q=ext((m, D)), M_re_q=ext(D), M_im_q=ext(D),
+                          c_frac=np.arange(1, m + 1, dtype=np.int8), s_frac=11, h_frac=21,
+                          m_frac=40, obs_mean=np.zeros(n), obs_inv_std=np.ones(n),
+                          obs_clip=16.0, backend="c")
+    obs = np.where(rng.random((5, n)) < 0.5, -1e9, 1e9)
+    mu, V = q15.act(p, obs)
+    gmu, gV = q.golden_act(p, obs)
+    np.testing.assert_array_equal(mu, gmu)
+    np.testing.assert_array_equal(V, gV)
