@@ -4,7 +4,9 @@ For each env: (1) the env stepped with random actions (pre-drawn, so the
 baseline pays for env.step and reset only), (2) HDPG training (collection and
 updates, everything), and the split of the agent's time: per-step overhead on
 top of env.step, and update time per step. The ratio train/random is the
-issue's goal (>= 0.85 single env).
+issue's goal (>= 0.85 single env). The two alternate in --rounds rounds and
+the medians are reported, so that a load that changes during the run (the
+machine is shared) biases neither side.
 
     python bench/train_throughput.py --env Walker2d-v4 --dim 1500 --steps 30000
     python bench/train_throughput.py --env HalfCheetah-v4 --dim 1000 --num-envs 2
@@ -16,43 +18,51 @@ import time
 import numpy as np
 
 
-def random_steps_per_s(env_id, steps, seed=0):
-    import gymnasium as gym
-    env = gym.make(env_id)
-    env.reset(seed=seed)
-    low, high = env.action_space.low, env.action_space.high
-    acts = np.random.default_rng(seed).uniform(low, high, (steps, low.shape[0]))
-    t0 = time.perf_counter()
-    for t in range(steps):
-        _, _, term, trunc, _ = env.step(acts[t])
-        if term or trunc:
-            env.reset()
-    dt = time.perf_counter() - t0
-    env.close()
-    return steps / dt
+class RandomRunner:
+    """The bare env stepped with pre-drawn random actions."""
+
+    def __init__(self, env_id, seed=0):
+        import gymnasium as gym
+        self.env = gym.make(env_id)
+        self.env.reset(seed=seed)
+        self.rng = np.random.default_rng(seed)
+
+    def steps_per_s(self, steps):
+        env = self.env
+        low, high = env.action_space.low, env.action_space.high
+        acts = self.rng.uniform(low, high, (steps, low.shape[0]))
+        t0 = time.perf_counter()
+        for t in range(steps):
+            _, _, term, trunc, _ = env.step(acts[t])
+            if term or trunc:
+                env.reset()
+        return steps / (time.perf_counter() - t0)
 
 
-def train_steps_per_s(env_id, dim, steps, num_envs, seed=0, threads=None):
-    from hdpg import HDPG, kernels
-    if threads:
-        kernels.set_num_threads(threads)
-    model = HDPG(env_id, dim=dim, seed=seed, num_envs=num_envs)
-    model.learn(model.config.update_every)  # warm-up batch (first-touch of buffers)
-    upd = []
-    model_steps0 = model.num_timesteps
-    t0 = time.perf_counter()
-    model.learn(steps, callback=lambda m, s: upd.append(s["update_s"]))
-    dt = time.perf_counter() - t0
-    done = model.num_timesteps - model_steps0
-    model.close()
-    return done / dt, sum(upd) / done, dt
+class TrainRunner:
+    """HDPG training, continued round after round (one model)."""
+
+    def __init__(self, env_id, dim, num_envs, seed=0):
+        from hdpg import HDPG
+        self.model = HDPG(env_id, dim=dim, seed=seed, num_envs=num_envs)
+        self.model.learn(self.model.config.update_every)  # warm-up (first touch of buffers)
+
+    def steps_per_s(self, steps):
+        upd = []
+        s0 = self.model.num_timesteps
+        t0 = time.perf_counter()
+        self.model.learn(steps, callback=lambda m, s: upd.append(s["update_s"]))
+        dt = time.perf_counter() - t0
+        done = self.model.num_timesteps - s0
+        return done / dt, sum(upd) / done
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--env", action="append", help="env id (repeatable)")
     ap.add_argument("--dim", type=int, action="append", help="D per env (repeatable)")
-    ap.add_argument("--steps", type=int, default=30000)
+    ap.add_argument("--steps", type=int, default=15000, help="steps per round and side")
+    ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--num-envs", type=int, default=1)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", action="store_true")
@@ -60,12 +70,21 @@ def main():
     envs = args.env or ["Walker2d-v4", "HalfCheetah-v4"]
     dims = args.dim or [{"Walker2d-v4": 1500, "HalfCheetah-v4": 1000}.get(e, 1000) for e in envs]
     rows = []
+    from hdpg import kernels
+    kernels.set_num_threads(args.threads)
     for env_id, dim in zip(envs, dims):
-        rnd = random_steps_per_s(env_id, args.steps)
-        trn, upd_per_step, dt = train_steps_per_s(env_id, dim, args.steps, args.num_envs,
-                                                  threads=args.threads)
+        rr, tr = RandomRunner(env_id), TrainRunner(env_id, dim, args.num_envs)
+        rnds, trns, upds = [], [], []
+        for _ in range(args.rounds):
+            rnds.append(rr.steps_per_s(args.steps))
+            t, u = tr.steps_per_s(args.steps)
+            trns.append(t)
+            upds.append(u)
+        tr.model.close()
+        rnd, trn, upd_per_step = (float(np.median(x)) for x in (rnds, trns, upds))
         per_step_total = 1e6 / trn
         row = dict(env=env_id, dim=dim, num_envs=args.num_envs, steps=args.steps,
+                   rounds=args.rounds, threads=args.threads,
                    random_steps_per_s=round(rnd, 1), train_steps_per_s=round(trn, 1),
                    ratio=round(trn / rnd, 3),
                    agent_us_per_step=round(per_step_total - 1e6 / rnd, 2),
