@@ -140,7 +140,7 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
     env = make_env_or_fail(env_id, num_envs)  # checks the id and the spaces first
 
     from hdpg import kernels
-    from hdpg.agent import HDPG, EnvError, ObservationError
+    from hdpg.agent import HDPG, EnvError, ForcedStop, ObservationError
     from hdpg.modelio import ModelFormatError
 
     kernels.set_num_threads(threads)
@@ -205,6 +205,11 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
                       + (f" --num-envs {num_envs}" if num_envs > 1 else ""))
         try:
             model.learn(steps - model.num_timesteps, progress_bar=not quiet, callback=callback)
+        except ForcedStop:
+            csv_file.close()
+            click.echo(f"\nstopped by a second interrupt, without a new checkpoint; the last "
+                       f"one is {model_path} (if any)\nresume with: {resume_cmd}", err=True)
+            sys.exit(130)
         except KeyboardInterrupt:
             model.save(model_path)
             csv_file.close()

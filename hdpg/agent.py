@@ -40,6 +40,11 @@ class ObservationError(ValueError):
     """An observation holds NaN or inf (or has the wrong shape)."""
 
 
+class ForcedStop(KeyboardInterrupt):
+    """A second SIGINT during learn(): raised wherever the code was, so the model may be
+    part-way through an update; do not checkpoint it."""
+
+
 def _is_vector_env(env):
     import gymnasium as gym
     return isinstance(env, gym.vector.VectorEnv)
@@ -252,8 +257,8 @@ class HDPG:
         flag = self._interrupted
 
         def handler(signum, frame):
-            if flag[0]:  # a second Ctrl-C: stop now
-                raise KeyboardInterrupt
+            if flag[0]:  # a second Ctrl-C: stop now, wherever we are
+                raise ForcedStop
             flag[0] = True
         return signal.signal(signal.SIGINT, handler)
 
