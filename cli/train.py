@@ -175,6 +175,9 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
                     os.unlink(os.path.join(out, name))
             wall0 = _last_wall_s(progress_path)
         else:
+            if cfg.dim is None:
+                click.echo(f"{env_id}: D = {dim} (the default for this env; --dim to change)",
+                           err=True)
             os.makedirs(out)
             model = HDPG(env, config=cfg, seed=seed)
             model.env_id = env_id
