@@ -56,10 +56,11 @@ def config_overrides(kwargs):
     return out
 
 
-def build_config(preset, overrides):
-    """HDPGConfig from a preset and explicit options; a bad value is a BadParameter."""
+def build_config(preset, overrides, env_id=None):
+    """HDPGConfig from a preset, the env's defaults and explicit options; a bad value is a
+    BadParameter."""
     try:
-        return HDPGConfig.preset(preset, **overrides)
+        return HDPGConfig.preset(preset, env_id=env_id, **overrides)
     except ValueError as e:
         name = str(e).split("=", 1)[0]
         raise click.BadParameter(str(e), param_hint="--" + name.replace("_", "-")) from None

@@ -122,7 +122,7 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
       hdpg train --env Walker2d-v4 --preset paper --num-envs 2
     """
     overrides = config_overrides(kwargs)
-    cfg = build_config(preset, overrides)
+    cfg = build_config(preset, overrides, env_id)
     dim = cfg.dim_for(env_id)
     out = out or os.path.join("runs", f"{env_id}-d{dim}-s{seed}")
     model_path = os.path.join(out, "model.npz")

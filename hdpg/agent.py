@@ -88,11 +88,13 @@ def _spaces(env):
 
 
 def _env_id(env):
-    e = env
-    spec = getattr(e, "spec", None)
-    if spec is None and _is_vector_env(e):
-        spec = getattr(e, "spec", None)
-    return spec.id if spec is not None else None
+    spec = getattr(env, "spec", None)
+    if spec is None and _is_vector_env(env):  # the spec of its sub-envs
+        try:
+            spec = env.get_attr("spec")[0]
+        except Exception:
+            spec = None
+    return getattr(spec, "id", None)
 
 
 class HDPG:
@@ -113,12 +115,13 @@ class HDPG:
 
     def __init__(self, env, dim=None, seed=0, num_envs=1, preset="default", config=None,
                  vectorization="async", verbose=0, _init_model=True, **hyperparameters):
+        env_id = env if isinstance(env, str) else (_env_id(env) if env is not None else None)
         if config is not None:
             if hyperparameters:
                 raise ValueError("pass either config or hyperparameters, not both")
             cfg = HDPGConfig.from_dict(config.to_dict())
         else:
-            cfg = HDPGConfig.preset(preset, **hyperparameters)
+            cfg = HDPGConfig.preset(preset, env_id=env_id, **hyperparameters)
         if dim is not None:
             if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim <= 0:
                 raise ValueError(f"dim={dim!r}: must be a positive integer")

@@ -25,6 +25,18 @@ from typing import Any, Dict, Optional
 DIM_BY_ENV = {"HalfCheetah": 1000, "Walker2d": 1500}
 DEFAULT_DIM = 1000
 
+# Per-env differences from the "default" preset, chosen by env family (the part
+# of the id before "-v"); explicit options override them. See docs/algorithm.md
+# for the measurements behind each entry.
+ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {}
+
+
+def env_family(env_id: Optional[str]) -> Optional[str]:
+    """'Walker2d' for 'Walker2d-v4' (and for 'gymnasium/Walker2d-v5')."""
+    if not env_id:
+        return None
+    return env_id.split("/")[-1].split("-v")[0]
+
 
 def _f(default, help, **extra):
     """A dataclass field with its help text (and optional choices) as metadata."""
@@ -149,11 +161,14 @@ class HDPGConfig:
         return cls(**d).validate()
 
     @classmethod
-    def preset(cls, name: str = "default", **overrides) -> "HDPGConfig":
-        """The named preset with ``overrides`` applied."""
+    def preset(cls, name: str = "default", env_id: Optional[str] = None,
+               **overrides) -> "HDPGConfig":
+        """The named preset, then (for "default") the env's entry of ENV_DEFAULTS, then
+        ``overrides``."""
         if name not in PRESETS:
             raise ValueError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
-        return cls.from_dict({**PRESETS[name], **overrides})
+        per_env = ENV_DEFAULTS.get(env_family(env_id), {}) if name == "default" else {}
+        return cls.from_dict({**PRESETS[name], **per_env, **overrides})
 
 
 # Presets: differences from the defaults.

@@ -378,3 +378,16 @@ def test_critic_plans():
         assert sorted(p.tolist()) == list(range(10))
         starts = [x for x in p.tolist() if x % 4 == 0]
         assert len(starts) == 3
+
+
+def test_per_env_defaults(monkeypatch):
+    from hdpg import config
+    monkeypatch.setitem(config.ENV_DEFAULTS, "InvertedPendulum", {"gamma": 0.98})
+    assert HDPGConfig.preset("default", env_id="InvertedPendulum-v4").gamma == 0.98
+    assert HDPGConfig.preset("default", env_id="InvertedPendulum-v4", gamma=0.9).gamma == 0.9
+    assert HDPGConfig.preset("paper", env_id="InvertedPendulum-v4").gamma == 0.99
+    assert HDPGConfig.preset("default", env_id="Other-v1").gamma == 0.99
+    assert config.env_family("gymnasium/Walker2d-v5") == "Walker2d"
+    assert HDPGConfig().dim_for("Walker2d-v4") == 1500
+    assert HDPGConfig().dim_for("HalfCheetah-v5") == 1000
+    assert HDPGConfig(dim=77).dim_for("Walker2d-v4") == 77
