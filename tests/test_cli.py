@@ -271,3 +271,33 @@ def test_sigkill_leaves_a_loadable_checkpoint(tmp_path):
             "--dim", "64", "--update-every", "200", "--quiet")
     assert r.exit_code == 0, r.output
     assert not [f for f in os.listdir(out) if f.startswith(".tmp-")]
+
+
+class _NanEnv:
+    """Made by gym.make via the registry: observations turn NaN after 300 steps."""
+
+    def __new__(cls):
+        import gymnasium as gym
+
+        class NanEnv(gym.Env):
+            observation_space = gym.spaces.Box(-np.inf, np.inf, (3,), np.float64)
+            action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+            def reset(self, seed=None, options=None):
+                super().reset(seed=seed)
+                self.t = 0
+                return np.zeros(3), {}
+
+            def step(self, a):
+                self.t += 1
+                obs = np.full(3, np.nan if self.t > 300 else 0.1)
+                return obs, 0.0, False, self.t >= 1000, {}
+        return NanEnv()
+
+
+def test_train_nan_observation_is_one_line(tmp_path):
+    import gymnasium as gym
+    if "HdpgNanToy-v0" not in gym.registry:
+        gym.register("HdpgNanToy-v0", entry_point=_NanEnv)
+    r = run("train", "--env", "HdpgNanToy-v0", "--steps", 2000, "--out", tmp_path / "n", *FAST)
+    assert_one_line_error(r, 1, "NaN or inf")
