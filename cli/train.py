@@ -222,7 +222,9 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
             model.close()
             sys.exit(130)
         except ObservationError as e:
-            raise click.ClickException(f"{e}; the last checkpoint is {model_path}") from None
+            last = (f"; the last checkpoint is {model_path}" if os.path.isfile(model_path)
+                    else "; no checkpoint was written")
+            raise click.ClickException(f"{e}{last}") from None
         model.save(model_path)
         csv_file.close()
         write_curve(out)

@@ -299,7 +299,7 @@ class HDPG:
         except ValueError as e:
             if "nan" in str(e).lower() or "inf" in str(e).lower():
                 raise ObservationError(f"the env returned an observation holding NaN or inf "
-                                       f"(after {self.num_timesteps} steps)") from None
+                                       f"(in the batch from step {self.num_timesteps})") from None
             raise
         return ok
 
