@@ -4,15 +4,20 @@ import json
 import click
 
 
-def _best_ns(fn, budget=0.15):
-    """Fastest of several repeats of fn (ns per call): a shared machine adds noise, not speed."""
+def _best_ns(fn, budget=0.3):
+    """Fastest of many short repeats of fn (ns per call).
+
+    A shared machine adds time, never removes it, so the minimum over many
+    short repeats (about 2 ms each, up to 200 of them within ``budget`` seconds)
+    is the estimate: a few long repeats would each include someone else's load.
+    """
     import timeit
     fn()
     number = 1
-    while timeit.timeit(fn, number=number) < 0.01:
+    while timeit.timeit(fn, number=number) < 0.002:
         number *= 2
-    t1 = timeit.timeit(fn, number=number) / number
-    reps = int(min(20, max(3, budget / max(t1 * number, 1e-9))))
+    t1 = timeit.timeit(fn, number=number)
+    reps = int(min(200, max(5, budget / max(t1, 1e-9))))
     return min(timeit.repeat(fn, number=number, repeat=reps)) / number * 1e9
 
 

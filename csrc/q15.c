@@ -244,6 +244,259 @@ static inline void q15_cos_sin(int16_t *c, int16_t *s, uint32_t theta)
     *s = (int16_t)q15_interp((i - HDPG_Q15_LUT_SIZE / 4) & (HDPG_Q15_LUT_SIZE - 1), f);
 }
 
+#define Q15_VBLOCK 256          /* columns per pass of the SIMD paths (stack: 1 KB) */
+
+#if Q15_AVX2
+/* cos_q of 8 phases from packed entries e (T | dt << 16) and fractions f:
+ * floor((T 2^16 + dt f + 2^15) / 2^16) = T + rsr(dt f, 16). T 2^16 + dt f lies
+ * between T[i] 2^16 and T[i+1] 2^16, so with the 2^15 it stays below 2^31. */
+Q15_TARGET_AVX2
+static inline __m256i q15_interp8_avx2(__m256i e, __m256i f)
+{
+    const __m256i x = _mm256_add_epi32(_mm256_slli_epi32(e, 16),
+                                       _mm256_mullo_epi32(_mm256_srai_epi32(e, 16), f));
+    return _mm256_srai_epi32(_mm256_add_epi32(x, _mm256_set1_epi32(1 << 15)), 16);
+}
+
+/* Sum of the 8 int32 lanes (|lanes| small: see the fold bounds). */
+Q15_TARGET_AVX2
+static inline int32_t q15_hsum8_avx2(__m256i v)
+{
+    __m128i x = _mm_add_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+    x = _mm_add_epi32(x, _mm_shuffle_epi32(x, 0x4E));
+    x = _mm_add_epi32(x, _mm_shuffle_epi32(x, 0xB1));
+    return _mm_cvtsi128_si32(x);
+}
+
+/* 2^16 sum(hi) + sum(lo) with lo = sum - (hi << 16) per lane (see above). */
+Q15_TARGET_AVX2
+static inline int64_t q15_fold_avx2(__m256i hi, __m256i sum)
+{
+    const __m256i lo = _mm256_sub_epi32(sum, _mm256_slli_epi32(hi, 16));
+    return (int64_t)q15_hsum8_avx2(hi) * 65536 + (int64_t)q15_hsum8_avx2(lo);
+}
+
+/* Phases of the 16 columns [d, d + 16) as two vectors of 8: lo holds columns
+ * d + {0..3, 8..11}, hi d + {4..7, 12..15} (the lane order of unpack; the
+ * packs in the caller restores the natural order). */
+Q15_TARGET_AVX2
+static inline void q15_phase16_avx2(__m256i *lo, __m256i *hi, const int16_t *s,
+                                    const int16_t *H, const uint16_t *B, __m128i sh,
+                                    int n, size_t D, size_t d)
+{
+    __m256i a0 = _mm256_setzero_si256(), a1 = _mm256_setzero_si256();
+    const int16_t *h = H + d;
+    int k = 0;
+    for (; k + 1 < n; k += 2, h += 2 * D) {
+        int32_t pair;                           /* s[k] | s[k+1] << 16 (little-endian) */
+        memcpy(&pair, s + k, sizeof pair);
+        const __m256i sp = _mm256_set1_epi32(pair);
+        const __m256i h0 = _mm256_loadu_si256((const __m256i *)h);
+        const __m256i h1 = _mm256_loadu_si256((const __m256i *)(h + D));
+        a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(_mm256_unpacklo_epi16(h0, h1), sp));
+        a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(_mm256_unpackhi_epi16(h0, h1), sp));
+    }
+    if (k < n) {
+        const __m256i sp = _mm256_set1_epi32((int32_t)(uint16_t)s[k]);
+        const __m256i h0 = _mm256_loadu_si256((const __m256i *)h);
+        const __m256i z = _mm256_setzero_si256();
+        a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(_mm256_unpacklo_epi16(h0, z), sp));
+        a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(_mm256_unpackhi_epi16(h0, z), sp));
+    }
+    const __m256i b = _mm256_loadu_si256((const __m256i *)(B + d));
+    const __m256i z = _mm256_setzero_si256();
+    *lo = _mm256_add_epi32(_mm256_sll_epi32(a0, sh), _mm256_unpacklo_epi16(z, b));
+    *hi = _mm256_add_epi32(_mm256_sll_epi32(a1, sh), _mm256_unpackhi_epi16(z, b));
+}
+
+/* cos_q (and sin_q) of the 16 phases (lo, hi), as 16 int16 in column order. */
+Q15_TARGET_AVX2
+static inline void q15_table16_avx2(__m256i *c, __m256i *s, __m256i lo, __m256i hi, int want_sin)
+{
+    const __m256i m16 = _mm256_set1_epi32(0xFFFF), m9 = _mm256_set1_epi32(HDPG_Q15_LUT_SIZE - 1);
+    const __m256i quarter = _mm256_set1_epi32(3 * HDPG_Q15_LUT_SIZE / 4);   /* -1/4 turn */
+    const __m256i ilo = _mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS);
+    const __m256i ihi = _mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS);
+    const __m256i flo = _mm256_and_si256(_mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
+    const __m256i fhi = _mm256_and_si256(_mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
+    const int *tab = (const int *)q15_packed;
+    *c = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, ilo, 4), flo),
+                            q15_interp8_avx2(_mm256_i32gather_epi32(tab, ihi, 4), fhi));
+    if (want_sin) {
+        const __m256i jlo = _mm256_and_si256(_mm256_add_epi32(ilo, quarter), m9);
+        const __m256i jhi = _mm256_and_si256(_mm256_add_epi32(ihi, quarter), m9);
+        *s = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, jlo, 4), flo),
+                                q15_interp8_avx2(_mm256_i32gather_epi32(tab, jhi, 4), fhi));
+    }
+}
+
+/* sum_d x[d] w[d] over len (a multiple of 16, <= Q15_VBLOCK) columns, exact,
+ * for |x[d]| <= 32767. */
+Q15_TARGET_AVX2
+static inline int64_t q15_dot_cos_avx2(const int16_t *x, const int16_t *w, int len)
+{
+    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
+    for (int d = 0; d < len; d += 16) {
+        const __m256i pr = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(x + d)),
+                                             _mm256_loadu_si256((const __m256i *)(w + d)));
+        hi = _mm256_add_epi32(hi, _mm256_srai_epi32(pr, 16));
+        sum = _mm256_add_epi32(sum, pr);
+    }
+    return q15_fold_avx2(hi, sum);
+}
+
+/* sum_d c[d] u[d] + s[d] v[d], the same way (two pair sums per lane and step). */
+Q15_TARGET_AVX2
+static inline int64_t q15_dot2_cos_avx2(const int16_t *c, const int16_t *u, const int16_t *s,
+                                        const int16_t *v, int len)
+{
+    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
+    for (int d = 0; d < len; d += 16) {
+        const __m256i p0 = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(c + d)),
+                                             _mm256_loadu_si256((const __m256i *)(u + d)));
+        const __m256i p1 = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(s + d)),
+                                             _mm256_loadu_si256((const __m256i *)(v + d)));
+        hi = _mm256_add_epi32(hi, _mm256_add_epi32(_mm256_srai_epi32(p0, 16),
+                                                    _mm256_srai_epi32(p1, 16)));
+        sum = _mm256_add_epi32(sum, _mm256_add_epi32(p0, p1));
+    }
+    return q15_fold_avx2(hi, sum);
+}
+
+/* q15_dot2_cos_avx2 with unaligned c, s (batch rows); len a multiple of 16,
+ * <= Q15_VBLOCK. */
+Q15_TARGET_AVX2
+static int64_t q15_dot2u_avx2(const int16_t *c, const int16_t *u, const int16_t *s,
+                              const int16_t *v, int len)
+{
+    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
+    for (int d = 0; d < len; d += 16) {
+        const __m256i p0 = _mm256_madd_epi16(_mm256_loadu_si256((const __m256i *)(c + d)),
+                                             _mm256_loadu_si256((const __m256i *)(u + d)));
+        const __m256i p1 = _mm256_madd_epi16(_mm256_loadu_si256((const __m256i *)(s + d)),
+                                             _mm256_loadu_si256((const __m256i *)(v + d)));
+        hi = _mm256_add_epi32(hi, _mm256_add_epi32(_mm256_srai_epi32(p0, 16),
+                                                    _mm256_srai_epi32(p1, 16)));
+        sum = _mm256_add_epi32(sum, _mm256_add_epi32(p0, p1));
+    }
+    return q15_fold_avx2(hi, sum);
+}
+
+/* Columns [0, D & ~15) into acc; the caller does the tail. */
+Q15_TARGET_AVX2
+static void q15_forward_avx2(int64_t *restrict acc, const hdpg_q15_model *p,
+                             const int16_t *restrict s_q, int critic)
+{
+    const int n = p->n, D = p->D, m = p->m, D16 = D & ~15;
+    const __m128i sh = _mm_cvtsi32_si128(32 - p->s_frac - p->h_frac);
+    int16_t cb[Q15_VBLOCK] __attribute__((aligned(32))), sb[Q15_VBLOCK] __attribute__((aligned(32)));
+    for (int d0 = 0; d0 < D16; d0 += Q15_VBLOCK) {
+        const int len = D16 - d0 < Q15_VBLOCK ? D16 - d0 : Q15_VBLOCK;
+        for (int g = 0; g < len; g += 16) {
+            __m256i lo, hi, c, s = _mm256_setzero_si256();
+            q15_phase16_avx2(&lo, &hi, s_q, p->H, p->B, sh, n, (size_t)D, (size_t)(d0 + g));
+            q15_table16_avx2(&c, &s, lo, hi, critic);
+            _mm256_store_si256((__m256i *)(cb + g), c);
+            _mm256_store_si256((__m256i *)(sb + g), s);
+        }
+        for (int j = 0; j < m; j++)
+            acc[j] += q15_dot_cos_avx2(cb, p->Ct + (size_t)j * D + d0, len);
+        if (critic)
+            acc[m] += q15_dot2_cos_avx2(cb, p->M_re + d0, sb, p->M_im + d0, len);
+    }
+}
+
+/* Batch helpers: columns [0, len & ~15) of one row; the caller does the tail. */
+
+/* theta of one observation, in column order. */
+Q15_TARGET_AVX2
+static void q15_project_row_avx2(uint32_t *th, const int16_t *s, const int16_t *H,
+                                 const uint16_t *B, int sh, int n, int D)
+{
+    const __m128i shv = _mm_cvtsi32_si128(sh);
+    for (int d = 0; d + 16 <= D; d += 16) {
+        __m256i lo, hi;
+        q15_phase16_avx2(&lo, &hi, s, H, B, shv, n, (size_t)D, (size_t)d);
+        _mm256_storeu_si256((__m256i *)(th + d), _mm256_permute2x128_si256(lo, hi, 0x20));
+        _mm256_storeu_si256((__m256i *)(th + d + 8), _mm256_permute2x128_si256(lo, hi, 0x31));
+    }
+}
+
+/* cos_q, sin_q of one observation, in column order. */
+Q15_TARGET_AVX2
+static void q15_encode_row_avx2(int16_t *c, int16_t *sn, const int16_t *s, const int16_t *H,
+                                const uint16_t *B, int sh, int n, int D)
+{
+    const __m128i shv = _mm_cvtsi32_si128(sh);
+    for (int d = 0; d + 16 <= D; d += 16) {
+        __m256i lo, hi, cv, sv;
+        q15_phase16_avx2(&lo, &hi, s, H, B, shv, n, (size_t)D, (size_t)d);
+        q15_table16_avx2(&cv, &sv, lo, hi, 1);
+        _mm256_storeu_si256((__m256i *)(c + d), cv);
+        _mm256_storeu_si256((__m256i *)(sn + d), sv);
+    }
+}
+
+/* cos_q, sin_q of len phases in column order (the packs interleaves 128-bit
+ * halves, which the 64-bit permute puts back). */
+Q15_TARGET_AVX2
+static void q15_sincos_avx2(int16_t *c, int16_t *s, const uint32_t *th, int len)
+{
+    for (int d = 0; d + 16 <= len; d += 16) {
+        __m256i cv, sv;
+        q15_table16_avx2(&cv, &sv, _mm256_loadu_si256((const __m256i *)(th + d)),
+                         _mm256_loadu_si256((const __m256i *)(th + d + 8)), 1);
+        _mm256_storeu_si256((__m256i *)(c + d), _mm256_permute4x64_epi64(cv, 0xD8));
+        _mm256_storeu_si256((__m256i *)(s + d), _mm256_permute4x64_epi64(sv, 0xD8));
+    }
+}
+
+/* 1 when x[0..len) holds -32768 (then a pmaddwd pair sum can overflow). */
+Q15_TARGET_AVX2
+static int q15_has_min16_avx2(const int16_t *x, int len)
+{
+    const __m256i mn = _mm256_set1_epi16(INT16_MIN);
+    __m256i any = _mm256_setzero_si256();
+    int d = 0;
+    for (; d + 16 <= len; d += 16)
+        any = _mm256_or_si256(any, _mm256_cmpeq_epi16(_mm256_loadu_si256((const __m256i *)(x + d)), mn));
+    int r = !_mm256_testz_si256(any, any);
+    for (; d < len; d++)
+        r |= x[d] == INT16_MIN;
+    return r;
+}
+
+/* sum_d x[d] w[d] over columns [0, len & ~15), exact when x holds no -32768
+ * (pair sums as in the act path, folded every Q15_VBLOCK columns). */
+Q15_TARGET_AVX2
+static int64_t q15_dot16_avx2(const int16_t *x, const int16_t *w, int len)
+{
+    int64_t acc = 0;
+    for (int d0 = 0; d0 + 16 <= len; d0 += Q15_VBLOCK) {
+        const int end = (len & ~15) - d0 < Q15_VBLOCK ? (len & ~15) : d0 + Q15_VBLOCK;
+        __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
+        for (int d = d0; d < end; d += 16) {
+            const __m256i pr = _mm256_madd_epi16(_mm256_loadu_si256((const __m256i *)(x + d)),
+                                                 _mm256_loadu_si256((const __m256i *)(w + d)));
+            hi = _mm256_add_epi32(hi, _mm256_srai_epi32(pr, 16));
+            sum = _mm256_add_epi32(sum, pr);
+        }
+        acc += q15_fold_avx2(hi, sum);
+    }
+    return acc;
+}
+#endif /* Q15_AVX2 */
+
+/* 0 portable, 1 SSE2 / NEON, 2 AVX2: the widest path this CPU runs. */
+static int q15_simd_level(void)
+{
+#if Q15_AVX2
+    if (__builtin_cpu_supports("avx2"))
+        return 2;
+#endif
+    return Q15_SSE2 || Q15_NEON;
+}
+
 /* ---- kernels ------------------------------------------------------------------------ */
 
 hdpg_status hdpg_q15_model_check(const hdpg_q15_model *p)
@@ -368,15 +621,26 @@ hdpg_status hdpg_project_q15(uint32_t *theta, const int16_t *S_q, const int16_t 
     Q15_CHECK(theta && S_q && H_q && B_q, HDPG_ERR_NULL);
     Q15_CHECK(N >= 1 && n >= 1 && D >= 1, HDPG_ERR_SIZE);
     Q15_CHECK(phase_shift >= 0 && phase_shift <= 31, HDPG_ERR_VALUE);
+    const int simd = q15_simd_level();
 #ifdef _OPENMP
 #pragma omp parallel for schedule(static) if (N > 1)
 #endif
-    for (int i = 0; i < N; i++)
-        for (int d0 = 0; d0 < D; d0 += HDPG_Q15_BLOCK) {
+    for (int i = 0; i < N; i++) {
+        int done = 0;
+#if Q15_AVX2
+        if (simd >= 2) {
+            q15_project_row_avx2(theta + (size_t)i * D, S_q + (size_t)i * n, H_q, B_q,
+                                 phase_shift, n, D);
+            done = D & ~15;
+        }
+#endif
+        for (int d0 = done; d0 < D; d0 += HDPG_Q15_BLOCK) {
             const int len = D - d0 < HDPG_Q15_BLOCK ? D - d0 : HDPG_Q15_BLOCK;
             q15_phase_block(theta + (size_t)i * D + d0, S_q + (size_t)i * n, H_q, B_q,
                             phase_shift, n, D, d0, len);
         }
+    }
+    (void)simd;
     return HDPG_OK;
 }
 
@@ -397,9 +661,15 @@ hdpg_status hdpg_sincos_q15(int16_t *c, int16_t *s, const uint32_t *theta, int l
 {
     Q15_CHECK(c && s && theta, HDPG_ERR_NULL);
     Q15_CHECK(len >= 1, HDPG_ERR_SIZE);
-    for (int d = 0; d < len; d++) {
-        q15_cos_sin(c + d, s + d, theta[d]);
+    int d = 0;
+#if Q15_AVX2
+    if (q15_simd_level() >= 2) {
+        q15_sincos_avx2(c, s, theta, len);
+        d = len & ~15;
     }
+#endif
+    for (; d < len; d++)
+        q15_cos_sin(c + d, s + d, theta[d]);
     return HDPG_OK;
 }
 
@@ -415,12 +685,22 @@ hdpg_status hdpg_encode_q15(int16_t *cos_q, int16_t *sin_q, const int16_t *S_q,
     Q15_CHECK(cos_q && sin_q && S_q && H_q && B_q, HDPG_ERR_NULL);
     Q15_CHECK(N >= 1 && n >= 1 && D >= 1, HDPG_ERR_SIZE);
     Q15_CHECK(phase_shift >= 0 && phase_shift <= 31, HDPG_ERR_VALUE);
+    const int simd = q15_simd_level();
 #ifdef _OPENMP
 #pragma omp parallel for schedule(static) if (N > 1)
 #endif
     for (int i = 0; i < N; i++) {
         uint32_t th[HDPG_Q15_BLOCK];
-        for (int d0 = 0; d0 < D; d0 += HDPG_Q15_BLOCK) {
+        int done = 0;
+#if Q15_AVX2
+        if (simd >= 2) {
+            q15_encode_row_avx2(cos_q + (size_t)i * D, sin_q + (size_t)i * D,
+                                S_q + (size_t)i * n, H_q, B_q, phase_shift, n, D);
+            done = D & ~15;
+        }
+#endif
+        (void)simd;
+        for (int d0 = done; d0 < D; d0 += HDPG_Q15_BLOCK) {
             const int len = D - d0 < HDPG_Q15_BLOCK ? D - d0 : HDPG_Q15_BLOCK;
             q15_phase_block(th, S_q + (size_t)i * n, H_q, B_q, phase_shift, n, D, d0, len);
             int16_t *restrict c = cos_q + (size_t)i * D + d0;
@@ -457,6 +737,50 @@ static inline int64_t q15_dot_cos(const int16_t *restrict x, const int16_t *rest
     return acc;
 }
 
+/* q15_dot(x, y, len) with the SIMD pair sums when x_ok (x holds no -32768). */
+static inline int64_t q15_dot_any(const int16_t *x, const int16_t *y, int len, int simd, int x_ok)
+{
+#if Q15_AVX2
+    if (simd >= 2 && x_ok) {
+        const int d = len & ~15;
+        return q15_dot16_avx2(x, y, len) + q15_dot(x + d, y + d, len - d);
+    }
+#endif
+    (void)simd; (void)x_ok;
+    return q15_dot(x, y, len);
+}
+
+/* sum_d c[d] u[d] + s[d] v[d] (the critic), one pass, exact; SIMD when neither
+ * c nor s holds -32768. */
+static inline int64_t q15_dot2_any(const int16_t *c, const int16_t *u, const int16_t *s,
+                                   const int16_t *v, int len, int simd, int ok)
+{
+#if Q15_AVX2
+    if (simd >= 2 && ok) {
+        int64_t acc = 0;
+        const int d16 = len & ~15;
+        for (int d0 = 0; d0 < d16; d0 += Q15_VBLOCK) {
+            const int l = d16 - d0 < Q15_VBLOCK ? d16 - d0 : Q15_VBLOCK;
+            acc += q15_dot2u_avx2(c + d0, u + d0, s + d0, v + d0, l);
+        }
+        return acc + q15_dot(c + d16, u + d16, len - d16) + q15_dot(s + d16, v + d16, len - d16);
+    }
+#endif
+    (void)simd; (void)ok;
+    return q15_dot(c, u, len) + q15_dot(s, v, len);
+}
+
+/* 1 when the SIMD pair sums are exact for x (no -32768 in x). */
+static inline int q15_x_ok(const int16_t *x, int len, int simd)
+{
+#if Q15_AVX2
+    if (simd >= 2)
+        return !q15_has_min16_avx2(x, len);
+#endif
+    (void)x; (void)len; (void)simd;
+    return 0;
+}
+
 /*
  * Scaling and Overflow Behavior (hdpg_actor_mean_q15):
  *   X_q is Q15, Ct_q[j] is Q(F_c[j]): each product is Q(15 + F_c[j]) in int32
@@ -473,14 +797,18 @@ hdpg_status hdpg_actor_mean_q15(int32_t *mu_q, const int16_t *X_q, const int16_t
     for (int j = 0; j < m; j++)
         Q15_CHECK(c_frac[j] >= HDPG_Q15_WFRAC_MIN && c_frac[j] <= HDPG_Q15_WFRAC_MAX,
                   HDPG_ERR_VALUE);
+    const int simd = q15_simd_level();
 #ifdef _OPENMP
 #pragma omp parallel for schedule(static) if (N > 1)
 #endif
-    for (int i = 0; i < N; i++)
+    for (int i = 0; i < N; i++) {
+        const int16_t *x = X_q + (size_t)i * D;
+        const int ok = q15_x_ok(x, D, simd);
         for (int j = 0; j < m; j++)
             mu_q[(size_t)i * m + j] = q15_sat32(q15_rsr64(
-                q15_dot(X_q + (size_t)i * D, Ct_q + (size_t)j * D, D),
+                q15_dot_any(x, Ct_q + (size_t)j * D, D, simd, ok),
                 c_frac[j] + 15 - HDPG_Q15_OUT_FRAC));
+    }
     return HDPG_OK;
 }
 
@@ -498,12 +826,14 @@ hdpg_status hdpg_critic_value_q15(int32_t *V_q, const int16_t *cos_q, const int1
     Q15_CHECK(V_q && cos_q && sin_q && M_re_q && M_im_q, HDPG_ERR_NULL);
     Q15_CHECK(N >= 1 && D >= 1, HDPG_ERR_SIZE);
     Q15_CHECK(m_frac >= HDPG_Q15_WFRAC_MIN && m_frac <= HDPG_Q15_WFRAC_MAX, HDPG_ERR_VALUE);
+    const int simd = q15_simd_level();
 #ifdef _OPENMP
 #pragma omp parallel for schedule(static) if (N > 1)
 #endif
     for (int i = 0; i < N; i++) {
-        const int64_t acc = q15_dot(cos_q + (size_t)i * D, M_re_q, D)
-                          + q15_dot(sin_q + (size_t)i * D, M_im_q, D);
+        const int16_t *c = cos_q + (size_t)i * D, *s = sin_q + (size_t)i * D;
+        const int ok = q15_x_ok(c, D, simd) && q15_x_ok(s, D, simd);
+        const int64_t acc = q15_dot2_any(c, M_re_q, s, M_im_q, D, simd, ok);
         V_q[i] = q15_sat32(q15_rsr64(acc, m_frac + 15 - HDPG_Q15_OUT_FRAC));
     }
     return HDPG_OK;
@@ -530,7 +860,6 @@ hdpg_status hdpg_critic_value_q15(int32_t *V_q, const int16_t *cos_q, const int1
  *     here), and the total is 2^16 hi + lo in int64. NEON widens instead
  *     (vmull + vpadal into int64 lanes).
  */
-#define Q15_VBLOCK 256          /* columns per pass of the SIMD paths (stack: 1 KB) */
 
 /* The portable forward pass of columns [d0, d1) into acc (int64, exact). */
 static void q15_forward_cols(int64_t *restrict acc, const hdpg_q15_model *p,
@@ -556,157 +885,6 @@ static void q15_forward_cols(int64_t *restrict acc, const hdpg_q15_model *p,
     }
 }
 
-#if Q15_AVX2
-/* cos_q of 8 phases from packed entries e (T | dt << 16) and fractions f:
- * floor((T 2^16 + dt f + 2^15) / 2^16) = T + rsr(dt f, 16). T 2^16 + dt f lies
- * between T[i] 2^16 and T[i+1] 2^16, so with the 2^15 it stays below 2^31. */
-Q15_TARGET_AVX2
-static inline __m256i q15_interp8_avx2(__m256i e, __m256i f)
-{
-    const __m256i x = _mm256_add_epi32(_mm256_slli_epi32(e, 16),
-                                       _mm256_mullo_epi32(_mm256_srai_epi32(e, 16), f));
-    return _mm256_srai_epi32(_mm256_add_epi32(x, _mm256_set1_epi32(1 << 15)), 16);
-}
-
-/* Sum of the 8 int32 lanes (|lanes| small: see the fold bounds). */
-Q15_TARGET_AVX2
-static inline int32_t q15_hsum8_avx2(__m256i v)
-{
-    __m128i x = _mm_add_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
-    x = _mm_add_epi32(x, _mm_shuffle_epi32(x, 0x4E));
-    x = _mm_add_epi32(x, _mm_shuffle_epi32(x, 0xB1));
-    return _mm_cvtsi128_si32(x);
-}
-
-/* 2^16 sum(hi) + sum(lo) with lo = sum - (hi << 16) per lane (see above). */
-Q15_TARGET_AVX2
-static inline int64_t q15_fold_avx2(__m256i hi, __m256i sum)
-{
-    const __m256i lo = _mm256_sub_epi32(sum, _mm256_slli_epi32(hi, 16));
-    return (int64_t)q15_hsum8_avx2(hi) * 65536 + (int64_t)q15_hsum8_avx2(lo);
-}
-
-/* Phases of the 16 columns [d, d + 16) as two vectors of 8: lo holds columns
- * d + {0..3, 8..11}, hi d + {4..7, 12..15} (the lane order of unpack; the
- * packs in the caller restores the natural order). */
-Q15_TARGET_AVX2
-static inline void q15_phase16_avx2(__m256i *lo, __m256i *hi, const int16_t *s,
-                                    const int16_t *H, const uint16_t *B, __m128i sh,
-                                    int n, size_t D, size_t d)
-{
-    __m256i a0 = _mm256_setzero_si256(), a1 = _mm256_setzero_si256();
-    const int16_t *h = H + d;
-    int k = 0;
-    for (; k + 1 < n; k += 2, h += 2 * D) {
-        int32_t pair;                           /* s[k] | s[k+1] << 16 (little-endian) */
-        memcpy(&pair, s + k, sizeof pair);
-        const __m256i sp = _mm256_set1_epi32(pair);
-        const __m256i h0 = _mm256_loadu_si256((const __m256i *)h);
-        const __m256i h1 = _mm256_loadu_si256((const __m256i *)(h + D));
-        a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(_mm256_unpacklo_epi16(h0, h1), sp));
-        a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(_mm256_unpackhi_epi16(h0, h1), sp));
-    }
-    if (k < n) {
-        const __m256i sp = _mm256_set1_epi32((int32_t)(uint16_t)s[k]);
-        const __m256i h0 = _mm256_loadu_si256((const __m256i *)h);
-        const __m256i z = _mm256_setzero_si256();
-        a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(_mm256_unpacklo_epi16(h0, z), sp));
-        a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(_mm256_unpackhi_epi16(h0, z), sp));
-    }
-    const __m256i b = _mm256_loadu_si256((const __m256i *)(B + d));
-    const __m256i z = _mm256_setzero_si256();
-    *lo = _mm256_add_epi32(_mm256_sll_epi32(a0, sh), _mm256_unpacklo_epi16(z, b));
-    *hi = _mm256_add_epi32(_mm256_sll_epi32(a1, sh), _mm256_unpackhi_epi16(z, b));
-}
-
-/* cos_q (and sin_q) of the 16 phases (lo, hi), as 16 int16 in column order. */
-Q15_TARGET_AVX2
-static inline void q15_table16_avx2(__m256i *c, __m256i *s, __m256i lo, __m256i hi, int want_sin)
-{
-    const __m256i m16 = _mm256_set1_epi32(0xFFFF), m9 = _mm256_set1_epi32(HDPG_Q15_LUT_SIZE - 1);
-    const __m256i quarter = _mm256_set1_epi32(3 * HDPG_Q15_LUT_SIZE / 4);   /* -1/4 turn */
-    const __m256i ilo = _mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS);
-    const __m256i ihi = _mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS);
-    const __m256i flo = _mm256_and_si256(_mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
-    const __m256i fhi = _mm256_and_si256(_mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
-    const int *tab = (const int *)q15_packed;
-    *c = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, ilo, 4), flo),
-                            q15_interp8_avx2(_mm256_i32gather_epi32(tab, ihi, 4), fhi));
-    if (want_sin) {
-        const __m256i jlo = _mm256_and_si256(_mm256_add_epi32(ilo, quarter), m9);
-        const __m256i jhi = _mm256_and_si256(_mm256_add_epi32(ihi, quarter), m9);
-        *s = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, jlo, 4), flo),
-                                q15_interp8_avx2(_mm256_i32gather_epi32(tab, jhi, 4), fhi));
-    }
-}
-
-/* sum_d x[d] w[d] over len (a multiple of 16, <= Q15_VBLOCK) columns, exact,
- * for |x[d]| <= 32767. */
-Q15_TARGET_AVX2
-static inline int64_t q15_dot_cos_avx2(const int16_t *x, const int16_t *w, int len)
-{
-    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
-    for (int d = 0; d < len; d += 16) {
-        const __m256i pr = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(x + d)),
-                                             _mm256_loadu_si256((const __m256i *)(w + d)));
-        hi = _mm256_add_epi32(hi, _mm256_srai_epi32(pr, 16));
-        sum = _mm256_add_epi32(sum, pr);
-    }
-    return q15_fold_avx2(hi, sum);
-}
-
-/* sum_d c[d] u[d] + s[d] v[d], the same way (two pair sums per lane and step). */
-Q15_TARGET_AVX2
-static inline int64_t q15_dot2_cos_avx2(const int16_t *c, const int16_t *u, const int16_t *s,
-                                        const int16_t *v, int len)
-{
-    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
-    for (int d = 0; d < len; d += 16) {
-        const __m256i p0 = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(c + d)),
-                                             _mm256_loadu_si256((const __m256i *)(u + d)));
-        const __m256i p1 = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(s + d)),
-                                             _mm256_loadu_si256((const __m256i *)(v + d)));
-        hi = _mm256_add_epi32(hi, _mm256_add_epi32(_mm256_srai_epi32(p0, 16),
-                                                    _mm256_srai_epi32(p1, 16)));
-        sum = _mm256_add_epi32(sum, _mm256_add_epi32(p0, p1));
-    }
-    return q15_fold_avx2(hi, sum);
-}
-
-/* Columns [0, D & ~15) into acc; the caller does the tail. */
-Q15_TARGET_AVX2
-static void q15_forward_avx2(int64_t *restrict acc, const hdpg_q15_model *p,
-                             const int16_t *restrict s_q, int critic)
-{
-    const int n = p->n, D = p->D, m = p->m, D16 = D & ~15;
-    const __m128i sh = _mm_cvtsi32_si128(32 - p->s_frac - p->h_frac);
-    int16_t cb[Q15_VBLOCK] __attribute__((aligned(32))), sb[Q15_VBLOCK] __attribute__((aligned(32)));
-    for (int d0 = 0; d0 < D16; d0 += Q15_VBLOCK) {
-        const int len = D16 - d0 < Q15_VBLOCK ? D16 - d0 : Q15_VBLOCK;
-        for (int g = 0; g < len; g += 16) {
-            __m256i lo, hi, c, s = _mm256_setzero_si256();
-            q15_phase16_avx2(&lo, &hi, s_q, p->H, p->B, sh, n, (size_t)D, (size_t)(d0 + g));
-            q15_table16_avx2(&c, &s, lo, hi, critic);
-            _mm256_store_si256((__m256i *)(cb + g), c);
-            _mm256_store_si256((__m256i *)(sb + g), s);
-        }
-        for (int j = 0; j < m; j++)
-            acc[j] += q15_dot_cos_avx2(cb, p->Ct + (size_t)j * D + d0, len);
-        if (critic)
-            acc[m] += q15_dot2_cos_avx2(cb, p->M_re + d0, sb, p->M_im + d0, len);
-    }
-}
-#endif /* Q15_AVX2 */
-
-/* 0 portable, 1 SSE2 / NEON, 2 AVX2: the widest path this CPU runs. */
-static int q15_simd_level(void)
-{
-#if Q15_AVX2
-    if (__builtin_cpu_supports("avx2"))
-        return 2;
-#endif
-    return Q15_SSE2 || Q15_NEON;
-}
 
 /* acc[0..m] = the exact actor and critic sums of one observation. */
 static void q15_forward_acc(int64_t *restrict acc, const hdpg_q15_model *p,
