@@ -227,7 +227,7 @@ def value_at(curve, key, x, field="mean_return_100"):
     """``field`` at the last curve point with ``key`` <= x (nan before the first)."""
     v = float("nan")
     for row in curve:
-        if row[key] <= x + 1e-9:
+        if row[key] <= x * (1 + 1e-5) + 1e-9:  # the CSVs keep 6 digits
             v = row[field]
         else:
             break
@@ -274,26 +274,31 @@ def markdown(rows, machine, cmd):
                        f"{fmt(r['wall_s'], 0)} | {fmt(r['goal'], 0)} | {fmt(r['goal_steps'])} | "
                        f"{fmt(r['goal_episodes'])} | {fmt(r['goal_wall_s'], 0)} |")
     out += ["", "Update cost per 3000-sample batch (median over the run, milliseconds):", "",
-            "| env | seed | method | actor ms | critic ms | whole update ms | "
-            "PPO/HDPG actor | PPO/HDPG critic |", "|---|---|---|---|---|---|---|---|"]
+            "| env | seed | method | actor ms | critic ms | whole update ms (fastest) | "
+            "PPO/HDPG actor | PPO/HDPG critic | PPO/HDPG whole update |",
+            "|---|---|---|---|---|---|---|---|---|"]
     for (env, seed), d in by.items():
         h, p = d.get("hdpg"), d.get("ppo")
         for m in ("hdpg", "ppo"):
             r = d.get(m)
             if r is None:
                 continue
-            ra = rc = "—"
+            ra = rc = ru = "—"
             if m == "ppo" and h is not None:
                 ra = f"{r['actor_s_per_batch'] / h['actor_s_per_batch']:.1f}×"
                 rc = f"{r['critic_s_per_batch'] / h['critic_s_per_batch']:.1f}×"
+                ru = (f"{r['update_s_per_batch'] / h['update_s_per_batch']:.1f}× "
+                      f"({r['update_s_min'] / h['update_s_min']:.1f}×)")
             out.append(f"| {env} | {seed} | {r['label']} | {1e3 * r['actor_s_per_batch']:.1f} | "
                        f"{1e3 * r['critic_s_per_batch']:.1f} | "
-                       f"{1e3 * r['update_s_per_batch']:.1f} | {ra} | {rc} |")
+                       f"{1e3 * r['update_s_per_batch']:.1f} ({1e3 * r['update_s_min']:.1f}) | "
+                       f"{ra} | {rc} | {ru} |")
         del p
-    out += ["", "HDPG's actor and critic are timed by the agent in the run; PPO's whole update "
-            "(actor and critic in one backward pass) is timed in the run, and its actor/critic "
-            "split comes from replaying the last batch with each loss alone "
-            "(bench/compare_ppo.py)."]
+    out += ["", "Medians over the run's 3000-sample batches; in brackets the fastest batch "
+            "(the least disturbed by other load). HDPG's actor and critic are timed by the agent "
+            "in the run; PPO's whole update (actor and critic in one backward pass) is timed in "
+            "the run, and its actor/critic split comes from replaying the last batch with each "
+            "loss alone (fastest of 2 replays; bench/compare_ppo.py)."]
     return "\n".join(out) + "\n"
 
 
@@ -379,6 +384,8 @@ def main(argv=None):
     ap.add_argument("--ppo-batch-size", type=int, default=64, help="PPO minibatch (SB3's 64)")
     ap.add_argument("--only", choices=["hdpg", "ppo"], help="run one method (and reuse the "
                     "other's CSV in --out for the summary)")
+    ap.add_argument("--summarise", action="store_true", help="train nothing: rebuild the "
+                    "summary, tables and plots from the results and curves in --out")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     if args.steps <= 0 or args.threads <= 0:
@@ -396,6 +403,12 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     cmd = "python bench/compare_ppo.py " + " ".join(sys.argv[1:] if argv is None else argv)
     rows, curves = [], {}
+    if args.summarise and os.path.isfile(os.path.join(args.out, "command.txt")):
+        with open(os.path.join(args.out, "command.txt")) as f:
+            cmd = f.read().strip()  # the command that trained the runs
+    elif not args.summarise and not args.only:
+        with open(os.path.join(args.out, "command.txt"), "w") as f:
+            f.write(cmd + "\n")
     results_path = os.path.join(args.out, "results.json")
     old = {}
     if os.path.isfile(results_path):
@@ -405,7 +418,7 @@ def main(argv=None):
         for seed in seeds:
             for method in ("hdpg", "ppo"):
                 csv_path = os.path.join(args.out, f"{env}-s{seed}-{method}.csv")
-                if args.only and args.only != method:
+                if args.summarise or (args.only and args.only != method):
                     if (env, seed, method) in old and os.path.isfile(csv_path):
                         rows.append(old[(env, seed, method)])
                         curves[(env, seed, method)] = read_curve(csv_path)
@@ -430,6 +443,13 @@ def main(argv=None):
                 print(f"  final 100-episode mean {res['final_mean_return_100']:.1f}, "
                       f"{res['steps_per_s']:.0f} steps/s, {res['wall_s']:.0f} s", file=sys.stderr,
                       flush=True)
+    if not rows:
+        print(f"compare_ppo: no results in {args.out}", file=sys.stderr)
+        return 1
+    for r in rows:  # the fastest combined update of the run, from its curve (shared machine)
+        c = curves[(r["env"], r["seed"], r["method"])]
+        r["update_s_min"] = min((x["update_s"] for x in c if x["batch_steps"] == 3000
+                                 and not math.isnan(x["update_s"])), default=float("nan"))
     # equal wall-clock: both methods at the shorter of the two runs' wall time
     for r in rows:
         other = [o for o in rows if (o["env"], o["seed"]) == (r["env"], r["seed"])]
@@ -441,7 +461,7 @@ def main(argv=None):
     cols = ["env", "seed", "method", "label", "steps", "final_mean_return_100", "episodes",
             "wall_s", "steps_per_s", "equal_wall_s", "at_equal_wall", "goal", "goal_steps",
             "goal_episodes", "goal_wall_s", "actor_s_per_batch", "critic_s_per_batch",
-            "update_s_per_batch", "threads"]
+            "update_s_per_batch", "update_s_min", "threads"]
     with open(os.path.join(args.out, "summary.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
         w.writeheader()
