@@ -119,6 +119,16 @@ hdpg_status hdpg_act_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc
 hdpg_status hdpg_act_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
                              const hdpg_q15_model *model, const double *obs, int K);
 
+/* The int16 critic update (training, csrc/q15_train.c): paper eq. 6 sample
+ * by sample over the rows (0..N-1 when rows is NULL, else rows[0..n_rows)) of
+ * cos_q, sin_q (N x D, Q15), targets R_q (N, Q15.16), on the int32 master
+ * copy W_re, W_im (D each, M / D in Q(w_frac), w_frac in [1, 45]);
+ * step_q = beta / D in Q30; D <= 2^15. All integer: see the file's comment. */
+hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
+                                   const int16_t *sin_q, const int32_t *R_q,
+                                   const int64_t *rows, int32_t step_q, int w_frac,
+                                   int N, int D, int n_rows);
+
 /* Bytes of working memory hdpg_act_q15 needs besides its outputs: acc and
  * its own stack buffers (for the static cost model). */
 int hdpg_act_q15_work_bytes(int n, int m);

@@ -318,3 +318,41 @@ def act(policy, obs):
         except AttributeError:
             pass
     return cached.act(obs)
+
+
+def critic_update(W_re, W_im, cos_q, sin_q, R_q, int step_q, int w_frac, rows=None):
+    """In place on W_re, W_im (D int32, M / D in Q(w_frac)): paper eq. 6 over the rows
+    of cos_q, sin_q (N x D int16) with targets R_q (N int32 Q15.16), step_q = beta / D
+    in Q30; rows (int64) is the visiting order (None: 0..N-1). See csrc/q15_train.c."""
+    c = _arr("cos_q", cos_q, np.int16, 2)
+    s = _arr("sin_q", sin_q, np.int16, 2)
+    r = _arr("R_q", R_q, np.int32, 1)
+    for name, w in (("W_re", W_re), ("W_im", W_im)):
+        if not (isinstance(w, np.ndarray) and w.dtype == np.int32 and w.ndim == 1
+                and w.flags.c_contiguous and w.flags.writeable):
+            raise TypeError(f"{name} must be a writable C-contiguous int32 vector")
+    if s.shape != c.shape:
+        raise ValueError(f"sin_q has shape {s.shape}, cos_q {c.shape}")
+    cdef int N = c.shape[0], D = c.shape[1]
+    if W_re.shape[0] != D or W_im.shape[0] != D or r.shape[0] != N:
+        raise ValueError("W_re, W_im must have D values and R_q N values")
+    cdef const int64_t *rp = NULL
+    cdef int n_rows = N
+    cdef const int64_t[::1] rv
+    if rows is not None:
+        ro = np.ascontiguousarray(rows, np.int64)
+        if ro.ndim != 1:
+            raise ValueError("rows must be 1-D")
+        n_rows = ro.shape[0]
+        if n_rows == 0:
+            return
+        rv = ro
+        rp = &rv[0]
+    cdef int32_t[::1] wr = W_re, wi = W_im
+    cdef const int16_t[:, ::1] cv = c, sv = s
+    cdef const int32_t[::1] tv = r
+    cdef hdpg_status st
+    with nogil:
+        st = hdpg_critic_update_q15(&wr[0], &wi[0], &cv[0, 0], &sv[0, 0], &tv[0], rp,
+                                    step_q, w_frac, N, D, n_rows)
+    _ok(st, "critic_update")

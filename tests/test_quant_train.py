@@ -1,0 +1,84 @@
+"""int16 training: the fixed-point critic update (C == golden model, bit for bit),
+its behaviour (it regresses V like the float update), and the int16 act used while
+collecting (== the int16 policy of the same master copies)."""
+import numpy as np
+import pytest
+
+from hdpg import quant as q
+from hdpg import quant_train as qt
+
+q15 = pytest.importorskip("hdpg._q15")
+
+
+def encodings(rng, N, D):
+    theta = rng.integers(0, 1 << 32, (N, D), dtype=np.uint64).astype(np.uint32)
+    return q.sincos(theta)
+
+
+@pytest.mark.parametrize("N,D", [(1, 1), (7, 3), (40, 65), (25, 300)])
+def test_critic_update_bit_exact(N, D):
+    rng = np.random.default_rng(N * 1000 + D)
+    c, s = encodings(rng, N, D)
+    R = qt.quantize_targets(rng.standard_normal(N) * 50)
+    Wr = rng.integers(-2 ** 24, 2 ** 24, D).astype(np.int32)
+    Wi = rng.integers(-2 ** 24, 2 ** 24, D).astype(np.int32)
+    st = qt.step_q(0.05, D)
+    for rows in (None, rng.permutation(N), rng.integers(0, N, 2 * N)):
+        gr, gi = qt.critic_update(Wr, Wi, c, s, R, st, rows=rows)
+        cr, ci = Wr.copy(), Wi.copy()
+        q15.critic_update(cr, ci, c, s, R, st, qt.W_FRAC, rows=rows)
+        np.testing.assert_array_equal(cr, gr)
+        np.testing.assert_array_equal(ci, gi)
+
+
+def test_critic_update_saturates_like_golden():
+    rng = np.random.default_rng(3)
+    N, D = 6, 16
+    c, s = encodings(rng, N, D)
+    R = np.array([q.INT32_MAX, q.INT32_MIN] * 3, np.int32)       # huge targets
+    Wr = np.full(D, q.INT32_MAX - 5, np.int32)
+    Wi = np.full(D, q.INT32_MIN + 5, np.int32)
+    st = qt.step_q(1.0, D)
+    gr, gi = qt.critic_update(Wr, Wi, c, s, R, st)
+    q15.critic_update(Wr, Wi, c, s, R, st, qt.W_FRAC)
+    np.testing.assert_array_equal(Wr, gr)
+    np.testing.assert_array_equal(Wi, gi)
+
+
+def test_critic_update_moves_value_by_beta_delta():
+    """|e^{iP}|^2 = 1 per component, so one update moves V(S_t) by beta * delta
+    (SPEC.md); in fixed point up to the rounding of the steps and of cos^2 + sin^2."""
+    rng = np.random.default_rng(1)
+    D = 1000
+    c, s = encodings(rng, 1, D)
+    Wr = np.zeros(D, np.int32)
+    Wi = np.zeros(D, np.int32)
+    R = qt.quantize_targets([100.0])
+    q15.critic_update(Wr, Wi, c, s, R, qt.step_q(0.05, D), qt.W_FRAC)
+    V = q.critic_value(c, s, *qt.weights_to_q15(Wr, Wi)) / 2.0 ** 16
+    assert V[0] == pytest.approx(5.0, rel=2e-3)
+
+
+def test_critic_update_rejects_bad_arguments():
+    c = np.zeros((2, 4), np.int16)
+    W = np.zeros(4, np.int32)
+    R = np.zeros(2, np.int32)
+    with pytest.raises(ValueError):
+        q15.critic_update(W, W.copy(), c, c, R, 10, qt.W_FRAC, rows=np.array([0, 2]))
+    with pytest.raises(ValueError):
+        q15.critic_update(W, W.copy(), c, c, R, 10, 0)
+    with pytest.raises(TypeError):
+        q15.critic_update(W.astype(np.int64), W, c, c, R, 10, qt.W_FRAC)
+    with pytest.raises(ValueError):
+        q15.critic_update(W, W.copy(), c, c, R[:1], 10, qt.W_FRAC)
+
+
+def test_weights_to_q15_matches_from_float():
+    rng = np.random.default_rng(2)
+    Wr = rng.integers(-2 ** 26, 2 ** 26, 50).astype(np.int32)
+    Wi = rng.integers(-2 ** 20, 2 ** 20, 50).astype(np.int32)
+    mr, mi, f = qt.weights_to_q15(Wr, Wi)
+    M = max(np.abs(Wr).max(), np.abs(Wi).max()) * 2.0 ** -qt.W_FRAC
+    assert f == q.frac_bits_for(M, q.WEIGHT_FRAC_MIN, q.WEIGHT_FRAC_MAX)
+    np.testing.assert_array_equal(mr, q.rshift_round(Wr.astype(np.int64), qt.W_FRAC - f))
+    assert np.abs(mr).max() <= 32767 and np.abs(mr).max() > 16383
