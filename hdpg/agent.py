@@ -195,6 +195,17 @@ class HDPG:
         self.obs_low = self.observation_space.low.astype(np.float64)
         self.obs_high = self.observation_space.high.astype(np.float64)
         self._buffer = None
+        self._use_precision()
+
+    def _use_precision(self):
+        """config.precision: 'int16' swaps in the fixed-point act and critic of
+        hdpg/quant_train.py (same interfaces as kernels.act and Critic)."""
+        self._act = kernels.act
+        if self.config.precision == "int16":
+            from .quant_train import Q15Training
+            q = Q15Training(self)
+            q.critic.load_float(self.critic.M_re, self.critic.M_im)
+            self._q15, self.critic, self._act = q, q.critic, q.act
 
     # --------------------------------------------------------------- learn
     def learn(self, total_timesteps, progress_bar=False, callback=None, log_interval=None):
@@ -323,13 +334,13 @@ class HDPG:
         o, s, c, si, mu, v = self._scratch(K)
         o[:] = obs_rows
         mean, inv, clip, H, B, C, Mre, Mim = self._kernel_args()
-        kernels.act(o, mean, inv, clip, H, B, C, Mre, Mim, s, c, si, mu, v)
+        self._act(o, mean, inv, clip, H, B, C, Mre, Mim, s, c, si, mu, v)
         return v.astype(np.float64)
 
     def _collect_single(self, buf):
         # The hot path: one kernel call and a few in-place ufuncs per step.
         env = self.env
-        act = kernels.act
+        act = self._act
         mean, inv, clip, H, B, C, Mre, Mim = self._kernel_args()
         low, high = self.act_low, self.act_high
         env_action = np.zeros(self.m, np.float64)
@@ -375,7 +386,7 @@ class HDPG:
     def _collect_vector(self, buf):
         env = self.env
         K = self.num_envs
-        act = kernels.act
+        act = self._act
         mean, inv, clip, H, B, C, Mre, Mim = self._kernel_args()
         low, high = self.act_low, self.act_high
         env_action = np.zeros((K, self.m), np.float64)
@@ -497,7 +508,7 @@ class HDPG:
         v = np.empty(K, np.float32)
         mean, inv, clip, H, B, C, Mre, Mim = self._kernel_args()
         try:
-            kernels.act(rows, mean, inv, clip, H, B, C, Mre, Mim, s, c, si, mu, v)
+            self._act(rows, mean, inv, clip, H, B, C, Mre, Mim, s, c, si, mu, v)
         except ValueError as e:
             raise ObservationError(f"observation rejected: {e}") from None
         return mu.astype(np.float64)
@@ -605,6 +616,7 @@ class HDPG:
         self.critic.M_re[:], self.critic.M_im[:] = arrays["M_re"], arrays["M_im"]
         self.normalizer = RunningNormalizer(self.n, cfg.obs_clip, enabled=cfg.normalize_obs)
         self.normalizer.set_state(arrays["obs_mean"], arrays["obs_var"], meta["obs_count"])
+        self._use_precision()
         self.num_timesteps = int(meta["num_timesteps"])
         self.num_updates = int(meta["num_updates"])
         self.episodes = int(meta["episodes"])

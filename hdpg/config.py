@@ -102,6 +102,12 @@ class HDPGConfig:
     parallel_update: bool = _f(
         True, "Run the critic's update in a second thread while the actor's runs (they are "
               "independent given the advantages; the result is bit-identical either way).")
+    precision: str = _f(
+        "float32", "Arithmetic of training: 'float32', or 'int16' (every forward pass and the "
+                   "critic update in fixed point with int64 accumulators and an int32 critic "
+                   "master copy; the actor's master copy of C stays float32; "
+                   "hdpg/quant_train.py).",
+        choices=("float32", "int16"))
 
     # ------------------------------------------------------------------
     def validate(self) -> "HDPGConfig":
