@@ -342,9 +342,12 @@ class HDPG:
         env = self.env
         act = self._act
         mean, inv, clip, H, B, C, Mre, Mim = self._kernel_args()
-        low, high = self.act_low, self.act_high
-        env_action = np.zeros(self.m, np.float64)
-        env_action2 = env_action.reshape(1, self.m)
+        # Bounds and the env's action in float32 (the Box's dtype): a ufunc over mixed
+        # dtypes costs twice as much per call as one over a single dtype.
+        low = self.act_low.astype(np.float32).reshape(1, -1)
+        high = self.act_high.astype(np.float32).reshape(1, -1)
+        env_action2 = np.zeros((1, self.m), np.float32)
+        env_action = env_action2[0]
         minimum, maximum, add, copyto = np.minimum, np.maximum, np.add, np.copyto
         rewards = buf.rewards[:, 0]
         terminated, truncated = buf.terminated[:, 0], buf.truncated[:, 0]
@@ -360,7 +363,7 @@ class HDPG:
             act(o, mean, inv, clip, H, B, C, Mre, Mim, s, c, si, mu, v)
             add(mu, noise, out=a)
             maximum(a, low, out=env_action2)
-            minimum(env_action, high, out=env_action)
+            minimum(env_action2, high, out=env_action2)
             obs, r, term, trunc, _ = env.step(env_action)
             rewards[t] = r
             ep_ret += r
@@ -388,8 +391,9 @@ class HDPG:
         K = self.num_envs
         act = self._act
         mean, inv, clip, H, B, C, Mre, Mim = self._kernel_args()
-        low, high = self.act_low, self.act_high
-        env_action = np.zeros((K, self.m), np.float64)
+        low = self.act_low.astype(np.float32)
+        high = self.act_high.astype(np.float32)
+        env_action = np.zeros((K, self.m), np.float32)
         stop = self._interrupted
         obs = self._obs
         finished = []
@@ -399,7 +403,8 @@ class HDPG:
             np.copyto(o, obs)
             act(o, mean, inv, clip, H, B, C, Mre, Mim, s, c, si, mu, v)
             np.add(mu, noise, out=a)
-            np.clip(a, low, high, out=env_action)
+            np.maximum(a, low, out=env_action)
+            np.minimum(env_action, high, out=env_action)
             obs, r, term, trunc, info = env.step(env_action)
             buf.rewards[t] = r
             self._ep_ret += r
