@@ -32,33 +32,19 @@
 #define Q15_HOT
 #endif
 
-/* Hand-vectorised act path (the arithmetic is exact integer, so every
- * version gives the bits of the portable C, hdpg_act_q15_ref):
- *   x86-64 gcc/clang: AVX2 (chosen at run time, __builtin_cpu_supports), else SSE2;
- *   __ARM_NEON (aarch64, armhf with NEON): NEON;
- *   anything else (Cortex-M, -DHDPG_Q15_PORTABLE): portable C. */
-#if !defined(HDPG_Q15_PORTABLE) && defined(__SSE2__) && \
-    (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
-#define Q15_SSE2 1
-#include <emmintrin.h>
-#if defined(__x86_64__) && !defined(HDPG_Q15_COMPACT) && !defined(HDPG_NO_CLONES) && \
-    (defined(__clang__) || __GNUC__ >= 5)
+/* Hand-vectorised kernels (the arithmetic is exact integer, so every version
+ * gives the bits of the portable C, hdpg_act_q15_ref):
+ *   x86-64 gcc/clang: AVX2, chosen at run time (__builtin_cpu_supports);
+ *   everything else (x86 without AVX2, aarch64, armhf, Cortex-M,
+ *   -DHDPG_Q15_PORTABLE, -DHDPG_Q15_COMPACT): portable C (gcc auto-vectorises
+ *   parts of it). SSE2 / NEON hand-written paths are still to do. */
+#if !defined(HDPG_Q15_PORTABLE) && !defined(HDPG_Q15_COMPACT) && !defined(HDPG_NO_CLONES) && \
+    defined(__x86_64__) && (defined(__clang__) || (defined(__GNUC__) && __GNUC__ >= 5))
 #define Q15_AVX2 1
 #include <immintrin.h>
 #define Q15_TARGET_AVX2 __attribute__((target("avx2")))
-#endif
-#elif !defined(HDPG_Q15_PORTABLE) && defined(__ARM_NEON)
-#define Q15_NEON 1
-#include <arm_neon.h>
-#endif
-#ifndef Q15_SSE2
-#define Q15_SSE2 0
-#endif
-#ifndef Q15_AVX2
+#else
 #define Q15_AVX2 0
-#endif
-#ifndef Q15_NEON
-#define Q15_NEON 0
 #endif
 
 #define Q15_CHECK(cond, code) do { if (!(cond)) return (code); } while (0)
@@ -487,14 +473,14 @@ static int64_t q15_dot16_avx2(const int16_t *x, const int16_t *w, int len)
 }
 #endif /* Q15_AVX2 */
 
-/* 0 portable, 1 SSE2 / NEON, 2 AVX2: the widest path this CPU runs. */
+/* 2 when the AVX2 path runs on this CPU, else 0 (portable C). */
 static int q15_simd_level(void)
 {
 #if Q15_AVX2
     if (__builtin_cpu_supports("avx2"))
         return 2;
 #endif
-    return Q15_SSE2 || Q15_NEON;
+    return 0;
 }
 
 /* ---- kernels ------------------------------------------------------------------------ */
