@@ -346,10 +346,11 @@ def plots(out, curves, rows):
     ax.set_xticks(x)
     ax.set_xticklabels([f"{e} s{s}" for e, s in keys], fontsize=8)
     ax.set_yscale("log")
-    ax.set_ylabel("ms per 3000-sample update")
+    top = max((r[f"{p}_s_per_batch"] for r in rows for p in ("actor", "critic")), default=1.0)
+    ax.set_ylim(top=1e3 * top * 8)  # room for the legend above the bars
     ax.set_title("Actor and critic update cost")
     ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, ncol=2, loc="upper center")
     fig.tight_layout()
     fig.savefig(os.path.join(out, "update_cost.png"), dpi=80)
     plt.close(fig)
