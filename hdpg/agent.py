@@ -30,6 +30,7 @@ from .encoder import Encoder
 from .modelio import FORMAT_NAME, FORMAT_VERSION, ModelFormatError, load_model, save_model
 from .normalizer import RunningNormalizer
 from .rollout import RolloutBuffer, compute_returns
+from .workers import WorkerPool, shared_zeros
 
 
 class EnvError(ValueError):
@@ -47,11 +48,13 @@ class ForcedStop(KeyboardInterrupt):
 
 def _is_vector_env(env):
     import gymnasium as gym
-    return isinstance(env, gym.vector.VectorEnv)
+    return isinstance(env, (gym.vector.VectorEnv, WorkerPool))
 
 
-def make_env(env_id, num_envs=1, vectorization="async"):
-    """A gymnasium env (num_envs == 1) or vector env with same-step autoreset.
+def make_env(env_id, num_envs=1, vectorization="workers"):
+    """A gymnasium env (num_envs == 1), or for num_envs > 1: a WorkerPool
+    ("workers", the default: one process per env, one exchange per batch), or a
+    gymnasium AsyncVectorEnv / SyncVectorEnv ("async" / "sync", same-step autoreset).
 
     Raises EnvError for an unknown id.
     """
@@ -62,6 +65,8 @@ def make_env(env_id, num_envs=1, vectorization="async"):
         raise EnvError(f"unknown env id {env_id!r} ({e})") from None
     if num_envs == 1:
         return gym.make(spec)
+    if vectorization == "workers":
+        return WorkerPool(env_id, num_envs)
     mode = gym.vector.AutoresetMode.SAME_STEP
     fns = [lambda: gym.make(spec) for _ in range(num_envs)]
     if vectorization == "async":
@@ -114,7 +119,7 @@ class HDPG:
     """
 
     def __init__(self, env, dim=None, seed=0, num_envs=1, preset="default", config=None,
-                 vectorization="async", verbose=0, _init_model=True, **hyperparameters):
+                 vectorization="workers", verbose=0, _init_model=True, **hyperparameters):
         env_id = env if isinstance(env, str) else (_env_id(env) if env is not None else None)
         if config is not None:
             if hyperparameters:
@@ -228,8 +233,16 @@ class HDPG:
         cfg = self.config
         K = self.num_envs
         T_full = -(-cfg.update_every // K)
-        if self._buffer is None or self._buffer.T != T_full or self._buffer.K != K:
-            self._buffer = RolloutBuffer(T_full, K, self.n, self.m, self.dim)
+        pool = self.env if isinstance(self.env, WorkerPool) else None
+        if self._buffer is None or self._buffer.T != T_full or self._buffer.K != K \
+                or (pool is not None and getattr(self, "_pool_buffer", None) is not self._buffer):
+            self._buffer = RolloutBuffer(T_full, K, self.n, self.m, self.dim,
+                                         alloc=shared_zeros if pool is not None else np.zeros)
+            if pool is not None:  # fork the workers over the new (shared) buffer
+                pool.share_model(self.n, self.m, self.dim)
+                pool.start(self._buffer, self.encoder.H, self.encoder.B, self.normalizer.clip)
+                self._pool_buffer = self._buffer
+                self._obs = None
         target = self.num_timesteps + int(total_timesteps)
         bar = _ProgressBar(int(total_timesteps)) if progress_bar else None
         start_steps, t0 = self.num_timesteps, time.perf_counter()
@@ -303,7 +316,9 @@ class HDPG:
         """Fill ``buf``; False when interrupted (SIGINT) before the batch was complete."""
         self._begin_batch(buf)
         try:
-            if self.num_envs == 1 and not _is_vector_env(self.env):
+            if isinstance(self.env, WorkerPool):
+                ok = self._collect_workers(buf)
+            elif self.num_envs == 1 and not _is_vector_env(self.env):
                 ok = self._collect_single(buf)
             else:
                 ok = self._collect_vector(buf)
@@ -430,6 +445,18 @@ class HDPG:
         self._obs = np.array(obs, np.float64).reshape(K, self.n)
         self.num_timesteps += buf.T * K
         buf.last_values[:] = self._value_of(self._obs)
+        return True
+
+    def _collect_workers(self, buf):
+        pool = self.env
+        norm = self.normalizer
+        pool.sync(norm.mean32, norm.inv_std32, self.actor.C, self.critic.M_re, self.critic.M_im)
+        finished = pool.collect(buf.T)  # the batch always completes (SIGINT waits for it)
+        for returns in finished:
+            self.recent_returns.extend(returns)
+            self.episodes += len(returns)
+        self.num_timesteps += buf.T * self.num_envs
+        self._obs = True  # the workers hold the observations
         return True
 
     def _update(self, buf):

@@ -11,24 +11,27 @@ import numpy as np
 class RolloutBuffer:
     """Everything one batch needs; see the module docstring."""
 
-    def __init__(self, T, K, n, m, D):
+    def __init__(self, T, K, n, m, D, alloc=np.zeros):
+        """``alloc(shape, dtype)`` makes each array (hdpg.workers.shared_zeros for
+        buffers that worker processes write)."""
         self.T, self.K, self.n, self.m, self.D = int(T), int(K), int(n), int(m), int(D)
         N = self.T * self.K
         self.N = N
-        self.raw_obs = np.zeros((N, n), np.float64)   # as the env gave them (normaliser update)
-        self.s = np.zeros((N, n), np.float32)         # normalised
-        self.cos = np.zeros((N, D), np.float32)       # X = cos P (actor) and Re Z (critic)
-        self.sin = np.zeros((N, D), np.float32)       # Im Z
-        self.mu = np.zeros((N, m), np.float32)
-        self.values = np.zeros(N, np.float32)          # V(S_t) before this batch's update
-        self.actions = np.zeros((N, m), np.float32)    # unclipped samples
-        self.noise = np.zeros((N, m), np.float32)      # σ·ε, drawn at batch start
-        self.logp = np.zeros(N, np.float32)            # log p(a_t) under the collecting policy
-        self.rewards = np.zeros((self.T, self.K), np.float64)
-        self.terminated = np.zeros((self.T, self.K), bool)
-        self.truncated = np.zeros((self.T, self.K), bool)
-        self.trunc_values = np.zeros((self.T, self.K), np.float64)  # V(final obs) where truncated
-        self.last_values = np.zeros(self.K, np.float64)            # V(obs after the last step)
+        T, K = self.T, self.K
+        self.raw_obs = alloc((N, n), np.float64)   # as the env gave them (normaliser update)
+        self.s = alloc((N, n), np.float32)         # normalised
+        self.cos = alloc((N, D), np.float32)       # X = cos P (actor) and Re Z (critic)
+        self.sin = alloc((N, D), np.float32)       # Im Z
+        self.mu = alloc((N, m), np.float32)
+        self.values = alloc(N, np.float32)          # V(S_t) before this batch's update
+        self.actions = alloc((N, m), np.float32)    # unclipped samples
+        self.noise = alloc((N, m), np.float32)      # σ·ε, drawn at batch start
+        self.logp = alloc(N, np.float32)            # log p(a_t) under the collecting policy
+        self.rewards = alloc((T, K), np.float64)
+        self.terminated = alloc((T, K), bool)
+        self.truncated = alloc((T, K), bool)
+        self.trunc_values = alloc((T, K), np.float64)  # V(final obs) where truncated
+        self.last_values = alloc(K, np.float64)        # V(obs after the last step)
         # Per-step row views, made once so that the hot loop slices nothing.
         sl = [slice(t * self.K, (t + 1) * self.K) for t in range(self.T)]
         self.step_views = [(self.raw_obs[q], self.s[q], self.cos[q], self.sin[q], self.mu[q],

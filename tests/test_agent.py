@@ -391,3 +391,33 @@ def test_per_env_defaults(monkeypatch):
     assert HDPGConfig().dim_for("Walker2d-v4") == 1500
     assert HDPGConfig().dim_for("HalfCheetah-v5") == 1000
     assert HDPGConfig(dim=77).dim_for("Walker2d-v4") == 77
+
+
+def test_worker_processes_match_sync_vector_env():
+    """--num-envs K runs K worker processes; the batches, and so the model, are the
+    same as gymnasium's SyncVectorEnv with same-step autoreset and the same seed."""
+    from hdpg.agent import make_env
+    kw = dict(dim=64, update_every=500, minibatch_size=100, epochs=2, critic_epochs=2)
+    a = HDPG("InvertedPendulum-v4", seed=3, num_envs=2, **kw)
+    a.learn(2000)
+    b = HDPG(make_env("InvertedPendulum-v4", 2, "sync"), seed=3, **kw)
+    b.learn(2000)
+    np.testing.assert_array_equal(a.actor.C, b.actor.C)
+    np.testing.assert_array_equal(a.critic.M_re, b.critic.M_re)
+    assert a.episodes == b.episodes  # (the last-100 window is ordered env by env here)
+    procs = list(a.env.procs)
+    a.close()
+    b.close()
+    assert not any(p.is_alive() for p in procs)
+
+
+def test_worker_nan_observation():
+    import gymnasium as gym
+    from hdpg.workers import WorkerPool
+    if "HdpgToyNan-v0" not in gym.registry:
+        gym.register("HdpgToyNan-v0", entry_point=lambda: ToyEnv(nan_at=120))
+    pool = WorkerPool("HdpgToyNan-v0", 2)
+    model = HDPG(pool, seed=0, **SMALL)
+    with pytest.raises(ObservationError, match="NaN"):
+        model.learn(400)
+    pool.close()

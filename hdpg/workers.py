@@ -1,0 +1,208 @@
+"""Collection across cores: K worker processes, each stepping its own env.
+
+gymnasium's AsyncVectorEnv talks to its workers once per env step (an action
+through a pipe, the observation back), which costs more than a MuJoCo step
+on this machine (~250 µs per env step with K = 2, against ~125 µs for the
+step itself). Here the exchange happens once per batch instead: each worker
+holds its env and runs the same per-step hot path as the single-env trainer
+(one ``kernels.act`` call, the pre-drawn noise, the clip, ``env.step``) for T
+steps, writing straight into the rollout buffer, which lives in shared memory.
+The main process copies the current model (C, M, normaliser) into shared
+arrays before a batch, sends "collect T" to every worker and waits.
+
+Worker k owns rows ``t*K + k`` of the buffer, its env is reset with seed
+``seed + k`` (as gymnasium's vector envs do), and episodes restart at once
+after they end (gymnasium's same-step autoreset), so a run with workers gives
+the same batches as one with ``SyncVectorEnv`` and the same seed.
+"""
+import mmap
+import multiprocessing
+import signal
+
+import numpy as np
+
+
+def shared_zeros(shape, dtype, order="C"):
+    """A zeroed array in anonymous shared memory (inherited by forked workers)."""
+    dtype = np.dtype(dtype)
+    size = int(np.prod(shape)) * dtype.itemsize
+    buf = mmap.mmap(-1, max(size, 1))  # MAP_SHARED | MAP_ANONYMOUS
+    return np.ndarray(shape, dtype, buffer=buf, order=order)
+
+
+class WorkerPool:
+    """K envs of one id in K processes; see the module docstring.
+
+    It has the attributes the agent reads from a vector env (num_envs,
+    single_observation_space, single_action_space, spec); the processes start
+    at the first :meth:`start` (after the buffer and the shared model exist).
+    """
+
+    def __init__(self, env_id, num_envs):
+        import gymnasium as gym
+        self.env_id = env_id
+        self.num_envs = int(num_envs)
+        probe = gym.make(env_id)
+        self.spec = probe.spec
+        self.single_observation_space = probe.observation_space
+        self.single_action_space = probe.action_space
+        probe.close()
+        self.procs, self.conns = [], []
+        self.shared = None
+
+    # ---- setup -----------------------------------------------------------
+    def share_model(self, n, m, D):
+        """Shared arrays for what changes between batches: mean, inv_std, C, M."""
+        self.shared = dict(mean=shared_zeros(n, np.float32), inv_std=shared_zeros(n, np.float32),
+                           C=shared_zeros((D, m), np.float32, order="F"),
+                           M_re=shared_zeros(D, np.float32), M_im=shared_zeros(D, np.float32))
+        return self.shared
+
+    def start(self, buffer, H, B, obs_clip):
+        """Fork the workers over ``buffer`` (allocated with :func:`shared_zeros`)."""
+        self.close()
+        ctx = multiprocessing.get_context("fork")
+        for k in range(self.num_envs):
+            parent, child = ctx.Pipe()
+            p = ctx.Process(target=_worker_main, name=f"hdpg-env-{k}", daemon=True,
+                            args=(child, k, self.num_envs, self.env_id, buffer, H, B,
+                                  float(obs_clip), self.shared))
+            p.start()
+            child.close()
+            self.procs.append(p)
+            self.conns.append(parent)
+
+    @property
+    def started(self):
+        return bool(self.procs)
+
+    def sync(self, mean, inv_std, C, M_re, M_im):
+        """Copy the current model into the shared arrays (before a batch)."""
+        sh = self.shared
+        sh["mean"][:] = mean
+        sh["inv_std"][:] = inv_std
+        sh["C"][:] = C
+        sh["M_re"][:] = M_re
+        sh["M_im"][:] = M_im
+
+    # ---- commands --------------------------------------------------------
+    def _all(self, cmd, arg):
+        for c in self.conns:
+            c.send((cmd, arg))
+        replies = []
+        for k, c in enumerate(self.conns):
+            try:
+                replies.append(c.recv())
+            except EOFError:
+                raise RuntimeError(f"env worker {k} died") from None
+        for status, payload in replies:
+            if status == "error":
+                raise payload
+        return [payload for _, payload in replies]
+
+    def reset(self, seed=None):
+        """Reset every env (env k with seed + k); returns the observations (K x n)."""
+        obs = self._all("reset", seed)
+        return np.stack(obs), {}
+
+    def collect(self, T):
+        """Run T steps in every env; returns the finished episodes' returns, env by env."""
+        return self._all("collect", int(T))
+
+    def close(self):
+        for c in self.conns:
+            try:
+                c.send(("close", None))
+            except (OSError, BrokenPipeError):
+                pass
+        for p in self.procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.terminate()
+        for c in self.conns:
+            c.close()
+        self.procs, self.conns = [], []
+
+
+def _worker_main(conn, k, K, env_id, buf, H, B, obs_clip, shared):
+    # Ctrl-C is the main process's business: it finishes the batch, then stops us.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import gymnasium as gym
+
+    from . import kernels
+    kernels.set_num_threads(1)
+    env = gym.make(env_id)
+    act = kernels.act
+    mean, inv_std, C = shared["mean"], shared["inv_std"], shared["C"]
+    M_re, M_im = shared["M_re"], shared["M_im"]
+    rows = []
+    for t in range(buf.T):
+        q = slice(t * K + k, t * K + k + 1)
+        rows.append((buf.raw_obs[q], buf.s[q], buf.cos[q], buf.sin[q], buf.mu[q],
+                     buf.values[q], buf.actions[q], buf.noise[q]))
+    n, D, m = buf.n, buf.D, buf.m
+    sc = (np.zeros((1, n)), np.zeros((1, n), np.float32), np.zeros((1, D), np.float32),
+          np.zeros((1, D), np.float32), np.zeros((1, m), np.float32), np.zeros(1, np.float32))
+    space = env.action_space
+    low = space.low.astype(np.float32).reshape(1, -1)
+    high = space.high.astype(np.float32).reshape(1, -1)
+    env_action2 = np.zeros((1, m), np.float32)
+    env_action = env_action2[0]
+    minimum, maximum, add, copyto = np.minimum, np.maximum, np.add, np.copyto
+    clip = np.float32(obs_clip)
+
+    def value(obs):
+        o, s, c, si, mu, v = sc
+        o[0] = obs
+        act(o, mean, inv_std, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
+        return float(v[0])
+
+    obs, ep_ret = None, 0.0
+    while True:
+        try:
+            cmd, arg = conn.recv()
+        except (EOFError, KeyboardInterrupt):
+            break
+        try:
+            if cmd == "close":
+                break
+            if cmd == "reset":
+                obs, _ = env.reset(seed=None if arg is None else arg + k)
+                obs = np.asarray(obs, np.float64)
+                ep_ret = 0.0
+                conn.send(("ok", obs.copy()))
+            elif cmd == "collect":
+                finished = []
+                rewards, term_a, trunc_a = buf.rewards, buf.terminated, buf.truncated
+                trunc_values = buf.trunc_values
+                for t in range(arg):
+                    o, s, c, si, mu, v, a, noise = rows[t]
+                    copyto(o, obs)
+                    act(o, mean, inv_std, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
+                    add(mu, noise, out=a)
+                    maximum(a, low, out=env_action2)
+                    minimum(env_action2, high, out=env_action2)
+                    obs, r, term, trunc, _ = env.step(env_action)
+                    rewards[t, k] = r
+                    ep_ret += r
+                    if term or trunc:
+                        if term:
+                            term_a[t, k] = True
+                        else:
+                            trunc_a[t, k] = True
+                            trunc_values[t, k] = value(np.asarray(obs, np.float64))
+                        finished.append(ep_ret)
+                        ep_ret = 0.0
+                        obs, _ = env.reset()
+                obs = np.asarray(obs, np.float64)
+                buf.last_values[k] = value(obs)
+                conn.send(("ok", finished))
+            else:
+                conn.send(("error", RuntimeError(f"unknown command {cmd!r}")))
+        except Exception as e:  # sent to the main process, raised there
+            try:
+                conn.send(("error", e))
+            except Exception:
+                conn.send(("error", RuntimeError(f"{type(e).__name__}: {e}")))
+    env.close()
+    conn.close()
