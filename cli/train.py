@@ -96,7 +96,8 @@ def _write_json_atomic(path, obj):
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Run folder [default: runs/ENV-dD-sS].")
 @click.option("--num-envs", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Parallel envs (gymnasium AsyncVectorEnv, one process each).")
+              help="Parallel envs: one worker process each, running the act path itself "
+                   "and exchanging with the trainer once per batch.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its model.npz "
               "to --steps, appending to progress.csv.")
 @click.option("--checkpoint-every", type=click.IntRange(min=1), default=1, show_default=True,
