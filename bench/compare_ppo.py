@@ -294,6 +294,23 @@ def markdown(rows, machine, cmd):
                        f"{1e3 * r['update_s_per_batch']:.1f} ({1e3 * r['update_s_min']:.1f}) | "
                        f"{ra} | {rc} | {ru} |")
         del p
+    scaled = []
+    for (env, seed), d in by.items():
+        h, p = d.get("hdpg"), d.get("ppo")
+        if h is None or p is None:
+            continue
+        split = p["actor_s_per_batch"] + p["critic_s_per_batch"]
+        k = p["update_s_per_batch"] / split
+        scaled.append(f"- {env} s{seed}: PPO's replayed actor + critic = {1e3 * split:.0f} ms, "
+                      f"{split / p['update_s_per_batch']:.2f}× its in-run update; scaled to the "
+                      f"in-run update: actor {1e3 * k * p['actor_s_per_batch']:.0f} ms "
+                      f"({k * p['actor_s_per_batch'] / h['actor_s_per_batch']:.1f}× HDPG's), "
+                      f"critic {1e3 * k * p['critic_s_per_batch']:.0f} ms "
+                      f"({k * p['critic_s_per_batch'] / h['critic_s_per_batch']:.1f}× HDPG's).")
+    if scaled:
+        out += ["", "PPO's split scaled so that it adds up to its measured in-run update "
+                "(the conservative reading: two separate passes repeat the shared work):", ""]
+        out += scaled
     out += ["", "Medians over the run's 3000-sample batches; in brackets the fastest batch "
             "(the least disturbed by other load). HDPG's actor and critic are timed by the agent "
             "in the run; PPO's whole update (actor and critic in one backward pass) is timed in "
