@@ -466,6 +466,10 @@ class HDPG:
         returns, adv = compute_returns(buf.rewards, buf.values.reshape(T, K), buf.terminated,
                                        buf.truncated, buf.trunc_values, buf.last_values,
                                        cfg.gamma, cfg.gae_lambda)
+        if cfg.critic_target == "mc" and cfg.gae_lambda != 1.0:
+            returns, _ = compute_returns(buf.rewards, buf.values.reshape(T, K), buf.terminated,
+                                         buf.truncated, buf.trunc_values, buf.last_values,
+                                         cfg.gamma, 1.0)
         returns = returns.reshape(-1)
         adv = adv.reshape(-1)
         values = buf.values.astype(np.float64)

@@ -57,6 +57,10 @@ class HDPGConfig:
     gae_lambda: float = _f(
         0.95, "GAE λ for advantages and critic targets; 1.0 is the paper's Monte Carlo "
               "return R_t - V(S_t).")
+    critic_target: str = _f(
+        "gae", "What the critic regresses on: 'gae' (the λ-return Â_t + V(S_t)) or 'mc' (SPEC's "
+               "R_t: the discounted return to go plus γ^k·V at a truncation or batch end, "
+               "whatever λ the advantages use).", choices=("gae", "mc"))
     clip_eps: float = _f(0.2, "PPO clip range ε of the probability ratio.")
     bandwidth: float = _f(
         3.0, "Kernel bandwidth: H ~ N(0, 1/bandwidth²). 1 is the paper's N(0, 1).")
