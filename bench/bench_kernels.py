@@ -4,11 +4,14 @@
     python bench/bench_kernels.py --markdown         # the README table
 
 Each timing is the median of repeated calls (after a warm-up); each C result
-is checked against the NumPy one before it is timed. NumPy uses its BLAS
-(threads as configured by the environment) and float32 throughout.
+is checked against the NumPy one before it is timed. Each thread count runs in
+its own process, with the kernels' OpenMP and NumPy's BLAS both set to it;
+NumPy works in float32 throughout.
 """
 import argparse
+import json
 import os
+import subprocess
 import sys
 import timeit
 
@@ -139,6 +142,30 @@ def check(p):
     assert np.allclose(g, ng, rtol=1e-3, atol=1e-5 * np.abs(ng).max()) and abs(loss - nloss) < 1e-4
 
 
+def measure(args, threads):
+    """[(kernel, batch, C ns/sample, NumPy ns/sample)] with `threads` threads for both."""
+    K.set_num_threads(threads)
+    rows = []
+    for N in args.batches:
+        p = problem(N, args.obs_dim, args.dim, args.act_dim)
+        check(p)
+        kernels = {name: v for name, v in c_kernels(p, N).items()
+                   if not (name == "act (1 obs)" and N != args.batches[0])}
+        # NumPy first, before any OpenMP region: libgomp's threads spin for a while
+        # after a parallel region and would steal the core BLAS wants.
+        numpy_ns = {}
+        for name, (_, nfn, per) in kernels.items():
+            if name == "critic_update" and N > 1000:
+                # The NumPy loop is per sample: time it on a slice, per sample.
+                sub = problem(300, args.obs_dim, args.dim, args.act_dim)
+                numpy_ns[name] = median_ns(lambda: np_critic_update(sub), 0.5) / 300
+            else:
+                numpy_ns[name] = median_ns(nfn) / per
+        for name, (cfn, _, per) in kernels.items():
+            rows.append((name, per, median_ns(cfn) / per, numpy_ns[name]))
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dim", type=int, default=1500)
@@ -147,39 +174,42 @@ def main(argv=None):
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 3000])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    rows = []
-    for N in args.batches:
-        p = problem(N, args.obs_dim, args.dim, args.act_dim)
-        check(p)
-        for name, (cfn, nfn, per) in c_kernels(p, N).items():
-            if name == "act (1 obs)" and N != args.batches[0]:
-                continue
-            if name == "critic_update" and N > 1000:
-                # The NumPy loop is per sample: time it on a slice, per sample.
-                sub = problem(300, args.obs_dim, args.dim, args.act_dim)
-                nfn_ns = median_ns(lambda: np_critic_update(sub), 0.5) / 300
-            else:
-                nfn_ns = median_ns(nfn) / per
-            cts = []
-            for t in args.threads:
-                K.set_num_threads(t)
-                cts.append(median_ns(cfn) / per)
-            rows.append((name, per, cts, nfn_ns))
-    K.set_num_threads(max(args.threads))
-    hdr = ["kernel", "batch"] + [f"C {t} thr (ns/sample)" for t in args.threads] + ["NumPy (ns/sample)", "NumPy / C 1 thr"]
+    if args.worker:
+        # One thread count per process: BLAS reads its thread count at start-up.
+        print(json.dumps(measure(args, args.worker)))
+        return 0
+    results = {}
+    for t in args.threads:
+        env = dict(os.environ, OMP_NUM_THREADS=str(t), OPENBLAS_NUM_THREADS=str(t),
+                   MKL_NUM_THREADS=str(t))
+        cmd = [sys.executable, os.path.abspath(__file__), "--worker", str(t), "--dim", str(args.dim),
+               "--obs-dim", str(args.obs_dim), "--act-dim", str(args.act_dim),
+               "--batches", *map(str, args.batches)]
+        out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
+        results[t] = json.loads(out.strip().splitlines()[-1])
+    hdr = ["kernel", "batch"]
+    for t in args.threads:
+        hdr += [f"C {t} thr", f"NumPy {t} thr"]
+    hdr.append("NumPy / C (1 thr)")
     lines = []
     if args.markdown:
         lines.append("| " + " | ".join(hdr) + " |")
         lines.append("|" + "---|" * len(hdr))
     else:
-        lines.append("  ".join(f"{h:>20}" for h in hdr))
-    for name, N, cts, nns in rows:
-        cells = [name, str(N)] + [f"{c:,.0f}" for c in cts] + [f"{nns:,.0f}", f"{nns / cts[0]:.1f}x"]
+        lines.append("  ".join(f"{h:>14}" for h in hdr))
+    first = results[args.threads[0]]
+    for i, (name, N, _, _) in enumerate(first):
+        cells = [name, str(N)]
+        for t in args.threads:
+            _, _, c_ns, np_ns = results[t][i]
+            cells += [f"{c_ns:,.0f}", f"{np_ns:,.0f}"]
+        cells.append(f"{first[i][3] / first[i][2]:.1f}x")
         lines.append(("| " + " | ".join(cells) + " |") if args.markdown
-                     else "  ".join(f"{c:>20}" for c in cells))
-    print(f"# D={args.dim} n={args.obs_dim} m={args.act_dim}, openmp={K.has_openmp()}, "
-          f"numpy {np.__version__}, {os.cpu_count()} cpus")
+                     else "  ".join(f"{c:>14}" for c in cells))
+    print(f"# ns per sample; D={args.dim} n={args.obs_dim} m={args.act_dim}, "
+          f"openmp={K.has_openmp()}, numpy {np.__version__}, {os.cpu_count()} cpus")
     print("\n".join(lines))
     return 0
 

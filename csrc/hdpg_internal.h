@@ -21,7 +21,7 @@
  * both versions round identically element by element. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && \
     !defined(HDPG_NO_CLONES) && defined(__ELF__)
-#define HDPG_HOT __attribute__((target_clones("avx2", "default")))
+#define HDPG_HOT __attribute__((target_clones("avx512f", "avx2", "default")))
 #else
 #define HDPG_HOT
 #endif
