@@ -179,6 +179,13 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
             if cfg.dim is None:
                 click.echo(f"{env_id}: D = {dim} (the default for this env; --dim to change)",
                            err=True)
+            from hdpg.config import ENV_DEFAULTS, env_family
+            per_env = {k: v for k, v in ENV_DEFAULTS.get(env_family(env_id), {}).items()
+                       if k not in overrides} if preset == "default" else {}
+            if per_env:
+                click.echo(f"{env_id}: per-env defaults " + ", ".join(
+                    f"--{k.replace('_', '-')} {v}" for k, v in per_env.items())
+                    + " (docs/algorithm.md)", err=True)
             os.makedirs(out)
             model = HDPG(env, config=cfg, seed=seed)
             model.env_id = env_id

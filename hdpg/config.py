@@ -28,7 +28,13 @@ DEFAULT_DIM = 1000
 # Per-env differences from the "default" preset, chosen by env family (the part
 # of the id before "-v"); explicit options override them. See docs/algorithm.md
 # for the measurements behind each entry.
-ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {}
+ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {
+    # Walker2d-v4, D = 1500, 1M steps, seeds 0-2: the critic on SPEC's Monte Carlo R_t
+    # gave 4212 / 3236 / 1933 (mean 3127) against 2719 / 2547 / 3060 (mean 2775) on the
+    # λ-return; on HalfCheetah the two were even (5414 against 5539), so only Walker2d
+    # switches.
+    "Walker2d": {"critic_target": "mc"},
+}
 
 
 def env_family(env_id: Optional[str]) -> Optional[str]:
