@@ -391,6 +391,9 @@ def test_per_env_defaults(monkeypatch):
     assert HDPGConfig().dim_for("Walker2d-v4") == 1500
     assert HDPGConfig().dim_for("HalfCheetah-v5") == 1000
     assert HDPGConfig(dim=77).dim_for("Walker2d-v4") == 77
+    # the shipped per-env default (docs/algorithm.md)
+    assert HDPGConfig.preset("default", env_id="Walker2d-v4").critic_target == "mc"
+    assert HDPGConfig.preset("default", env_id="HalfCheetah-v4").critic_target == "gae"
 
 
 def test_worker_processes_match_sync_vector_env():
