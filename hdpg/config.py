@@ -194,8 +194,9 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     # R_t - V(S_t) (λ = 1) without normalisation, plain gradient ascent at a fixed
     # rate, the critic trained sample by sample in trajectory order, σ annealed at
     # a fixed rate. The paper states no rate, no σ₀/σ_min/annealing rate and no
-    # epoch counts: lr = 1e-3, σ halving every 30k steps from 0.6 to 0.05 and
+    # epoch counts: lr = 1e-5 (1e-3 and 1e-4 diverge: approx KL > 100 per update on
+    # HalfCheetah once σ is small), σ halving every 30k steps from 0.6 to 0.05 and
     # 10 epochs are our choices, named here so that config.json shows them.
-    "paper": dict(bandwidth=1.0, gae_lambda=1.0, norm_adv=False, optimizer="sgd", lr=1e-3,
+    "paper": dict(bandwidth=1.0, gae_lambda=1.0, norm_adv=False, optimizer="sgd", lr=1e-5,
                   lr_sigma_power=0.0, sigma_half_life=30_000.0, critic_shuffle=False),
 }
