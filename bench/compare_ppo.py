@@ -44,7 +44,6 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))  # run from a checkout without installing
 
 from hdpg.sweep import goal_for, summarise_curve, train_hdpg  # noqa: E402
 

@@ -27,7 +27,6 @@ import statistics
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))  # run from a checkout without installing
 
 from hdpg.sweep import MissingExtra, SweepError, expand_grid, run_sweep  # noqa: E402
 

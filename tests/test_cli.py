@@ -253,10 +253,12 @@ def test_sigkill_leaves_a_loadable_checkpoint(tmp_path):
     cmd = [sys.executable, "-m", "hdpg.cli.main", "train", "--env", ENV, "--steps", "10000000",
            "--out", str(out), "--dim", "64", "--update-every", "200", "--epochs", "1",
            "--critic-epochs", "1", "--minibatch-size", "200", "--quiet"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 60
-    while not (out / "model.npz").exists() and time.time() < deadline:
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path)  # not the checkout: see test_help_is_light
+    deadline = time.time() + 120
+    while not (out / "model.npz").exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.01)
+    assert (out / "model.npz").exists(), f"no first checkpoint: {proc.poll()} {proc.stderr.read() if proc.poll() is not None else ''}"
     rng = np.random.default_rng(0)
     for _ in range(5):
         time.sleep(float(rng.uniform(0.0, 0.05)))

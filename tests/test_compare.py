@@ -37,8 +37,10 @@ def test_missing_compare_extra_is_one_line():
                        cwd=ROOT)
     assert p.returncode == 1
     assert "Traceback" not in p.stderr
-    assert p.stderr.strip().splitlines()[-1] == \
-        'compare_ppo needs stable_baselines3: pip install "hdpg[compare]"'
+    # The line names every missing module (torch and matplotlib too where they are absent).
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith("compare_ppo needs ") and "stable_baselines3" in last
+    assert last.endswith(': pip install "hdpg[compare]"')
     assert not os.path.exists(os.path.join(ROOT, "unused"))
 
 
