@@ -380,7 +380,9 @@ def _run_ray(pending, out, steps, workers, address, threads, log):
         if address:
             ray.init(address=address, **kw)
         else:
-            ray.init(num_cpus=max(1, int(workers or os.cpu_count() or 1)), **kw)
+            # address="local": a new instance even when `ray start` left one running
+            # on this machine (a bare ray.init() would join it and refuse num_cpus).
+            ray.init(address="local", num_cpus=max(1, int(workers or os.cpu_count() or 1)), **kw)
         started = True
     out_abs = os.path.abspath(out)
     specs = [dict(trial=t, trial_dir=os.path.join(out_abs, t["id"]), steps=steps,
