@@ -16,15 +16,10 @@
 #include <string.h>
 #include "hdpg_model.h"
 #include "test_blob.h"
+#define TEST_RNG_SEED 0x2545F4914F6CDD1DULL
+#define TEST_NO_EXPECT
+#include "test_util.h"
 
-static unsigned long long rng_state = 0x2545F4914F6CDD1DULL;
-static uint64_t next_u64(void)
-{
-    rng_state ^= rng_state << 13;
-    rng_state ^= rng_state >> 7;
-    rng_state ^= rng_state << 17;
-    return rng_state;
-}
 static uint32_t below(uint32_t k) { return (uint32_t)(next_u64() % k); }
 
 /* Seed blobs: int16 and float32, with and without critic and bounds. */

@@ -8,34 +8,13 @@
 #include <stdlib.h>
 #include <string.h>
 #include "hdpg.h"
+#include "test_util.h"
 
-static int failures = 0;
-
-#define EXPECT(cond, ...)                                              \
-    do {                                                               \
-        if (!(cond)) {                                                 \
-            failures++;                                                \
-            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__);       \
-            fprintf(stderr, __VA_ARGS__);                              \
-            fputc('\n', stderr);                                       \
-        }                                                              \
-    } while (0)
-
-/* xorshift: deterministic test data without global state in the library. */
-static unsigned long long rng_state = 88172645463325252ULL;
-static double uniform(void)
-{
-    rng_state ^= rng_state << 13;
-    rng_state ^= rng_state >> 7;
-    rng_state ^= rng_state << 17;
-    return (double)(rng_state >> 11) / 9007199254740992.0;
-}
 static float *randn(int len, double scale)
 {
     float *a = malloc(sizeof(float) * (size_t)len);
     for (int i = 0; i < len; i++) {
-        double u1 = uniform() + 1e-12, u2 = uniform();
-        a[i] = (float)(scale * sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2));
+        a[i] = (float)(scale * normal());
     }
     return a;
 }
@@ -170,9 +149,9 @@ int main(void)
     test_actor_grad();
     test_errors();
     if (failures) {
-        fprintf(stderr, "test_kernels: %d failure(s)\n", failures);
+        fprintf(stderr, "test_kernels: %d of %d checks failed\n", failures, checks);
         return 1;
     }
-    printf("test_kernels: all passed (openmp=%d)\n", hdpg_has_openmp());
+    printf("test_kernels: all passed (openmp=%d, %d checks)\n", hdpg_has_openmp(), checks);
     return 0;
 }

@@ -13,34 +13,9 @@
 #include "hdpg_model.h"
 #include "hdpg_q15.h"
 #include "test_blob.h"
+#define TEST_RNG_SEED 0x9E3779B97F4A7C15ULL
+#include "test_util.h"
 
-static int failures = 0;
-static int checks = 0;
-
-#define EXPECT(cond, ...)                                              \
-    do {                                                               \
-        checks++;                                                      \
-        if (!(cond)) {                                                 \
-            failures++;                                                \
-            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__);       \
-            fprintf(stderr, __VA_ARGS__);                              \
-            fputc('\n', stderr);                                       \
-        }                                                              \
-    } while (0)
-
-static unsigned long long rng_state = 0x9E3779B97F4A7C15ULL;
-static uint64_t next_u64(void)
-{
-    rng_state ^= rng_state << 13;
-    rng_state ^= rng_state >> 7;
-    rng_state ^= rng_state << 17;
-    return rng_state;
-}
-static double uniform(void) { return (double)(next_u64() >> 11) / 9007199254740992.0; }
-static double normal(void)
-{
-    return sqrt(-2.0 * log(uniform() + 1e-12)) * cos(6.283185307179586 * uniform());
-}
 
 /* A random model of both precisions sharing one float source. */
 typedef struct {

@@ -35,7 +35,7 @@ def test_c_library_builds_warning_free_and_tests_pass(tmp_path):
 def test_c_tests_with_openmp(tmp_path):
     r = make(tmp_path, "test", "OPENMP=1")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "all passed (openmp=1)" in r.stdout
+    assert "all passed (openmp=1," in r.stdout
 
 
 def test_c_tests_under_asan_and_ubsan(tmp_path):
