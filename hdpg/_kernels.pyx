@@ -113,10 +113,15 @@ cdef cnp.ndarray _model_t(object C, Py_ssize_t D):
     return np.asfortranarray(C)
 
 
-cdef cnp.ndarray _rows(str name, object rows):
-    """A non-empty 1-D C-contiguous int64 array of row indices (range checked in C)."""
-    cdef cnp.ndarray r = _check(name, rows, cnp.NPY_INT64, 1)
-    return r
+cdef const int64_t *_rows(object rows, int *count) except? NULL:
+    """Data of the row indices `rows` (non-empty 1-D C-contiguous int64; the C
+    kernel checks their range) with their number in count, or NULL for None.
+    The caller's argument keeps the array alive during the call."""
+    if rows is None:
+        return NULL
+    cdef cnp.ndarray r = _check("rows", rows, cnp.NPY_INT64, 1)
+    count[0] = r.shape[0]
+    return <const int64_t *>cnp.PyArray_DATA(r)
 
 
 cdef inline int _m(cnp.ndarray Ct):
@@ -233,13 +238,8 @@ def critic_update(cos_P, sin_P, M_re, M_im, targets, double beta, rows=None):
     _shape("targets", t, N)
     if not (beta > 0.0 and beta < float("inf")):
         raise ValueError(f"beta must be finite and > 0, got {beta}")
-    cdef const int64_t *rp = NULL
     cdef int count = N
-    cdef cnp.ndarray ra
-    if rows is not None:
-        ra = _rows("rows", rows)
-        rp = <const int64_t *>cnp.PyArray_DATA(ra)
-        count = ra.shape[0]
+    cdef const int64_t *rp = _rows(rows, &count)
     cdef hdpg_status st
     with nogil:
         st = hdpg_critic_update_f32(_p(mr), _p(mi), _p(c), _p(s), _p(t), rp, count,
@@ -284,13 +284,8 @@ def actor_grad(X, actions, logp_old, adv, C, sigma, double clip_eps,
         if not cnp.PyArray_Check(grad_out) or grad_out.shape != (D, m):
             raise ValueError(f"grad_out must be a ({D}, {m}) array")
         gT = _out("grad_out.T (grad_out in Fortran order)", grad_out.T, m, D)
-    cdef const int64_t *rp = NULL
     cdef int T = N
-    cdef cnp.ndarray ra
-    if rows is not None:
-        ra = _rows("rows", rows)
-        rp = <const int64_t *>cnp.PyArray_DATA(ra)
-        T = ra.shape[0]
+    cdef const int64_t *rp = _rows(rows, &T)
     cdef float *lp_ptr = NULL
     cdef float *gl_ptr = NULL
     if logp_out is not None:
