@@ -255,9 +255,13 @@ class HDPG:
                 T = min(T_full, -(-(target - self.num_timesteps) // K))
                 buf = self._buffer.truncate(T)
                 rng_state = self.rng.bit_generator.state
+                norm_state = self.normalizer.state() if cfg.obs_norm_every else None
                 done = self._collect(buf)
                 if not done:  # interrupted mid-batch: nothing of it is kept
                     self.rng.bit_generator.state = rng_state
+                    if norm_state is not None:
+                        self.normalizer.set_state(*norm_state.values())
+                    self._norm_merged = 0
                     break
                 stats = self._update(buf)
                 elapsed = time.perf_counter() - t0
@@ -371,10 +375,19 @@ class HDPG:
         obs = self._obs[0]
         ep_ret, ep_len = float(self._ep_ret[0]), int(self._ep_len[0])
         finished = []
+        # obs_norm_every = k > 0: merge rows [merged, t] into the statistics at steps
+        # k-1, 2k-1, ... (before that step is normalised); the kernel reads mean/inv_std
+        # in place. The rest of the batch is merged after the update.
+        every = self.config.obs_norm_every if self.normalizer.enabled else 0
+        merge_at = every - 1 if every else -1
+        self._norm_merged = 0
         for t, (o, s, c, si, mu, v, a, noise) in enumerate(buf.step_views):
             if stop[0]:
                 return False
             copyto(o, obs)
+            if t == merge_at:
+                self._merge_obs(buf, t + 1)
+                merge_at += every
             act(o, mean, inv, clip, H, B, C, Mre, Mim, s, c, si, mu, v)
             add(mu, noise, out=a)
             maximum(a, low, out=env_action2)
@@ -401,6 +414,12 @@ class HDPG:
         buf.last_values[:] = self._value_of(self._obs)
         return True
 
+    def _merge_obs(self, buf, upto):
+        """Merge raw observation rows [merged, upto) of the batch into the statistics."""
+        if upto > self._norm_merged:
+            self.normalizer.update(buf.raw_obs[self._norm_merged:upto])
+            self._norm_merged = upto
+
     def _collect_vector(self, buf):
         env = self.env
         K = self.num_envs
@@ -412,10 +431,16 @@ class HDPG:
         stop = self._interrupted
         obs = self._obs
         finished = []
+        every = self.config.obs_norm_every if self.normalizer.enabled else 0
+        merge_at = every - 1 if every else -1
+        self._norm_merged = 0
         for t, (o, s, c, si, mu, v, a, noise) in enumerate(buf.step_views):
             if stop[0]:
                 return False
             np.copyto(o, obs)
+            if t == merge_at:
+                self._merge_obs(buf, (t + 1) * K)
+                merge_at += every
             act(o, mean, inv, clip, H, B, C, Mre, Mim, s, c, si, mu, v)
             np.add(mu, noise, out=a)
             np.maximum(a, low, out=env_action)
@@ -450,6 +475,9 @@ class HDPG:
     def _collect_workers(self, buf):
         pool = self.env
         norm = self.normalizer
+        if self.config.obs_norm_every and norm.enabled:
+            raise ValueError("obs_norm_every > 0 is not supported with worker processes "
+                             "(--num-envs K > 1 with vectorization='workers'); use 0")
         pool.sync(norm.mean32, norm.inv_std32, self.actor.C, self.critic.M_re, self.critic.M_im)
         finished = pool.collect(buf.T)  # the batch always completes (SIGINT waits for it)
         for returns in finished:
@@ -494,7 +522,9 @@ class HDPG:
         t2 = time.perf_counter()
         critic_job.join() if cfg.parallel_update else critic_job.run()
         t3 = time.perf_counter()
-        self.normalizer.update(buf.raw_obs)
+        merged = getattr(self, "_norm_merged", 0)
+        self.normalizer.update(buf.raw_obs[merged:])
+        self._norm_merged = 0
         self.num_updates += 1
         stats.update(
             env_steps=self.num_timesteps, updates=self.num_updates, episodes=self.episodes,

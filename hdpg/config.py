@@ -73,6 +73,11 @@ class HDPGConfig:
     normalize_obs: bool = _f(
         True, "Normalise observations with running mean/variance (updated once per batch, "
               "saved in the model).")
+    obs_norm_every: int = _f(
+        0, "Merge the observations collected so far into the normaliser's statistics every "
+           "k env steps while a batch is collected (k = 1: per step, as SB3's VecNormalize); "
+           "0 merges the batch once, after its update (SPEC: frozen during an update). Not "
+           "with --num-envs worker processes.")
     obs_clip: float = _f(10.0, "Clip normalised observations to ±obs_clip.")
     sigma_mode: str = _f(
         "schedule", "How σ evolves: 'schedule' (σ = max(σ_min, σ₀·0.5^(steps/half_life)), "
@@ -147,6 +152,9 @@ class HDPGConfig:
             bad("critic_beta", "must be in (0, 1]")
         if not (self.sigma_half_life >= 0 and self.target_kl >= 0):
             bad("sigma_half_life" if self.sigma_half_life < 0 else "target_kl", "must be >= 0")
+        if isinstance(self.obs_norm_every, bool) or not isinstance(self.obs_norm_every, int) \
+                or self.obs_norm_every < 0:
+            bad("obs_norm_every", "must be a non-negative integer")
         if self.sigma_min > self.sigma_init:
             bad("sigma_min", "must not exceed sigma_init")
         for f in dataclasses.fields(self):

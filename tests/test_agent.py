@@ -396,6 +396,29 @@ def test_per_env_defaults(monkeypatch):
     assert HDPGConfig.preset("default", env_id="HalfCheetah-v4").critic_target == "gae"
 
 
+def test_obs_norm_every_merges_during_the_batch():
+    """obs_norm_every = k: the statistics take the batch's rows k at a time while it is
+    collected (all of them by the end), the statistics equal NumPy's over every
+    observation seen, and the run is still deterministic."""
+    runs = []
+    for _ in range(2):
+        m = HDPG(toy(max_steps=30), seed=0, obs_norm_every=7, **SMALL)
+        seen = []
+        orig = m.normalizer.update
+        m.normalizer.update = lambda b: (seen.append(np.array(b)), orig(b))[1]
+        m.learn(400)
+        allobs = np.concatenate(seen)
+        assert len(allobs) == 400 and m.normalizer.count == 400
+        assert [len(b) for b in seen[:3]] == [7, 7, 7]  # merged during the first batch
+        np.testing.assert_allclose(m.normalizer.mean, allobs.mean(0), rtol=1e-10)
+        runs.append(m.actor.C.copy())
+    np.testing.assert_array_equal(runs[0], runs[1])
+    m0 = HDPG(toy(max_steps=30), seed=0, **SMALL).learn(400)
+    assert not np.array_equal(m0.actor.C, runs[0])  # the option changes the normalisation
+    with pytest.raises(ValueError, match="obs_norm_every"):
+        HDPG(toy(), seed=0, obs_norm_every=-1, **SMALL)
+
+
 def test_worker_processes_match_sync_vector_env():
     """--num-envs K runs K worker processes; the batches, and so the model, are the
     same as gymnasium's SyncVectorEnv with same-step autoreset and the same seed."""
