@@ -32,8 +32,10 @@ ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {
     # Walker2d-v4, D = 1500, 1M steps, seeds 0-2: the critic on SPEC's Monte Carlo R_t
     # gave 4212 / 3236 / 1933 (mean 3127) against 2719 / 2547 / 3060 (mean 2775) on the
     # λ-return; on HalfCheetah the two were even (5414 against 5539), so only Walker2d
-    # switches.
-    "Walker2d": {"critic_target": "mc"},
+    # switches. Actor epochs 20 (instead of 10) on top: 3647 / 4663 / 1640 (mean 3317)
+    # against 4212 / 3236 / 1933 (3127), within the seed spread; on HalfCheetah 20 epochs
+    # gave 5294 against 5539, so only Walker2d takes them.
+    "Walker2d": {"critic_target": "mc", "epochs": 20},
 }
 
 

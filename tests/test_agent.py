@@ -394,6 +394,9 @@ def test_per_env_defaults(monkeypatch):
     # the shipped per-env default (docs/algorithm.md)
     assert HDPGConfig.preset("default", env_id="Walker2d-v4").critic_target == "mc"
     assert HDPGConfig.preset("default", env_id="HalfCheetah-v4").critic_target == "gae"
+    assert HDPGConfig.preset("default", env_id="Walker2d-v4").epochs == 20
+    assert HDPGConfig.preset("default", env_id="HalfCheetah-v4").epochs == 10
+    assert HDPGConfig.preset("paper", env_id="Walker2d-v4").epochs == 10
 
 
 def test_obs_norm_every_merges_during_the_batch():
