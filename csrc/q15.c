@@ -331,28 +331,12 @@ static inline int64_t q15_dot_cos_avx2(const int16_t *x, const int16_t *w, int l
     return q15_fold_avx2(hi, sum);
 }
 
-/* sum_d c[d] u[d] + s[d] v[d], the same way (two pair sums per lane and step). */
+/* sum_d c[d] u[d] + s[d] v[d], the same way (two pair sums per lane and step);
+ * len a multiple of 16, <= Q15_VBLOCK. Unaligned loads: the act path's aligned
+ * stack blocks and the batch kernels' rows share it (an unaligned load of
+ * aligned data costs the same). */
 Q15_TARGET_AVX2
-static inline int64_t q15_dot2_cos_avx2(const int16_t *c, const int16_t *u, const int16_t *s,
-                                        const int16_t *v, int len)
-{
-    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
-    for (int d = 0; d < len; d += 16) {
-        const __m256i p0 = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(c + d)),
-                                             _mm256_loadu_si256((const __m256i *)(u + d)));
-        const __m256i p1 = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(s + d)),
-                                             _mm256_loadu_si256((const __m256i *)(v + d)));
-        hi = _mm256_add_epi32(hi, _mm256_add_epi32(_mm256_srai_epi32(p0, 16),
-                                                    _mm256_srai_epi32(p1, 16)));
-        sum = _mm256_add_epi32(sum, _mm256_add_epi32(p0, p1));
-    }
-    return q15_fold_avx2(hi, sum);
-}
-
-/* q15_dot2_cos_avx2 with unaligned c, s (batch rows); len a multiple of 16,
- * <= Q15_VBLOCK. */
-Q15_TARGET_AVX2
-static int64_t q15_dot2u_avx2(const int16_t *c, const int16_t *u, const int16_t *s,
+static inline int64_t q15_dot2u_avx2(const int16_t *c, const int16_t *u, const int16_t *s,
                               const int16_t *v, int len)
 {
     __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
@@ -388,7 +372,7 @@ static void q15_forward_avx2(int64_t *restrict acc, const hdpg_q15_model *p,
         for (int j = 0; j < m; j++)
             acc[j] += q15_dot_cos_avx2(cb, p->Ct + (size_t)j * D + d0, len);
         if (critic)
-            acc[m] += q15_dot2_cos_avx2(cb, p->M_re + d0, sb, p->M_im + d0, len);
+            acc[m] += q15_dot2u_avx2(cb, p->M_re + d0, sb, p->M_im + d0, len);
     }
 }
 
