@@ -1,6 +1,5 @@
 """``hdpg train``: train HDPG on a gymnasium env, with checkpoints and resume."""
 import csv
-import json
 import math
 import os
 import sys
@@ -79,14 +78,6 @@ def write_curve(run_dir):
     os.replace(tmp, os.path.join(run_dir, "curve.png"))
 
 
-def _write_json_atomic(path, obj):
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, path)
-
-
 @click.command("train")
 @click.option("--env", "env_id", required=True, help="gymnasium env id with Box spaces, "
               "e.g. Walker2d-v4.")
@@ -142,7 +133,7 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
 
     from hdpg import kernels
     from hdpg.agent import HDPG, EnvError, ForcedStop, ObservationError
-    from hdpg.modelio import ModelFormatError
+    from hdpg.modelio import ModelFormatError, write_json
 
     kernels.set_num_threads(threads)
     try:
@@ -191,7 +182,7 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
             model.env_id = env_id
             model._owns_env = True
             wall0 = 0.0
-        _write_json_atomic(config_path, {
+        write_json(config_path, {
             "env": env_id, "steps": steps, "seed": model.seed, "num_envs": num_envs,
             "preset": preset, "dim": model.dim, "hyperparameters": model.config.to_dict(),
             "kernel_threads": kernels.get_num_threads(), "command": sys.argv,

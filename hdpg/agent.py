@@ -375,12 +375,7 @@ class HDPG:
         obs = self._obs[0]
         ep_ret, ep_len = float(self._ep_ret[0]), int(self._ep_len[0])
         finished = []
-        # obs_norm_every = k > 0: merge rows [merged, t] into the statistics at steps
-        # k-1, 2k-1, ... (before that step is normalised); the kernel reads mean/inv_std
-        # in place. The rest of the batch is merged after the update.
-        every = self.config.obs_norm_every if self.normalizer.enabled else 0
-        merge_at = every - 1 if every else -1
-        self._norm_merged = 0
+        every, merge_at = self._norm_merge_plan()
         for t, (o, s, c, si, mu, v, a, noise) in enumerate(buf.step_views):
             if stop[0]:
                 return False
@@ -414,6 +409,18 @@ class HDPG:
         buf.last_values[:] = self._value_of(self._obs)
         return True
 
+    def _norm_merge_plan(self):
+        """(every, first step) of in-batch statistics merges, and reset their count.
+
+        obs_norm_every = k > 0: rows [merged, t] are merged into the statistics at
+        steps k-1, 2k-1, ... (before that step is normalised); the kernel reads
+        mean/inv_std in place. The rest of the batch is merged after the update.
+        k = 0: no merges during collection (first step -1 is never reached).
+        """
+        every = self.config.obs_norm_every if self.normalizer.enabled else 0
+        self._norm_merged = 0
+        return every, (every - 1 if every else -1)
+
     def _merge_obs(self, buf, upto):
         """Merge raw observation rows [merged, upto) of the batch into the statistics."""
         if upto > self._norm_merged:
@@ -431,9 +438,7 @@ class HDPG:
         stop = self._interrupted
         obs = self._obs
         finished = []
-        every = self.config.obs_norm_every if self.normalizer.enabled else 0
-        merge_at = every - 1 if every else -1
-        self._norm_merged = 0
+        every, merge_at = self._norm_merge_plan()
         for t, (o, s, c, si, mu, v, a, noise) in enumerate(buf.step_views):
             if stop[0]:
                 return False

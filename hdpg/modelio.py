@@ -101,6 +101,15 @@ def save_model(path, arrays, meta):
         pass
 
 
+def write_json(path, obj):
+    """Write ``obj`` as indented JSON to ``path`` atomically (temporary file, then rename)."""
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2, sort_keys=True)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
 def load_model(path):
     """Read and validate a model file; return ``(arrays, meta)``.
 

@@ -45,6 +45,8 @@ import shutil
 import sys
 import time
 
+from hdpg.modelio import write_json
+
 # Reward goals of the paper (100-episode mean), by env family.
 GOALS = {"HalfCheetah": 1000.0, "Walker2d": 600.0}
 
@@ -125,14 +127,6 @@ def expand_grid(envs, seeds, dims=(None,), params=None, preset="default"):
 
 
 # --------------------------------------------------------------- one trial
-def _write_json(path, obj):
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, path)
-
-
 def summarise_curve(curve, goal, batch=3000):
     """Final mean, time to goal and update costs from a curve (list of row dicts).
 
@@ -229,13 +223,13 @@ def run_trial(trial, trial_dir, steps, threads=1):
     if os.path.isdir(trial_dir):
         shutil.rmtree(trial_dir)
     os.makedirs(trial_dir)
-    _write_json(os.path.join(trial_dir, "params.json"), dict(trial, steps=steps, threads=threads))
+    write_json(os.path.join(trial_dir, "params.json"), dict(trial, steps=steps, threads=threads))
     result, _ = train_hdpg(trial["env"], steps, seed=trial["seed"], dim=trial.get("dim"),
                            threads=threads, preset=trial.get("preset", "default"),
                            params=trial.get("params"), out_dir=trial_dir)
     result["trial"] = trial["id"]
     result["host"] = os.uname().nodename
-    _write_json(os.path.join(trial_dir, "result.json"), result)
+    write_json(os.path.join(trial_dir, "result.json"), result)
     return result
 
 
@@ -274,7 +268,7 @@ def _check_out(out, steps, trials):
         trials_all = list(known.values())
     else:
         trials_all = trials
-    _write_json(path, dict(steps=steps, trials=trials_all, command=sys.argv))
+    write_json(path, dict(steps=steps, trials=trials_all, command=sys.argv))
 
 
 def run_sweep(trials, out, steps, backend="local", workers=None, address=None, threads=1,
@@ -417,9 +411,9 @@ def _run_ray(pending, out, steps, workers, address, threads, log):
                 os.makedirs(d, exist_ok=True)
                 with open(os.path.join(d, "progress.csv"), "w") as f:
                     f.write(r.metrics["progress_csv"])
-                _write_json(os.path.join(d, "params.json"),
+                write_json(os.path.join(d, "params.json"),
                             dict(spec["trial"], steps=steps, threads=threads))
-                _write_json(os.path.join(d, "result.json"), res)
+                write_json(os.path.join(d, "result.json"), res)
             _log_result(log, tid, res, k, n)
     finally:
         if started:
