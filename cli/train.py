@@ -133,7 +133,8 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
 
     from hdpg import kernels
     from hdpg.agent import HDPG, EnvError, ForcedStop, ObservationError
-    from hdpg.modelio import ModelFormatError, write_json
+    from hdpg.fileio import write_json
+    from hdpg.modelio import ModelFormatError
 
     kernels.set_num_threads(threads)
     try:

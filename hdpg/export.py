@@ -20,10 +20,11 @@ each at a multiple of 8 bytes, zero-padded to a multiple of 8.
 import os
 import re
 import struct
-import tempfile
 import zlib
 
 import numpy as np
+
+from .fileio import write_bytes
 
 MAGIC = b"HDPGMODL"
 VERSION = 1
@@ -208,38 +209,6 @@ def c_source(blob, name="hdpg_model_data", header=False, comment=""):
     return "\n".join(lines) + "\n"
 
 
-def atomic_write(path, data, force=False):
-    """Write ``data`` (bytes) to ``path`` atomically; FileExistsError when it exists
-    and not ``force``. A reader (or a crash) sees no file, the old file, or the
-    whole new one; without ``force`` the final step is a hard link, which fails
-    rather than replace a file created meanwhile."""
-    path = os.fspath(path)
-    if not force and os.path.lexists(path):
-        raise FileExistsError(f"{path} exists (use --force to overwrite)")
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-" + os.path.basename(path) + "-", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        if force:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)
-            except FileExistsError:
-                raise FileExistsError(f"{path} exists (use --force to overwrite)") from None
-            except OSError:                # no hard links here: check-then-rename
-                if os.path.lexists(path):
-                    raise FileExistsError(f"{path} exists (use --force to overwrite)") from None
-                os.replace(tmp, path)
-    finally:
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-
-
 def export_model(model_path, out, precision="int16", fmt="bin", force=False, critic=True,
                  name="hdpg_model_data"):
     """Read model.npz at ``model_path`` and write its blob (fmt "bin") or C text
@@ -256,7 +225,10 @@ def export_model(model_path, out, precision="int16", fmt="bin", force=False, cri
         data = c_source(blob, name, header=os.fspath(out).endswith(".h"), comment=desc).encode()
     else:
         raise ExportError(f"format must be bin or c, not {fmt!r}")
-    atomic_write(out, data, force=force)
+    try:
+        write_bytes(out, data, overwrite=force)
+    except FileExistsError:
+        raise FileExistsError(f"{out} exists (use --force to overwrite)") from None
     return len(blob)
 
 

@@ -27,10 +27,11 @@ recent_returns (k,)      float64  last ≤100 episode returns (progress)
 """
 import json
 import os
-import tempfile
 import zipfile
 
 import numpy as np
+
+from .fileio import atomic_write
 
 FORMAT_NAME = "hdpg-model"
 FORMAT_VERSION = 1
@@ -68,46 +69,11 @@ class ModelFormatError(ValueError):
 
 
 def save_model(path, arrays, meta):
-    """Write ``arrays`` and ``meta`` to ``path`` atomically.
-
-    The data go to a temporary file in the same directory, are flushed and
-    fsynced, then renamed over ``path`` (``os.replace``), so a reader or a
-    SIGKILL at any moment sees either the old file or the new one, never half.
-    """
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
+    """Write ``arrays`` and ``meta`` to ``path`` atomically (hdpg.fileio)."""
     payload = dict(arrays)
     payload[META_KEY] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), np.uint8)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-" + os.path.basename(path) + "-", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **payload)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    try:  # make the rename itself durable
-        dfd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
-
-
-def write_json(path, obj):
-    """Write ``obj`` as indented JSON to ``path`` atomically (temporary file, then rename)."""
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, path)
+    with atomic_write(path, "wb") as f:
+        np.savez(f, **payload)
 
 
 def load_model(path):

@@ -45,7 +45,7 @@ import shutil
 import sys
 import time
 
-from hdpg.modelio import write_json
+from hdpg.fileio import write_json
 
 # Reward goals of the paper (100-episode mean), by env family.
 GOALS = {"HalfCheetah": 1000.0, "Walker2d": 600.0}
