@@ -44,8 +44,10 @@ STATE_META = ("num_timesteps", "num_updates", "episodes", "obs_count", "sigma", 
 
 def train(out, extra):
     cmd = ["hdpg", "train", *COMMON, "--out", out, *extra]
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                   cwd=os.path.dirname(out))
+    done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          cwd=os.path.dirname(out))
+    if done.returncode:
+        sys.exit(f"{' '.join(cmd)} failed:\n{done.stderr}")
 
 
 def record(out):

@@ -90,7 +90,7 @@ def load_model_or_fail(path, env=None, num_envs=None):
 
 def make_env_or_fail(env_id, num_envs=1):
     """An env for --env, a BadParameter naming the problem otherwise."""
-    from hdpg.agent import EnvError, _spaces, make_env
+    from hdpg.env import EnvError, check_spaces, make_env
     try:
         env = make_env(env_id, num_envs)
     except EnvError as e:
@@ -99,7 +99,7 @@ def make_env_or_fail(env_id, num_envs=1):
         raise click.BadParameter(f"cannot make env {env_id!r}: {type(e).__name__}: {e}",
                                  param_hint="--env") from None
     try:
-        _spaces(env)
+        check_spaces(env)
     except EnvError as e:
         env.close()
         raise click.BadParameter(f"{env_id}: {e}", param_hint="--env") from None

@@ -67,6 +67,11 @@ class Actor:
         self.log_sigma[:] = np.log(s)
         self.sigma32[:] = s
 
+    def set_log_sigma(self, log_sigma):
+        """Set log σ as it is (a loaded model: no floor applied)."""
+        self.log_sigma[:] = log_sigma
+        self.sigma32[:] = np.exp(self.log_sigma)
+
     def scheduled_sigma(self, steps):
         """σ₀·0.5^(steps/half_life), floored (the paper's annealing at a fixed rate)."""
         cfg = self.cfg

@@ -11,7 +11,12 @@ class Critic:
         self.D = int(D)
         self.M_re = np.zeros(self.D, np.float32)
         self.M_im = np.zeros(self.D, np.float32)
-        self._cos = self._sin = self._tgt = None
+
+    def set_M_re(self, values):
+        self.M_re[:] = values
+
+    def set_M_im(self, values):
+        self.M_im[:] = values
 
     def value(self, cos_P, sin_P, out=None):
         return kernels.critic_value(cos_P, sin_P, self.M_re, self.M_im, out=out)

@@ -1,33 +1,22 @@
-"""``model.npz``: save (atomically), load and validate an HDPG model.
+"""``model.npz``: the checkpoint schema, and saving (atomically), loading and
+validating model files.
 
 The file is a plain NumPy ``.npz`` that loads with ``allow_pickle=False``:
-arrays (below) plus one entry ``__meta__``, a uint8 array holding UTF-8 JSON
-(format name and version, env id, shapes, D, hyperparameters, normaliser count,
-σ, steps done, RNG state, ...). ``load_model`` checks every key, shape, dtype and
-the format version, and raises :class:`ModelFormatError` naming what is wrong.
-
-Arrays, with n = observation size, m = action size, D = dimension:
-
-============== ========= ======== =========================================
-name           shape     dtype    meaning
-============== ========= ======== =========================================
-H              (n, D)    float32  base hypervectors
-B              (D,)      float32  bias
-C              (D, m)    float32  actor model hypervectors
-M_re, M_im     (D,)      float32  critic model (real, imaginary)
-log_sigma      (m,)      float64  log σ of the policy
-obs_mean       (n,)      float64  normaliser mean
-obs_var        (n,)      float64  normaliser variance
-obs_low/high   (n,)      float64  observation space bounds (may be ±inf)
-act_low/high   (m,)      float64  action space bounds
-adam_m, adam_v (D, m)    float32  actor Adam moments (resume)
-adam_sigma_m/v (m,)      float64  log σ Adam moments (resume)
-recent_returns (k,)      float64  last ≤100 episode returns (progress)
-============== ========= ======== =========================================
+arrays plus one entry ``__meta__``, a uint8 array holding UTF-8 JSON. What is
+in it is :data:`ARRAYS` and :data:`META`, one row per entry: its name, its shape
+(in n = observation size, m = action size, D = dimension) and dtype, and how to
+get it from a model and set it back. The same rows drive :func:`state_of`
+(save), :func:`restore` (load) and :func:`validate`, so a new piece of state is
+one new row. Arrays marked ``int16`` exist only in models trained with
+``precision='int16'``: the critic's int32 master copy, so that such a run
+resumes exactly (``M_re``/``M_im`` then hold the float values it stands for,
+for the tools that read float models). A file without them (written before
+they existed) loads the master copy from ``M_re``/``M_im``.
 """
 import json
 import os
 import zipfile
+from typing import Any, Callable, NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -37,31 +26,150 @@ FORMAT_NAME = "hdpg-model"
 FORMAT_VERSION = 1
 META_KEY = "__meta__"
 
-# name -> (shape in terms of n, m, D, or None for any length; dtype)
-ARRAYS = {
-    "H": (("n", "D"), np.float32),
-    "B": (("D",), np.float32),
-    "C": (("D", "m"), np.float32),
-    "M_re": (("D",), np.float32),
-    "M_im": (("D",), np.float32),
-    "log_sigma": (("m",), np.float64),
-    "obs_mean": (("n",), np.float64),
-    "obs_var": (("n",), np.float64),
-    "obs_low": (("n",), np.float64),
-    "obs_high": (("n",), np.float64),
-    "act_low": (("m",), np.float64),
-    "act_high": (("m",), np.float64),
-    "adam_m": (("D", "m"), np.float32),
-    "adam_v": (("D", "m"), np.float32),
-    "adam_sigma_m": (("m",), np.float64),
-    "adam_sigma_v": (("m",), np.float64),
-    "recent_returns": ((None,), np.float64),
-}
-# Arrays whose values must be finite (a NaN here means a broken model).
-FINITE = ("H", "B", "C", "M_re", "M_im", "log_sigma", "obs_mean", "obs_var")
-META_KEYS = ("format", "format_version", "hdpg_version", "env_id", "obs_shape", "action_shape",
-             "dim", "config", "obs_count", "num_timesteps", "num_updates", "episodes",
-             "seed", "rng_state", "adam_t", "adam_sigma_t")
+
+class Array(NamedTuple):
+    name: str
+    shape: Tuple[Optional[str], ...]   # sizes by name; None for any length
+    dtype: Any
+    get: Callable                      # model -> array
+    set: Callable                      # (model, array) -> None
+    finite: bool = False               # NaN or inf here means a broken model
+    precision: Optional[str] = None    # only in models of this precision
+
+
+class Meta(NamedTuple):
+    name: str
+    get: Callable
+    set: Optional[Callable] = None     # None: read when the model is built, or derived
+
+
+def _copy_into(path):
+    """A setter that copies into the array at ``path`` (attribute names from the model)."""
+    def set_(model, value):
+        obj = model
+        for attr in path.split("."):
+            obj = getattr(obj, attr)
+        obj[...] = value
+    return set_
+
+
+def _getter(path):
+    def get(model):
+        obj = model
+        for attr in path.split("."):
+            obj = getattr(obj, attr)
+        return obj
+    return get
+
+
+def _array(name, shape, dtype, path, finite=False, precision=None, set_=None):
+    return Array(name, shape, dtype, _getter(path), set_ or _copy_into(path), finite, precision)
+
+
+ARRAYS = (
+    _array("H", ("n", "D"), np.float32, "encoder.H", finite=True),
+    _array("B", ("D",), np.float32, "encoder.B", finite=True),
+    _array("C", ("D", "m"), np.float32, "actor.C", finite=True),
+    Array("M_re", ("D",), np.float32, lambda md: md.critic.M_re,
+          lambda md, v: md.critic.set_M_re(v), finite=True),
+    Array("M_im", ("D",), np.float32, lambda md: md.critic.M_im,
+          lambda md, v: md.critic.set_M_im(v), finite=True),
+    _array("W_re", ("D",), np.int32, "critic.W_re", precision="int16"),
+    _array("W_im", ("D",), np.int32, "critic.W_im", precision="int16"),
+    Array("log_sigma", ("m",), np.float64, lambda md: md.actor.log_sigma.astype(np.float64),
+          lambda md, v: md.actor.set_log_sigma(v), finite=True),
+    Array("obs_mean", ("n",), np.float64, lambda md: md.normalizer.mean,
+          lambda md, v: md.normalizer.set_state(v, md.normalizer.var, md.normalizer.count),
+          finite=True),
+    Array("obs_var", ("n",), np.float64, lambda md: md.normalizer.var,
+          lambda md, v: md.normalizer.set_state(md.normalizer.mean, v, md.normalizer.count),
+          finite=True),
+    _array("obs_low", ("n",), np.float64, "obs_low"),
+    _array("obs_high", ("n",), np.float64, "obs_high"),
+    _array("act_low", ("m",), np.float64, "act_low"),
+    _array("act_high", ("m",), np.float64, "act_high"),
+    _array("adam_m", ("D", "m"), np.float32, "actor.opt.m"),
+    _array("adam_v", ("D", "m"), np.float32, "actor.opt.v"),
+    _array("adam_sigma_m", ("m",), np.float64, "actor.opt_sigma.m"),
+    _array("adam_sigma_v", ("m",), np.float64, "actor.opt_sigma.v"),
+    Array("recent_returns", (None,), np.float64,
+          lambda md: np.array(md.recent_returns, np.float64),
+          lambda md, v: md.recent_returns.extend(v.tolist())),
+)
+
+
+def _set_rng_state(model, state):
+    try:
+        model.rng.bit_generator.state = state
+    except (TypeError, ValueError, KeyError) as e:
+        raise ModelFormatError(f"bad RNG state ({e})") from None
+
+
+def _set_attr(name, kind):
+    def set_(model, value):
+        setattr(model, name, kind(value))
+    return set_
+
+
+def _meta(name, kind=None):
+    """A counter kept as an attribute of the model."""
+    return Meta(name, lambda md: getattr(md, name), _set_attr(name, kind) if kind else None)
+
+
+META = (
+    Meta("format", lambda md: FORMAT_NAME),
+    Meta("format_version", lambda md: FORMAT_VERSION),
+    Meta("hdpg_version", lambda md: _version()),
+    _meta("env_id"),
+    Meta("obs_shape", lambda md: [md.n]),
+    Meta("action_shape", lambda md: [md.m]),
+    _meta("dim"),
+    Meta("config", lambda md: md.config.to_dict()),
+    Meta("obs_count", lambda md: md.normalizer.count,
+         lambda md, v: md.normalizer.set_state(md.normalizer.mean, md.normalizer.var, v)),
+    Meta("sigma", lambda md: [float(x) for x in md.actor.sigma]),
+    _meta("num_timesteps", int),
+    _meta("num_updates", int),
+    _meta("episodes", int),
+    _meta("seed"),
+    Meta("rng_state", lambda md: md.rng.bit_generator.state, _set_rng_state),
+    Meta("adam_t", lambda md: md.actor.opt.t, lambda md, v: setattr(md.actor.opt, "t", int(v))),
+    Meta("adam_sigma_t", lambda md: md.actor.opt_sigma.t,
+         lambda md, v: setattr(md.actor.opt_sigma, "t", int(v))),
+    _meta("num_envs"),
+)
+# Keys every file must have ("num_envs" came later and is informative only).
+META_KEYS = tuple(k.name for k in META if k.name != "num_envs")
+
+
+def _version():
+    from . import __version__
+    return __version__
+
+
+def _precision(meta):
+    cfg = meta.get("config")
+    return cfg.get("precision", "float32") if isinstance(cfg, dict) else "float32"
+
+
+def state_of(model):
+    """(arrays, meta) of ``model``, as :func:`save_model` writes them."""
+    precision = model.config.precision
+    arrays = {a.name: a.get(model) for a in ARRAYS if a.precision in (None, precision)}
+    return arrays, {k.name: k.get(model) for k in META}
+
+
+def restore(model, arrays, meta):
+    """Set ``model``'s state from validated ``arrays`` and ``meta``. The model must
+    have been built with the file's sizes and config; rows without a setter were
+    used to build it (or are derived)."""
+    precision = model.config.precision
+    for a in ARRAYS:
+        if a.precision in (None, precision) and a.name in arrays:
+            a.set(model, arrays[a.name])
+    for k in META:
+        if k.set is not None:
+            k.set(model, meta[k.name])
 
 
 class ModelFormatError(ValueError):
@@ -123,20 +231,24 @@ def validate(arrays, meta, where="model"):
     if min(n, m, D) <= 0:
         raise ModelFormatError(f"{where}: non-positive size (n={n}, m={m}, D={D})")
     sizes = {"n": n, "m": m, "D": D}
-    missing = [k for k in ARRAYS if k not in arrays]
+    required = [a for a in ARRAYS if a.precision is None]
+    missing = [a.name for a in required if a.name not in arrays]
     if missing:
         raise ModelFormatError(f"{where}: missing array(s) {', '.join(missing)}")
-    for name, (shape, dtype) in ARRAYS.items():
-        a = arrays[name]
+    precision = _precision(meta)
+    for spec in ARRAYS:
+        if spec.name not in arrays or spec.precision not in (None, precision):
+            continue
+        a = arrays[spec.name]
         want = tuple(sizes[s] if s else a.shape[i] if i < a.ndim else -1
-                     for i, s in enumerate(shape))
+                     for i, s in enumerate(spec.shape))
         if a.shape != want:
-            raise ModelFormatError(f"{where}: array {name} has shape {a.shape}, expected {want}")
-        if a.dtype != dtype:
-            raise ModelFormatError(f"{where}: array {name} has dtype {a.dtype}, "
-                                   f"expected {np.dtype(dtype)}")
-    for name in FINITE:
-        if not np.all(np.isfinite(arrays[name])):
-            raise ModelFormatError(f"{where}: array {name} holds NaN or inf")
+            raise ModelFormatError(f"{where}: array {spec.name} has shape {a.shape}, "
+                                   f"expected {want}")
+        if a.dtype != spec.dtype:
+            raise ModelFormatError(f"{where}: array {spec.name} has dtype {a.dtype}, "
+                                   f"expected {np.dtype(spec.dtype)}")
+        if spec.finite and not np.all(np.isfinite(a)):
+            raise ModelFormatError(f"{where}: array {spec.name} holds NaN or inf")
     if np.any(arrays["obs_var"] < 0):
         raise ModelFormatError(f"{where}: negative normaliser variance")

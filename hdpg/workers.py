@@ -4,9 +4,9 @@ gymnasium's AsyncVectorEnv talks to its workers once per env step (an action
 through a pipe, the observation back), which costs more than a MuJoCo step
 on this machine (~250 µs per env step with K = 2, against ~125 µs for the
 step itself). Here the exchange happens once per batch instead: each worker
-holds its env and runs the same per-step hot path as the single-env trainer
-(one ``kernels.act`` call, the pre-drawn noise, the clip, ``env.step``) for T
-steps, writing straight into the rollout buffer, which lives in shared memory.
+holds its env and runs the single-env step loop of hdpg/collect.py (one
+``kernels.act`` call, the pre-drawn noise, the clip, ``env.step``) for T steps,
+writing straight into the rollout buffer, which lives in shared memory.
 The main process copies the current model (C, M, normaliser) into shared
 arrays before a batch, sends "collect T" to every worker and waits.
 
@@ -106,8 +106,8 @@ class WorkerPool:
         return np.stack(obs), {}
 
     def collect(self, T):
-        """Run T steps in every env; returns the finished episodes' returns, env by env."""
-        return self._all("collect", int(T))
+        """Run T steps in every env (the results are in the shared buffer)."""
+        self._all("collect", int(T))
 
     def close(self):
         for c in self.conns:
@@ -130,34 +130,22 @@ def _worker_main(conn, k, K, env_id, buf, H, B, obs_clip, shared):
     import gymnasium as gym
 
     from . import kernels
+    from .collect import ValueOf, collect_env_column
     kernels.set_num_threads(1)
     env = gym.make(env_id)
-    act = kernels.act
+    act, clip = kernels.act, np.float32(obs_clip)
     mean, inv_std, C = shared["mean"], shared["inv_std"], shared["C"]
     M_re, M_im = shared["M_re"], shared["M_im"]
-    rows = []
-    for t in range(buf.T):
-        q = slice(t * K + k, t * K + k + 1)
-        rows.append((buf.raw_obs[q], buf.s[q], buf.cos[q], buf.sin[q], buf.mu[q],
-                     buf.values[q], buf.actions[q], buf.noise[q]))
-    n, D, m = buf.n, buf.D, buf.m
-    sc = (np.zeros((1, n)), np.zeros((1, n), np.float32), np.zeros((1, D), np.float32),
-          np.zeros((1, D), np.float32), np.zeros((1, m), np.float32), np.zeros(1, np.float32))
+
+    def forward(o, s, c, si, mu, v):
+        act(o, mean, inv_std, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
+    views = buf.step_views_of_column(k)
+    value_of = ValueOf(buf.n, buf.m, buf.D)
     space = env.action_space
     low = space.low.astype(np.float32).reshape(1, -1)
     high = space.high.astype(np.float32).reshape(1, -1)
-    env_action2 = np.zeros((1, m), np.float32)
-    env_action = env_action2[0]
-    minimum, maximum, add, copyto = np.minimum, np.maximum, np.add, np.copyto
-    clip = np.float32(obs_clip)
-
-    def value(obs):
-        o, s, c, si, mu, v = sc
-        o[0] = obs
-        act(o, mean, inv_std, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
-        return float(v[0])
-
-    obs, ep_ret = None, 0.0
+    clipped = np.zeros((1, buf.m), np.float32)
+    obs = None
     while True:
         try:
             cmd, arg = conn.recv()
@@ -169,34 +157,11 @@ def _worker_main(conn, k, K, env_id, buf, H, B, obs_clip, shared):
             if cmd == "reset":
                 obs, _ = env.reset(seed=None if arg is None else arg + k)
                 obs = np.asarray(obs, np.float64)
-                ep_ret = 0.0
                 conn.send(("ok", obs.copy()))
             elif cmd == "collect":
-                finished = []
-                rewards, term_a, trunc_a = buf.rewards, buf.terminated, buf.truncated
-                trunc_values = buf.trunc_values
-                for t in range(arg):
-                    o, s, c, si, mu, v, a, noise = rows[t]
-                    copyto(o, obs)
-                    act(o, mean, inv_std, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
-                    add(mu, noise, out=a)
-                    maximum(a, low, out=env_action2)
-                    minimum(env_action2, high, out=env_action2)
-                    obs, r, term, trunc, _ = env.step(env_action)
-                    rewards[t, k] = r
-                    ep_ret += r
-                    if term or trunc:
-                        if term:
-                            term_a[t, k] = True
-                        else:
-                            trunc_a[t, k] = True
-                            trunc_values[t, k] = value(np.asarray(obs, np.float64))
-                        finished.append(ep_ret)
-                        ep_ret = 0.0
-                        obs, _ = env.reset()
-                obs = np.asarray(obs, np.float64)
-                buf.last_values[k] = value(obs)
-                conn.send(("ok", finished))
+                obs = collect_env_column(env, buf, k, views[:arg], forward, value_of, obs,
+                                         low, high, clipped)
+                conn.send(("ok", None))
             else:
                 conn.send(("error", RuntimeError(f"unknown command {cmd!r}")))
         except Exception as e:  # sent to the main process, raised there

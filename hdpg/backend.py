@@ -1,0 +1,58 @@
+"""The arithmetic a model runs in: float32, or int16 fixed point.
+
+A backend owns the critic and gives, for the model as it stands, the fused
+forward pass the collectors call once per step:
+
+    model = backend.bind(mean32, inv_std32, obs_clip, C)
+    model.forward(o, s, c, si, mu, v)   # raw obs rows in; normalised obs, cos P,
+                                        # sin P, μ and V out (kernels.act's outputs)
+
+Everything it reads is passed in explicitly (no reference back to the agent).
+The float32 backend reads the arrays in place, so in-batch normaliser merges
+and the updates are seen at once; the int16 backend quantises them when bound
+(after each update), see hdpg/q15_backend.py. ``model.arrays`` are the float
+arrays (mean, inv_std, C, M_re, M_im) that worker processes copy.
+"""
+from typing import Callable, NamedTuple, Tuple
+
+import numpy as np
+
+from . import kernels
+from .critic import Critic
+
+
+class BoundModel(NamedTuple):
+    forward: Callable
+    arrays: Tuple[np.ndarray, ...]
+
+
+class Float32Backend:
+    """kernels.act and the float32 Critic."""
+
+    precision = "float32"
+
+    def __init__(self, H, B):
+        self.H, self.B = H, B
+        self.critic = Critic(H.shape[1])
+
+    def model_changed(self):
+        """Nothing to do: bind() reads the arrays in place."""
+
+    def bind(self, mean32, inv_std32, obs_clip, C):
+        act, H, B = kernels.act, self.H, self.B
+        M_re, M_im = self.critic.M_re, self.critic.M_im
+        clip = np.float32(obs_clip)
+
+        def forward(o, s, c, si, mu, v):
+            act(o, mean32, inv_std32, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
+        return BoundModel(forward, (mean32, inv_std32, C, M_re, M_im))
+
+
+def make_backend(precision, H, B):
+    """The backend for ``precision`` ('float32' or 'int16') over the encoder's H, B."""
+    if precision == "float32":
+        return Float32Backend(H, B)
+    if precision == "int16":
+        from .q15_backend import Int16Backend
+        return Int16Backend(H, B)
+    raise ValueError(f"unknown precision {precision!r} (float32 or int16)")

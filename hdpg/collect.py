@@ -1,0 +1,296 @@
+"""Collecting a batch: the one step loop, and the collectors that feed it.
+
+:func:`step_loop` is the hot path, written once: for each step of the batch,
+copy the observation into the rollout buffer, run the fused forward pass (it
+writes the normalised observation, cos P, sin P, μ and V into the buffer's row
+views), add the pre-drawn noise, clip to the action bounds, step the env and
+store the reward. Episode ends go to an ``on_end`` callback, so the loop does
+no per-step bookkeeping beyond that.
+
+Three collectors run it:
+
+- :class:`SingleEnvCollector`: one gymnasium env, in this process;
+- :class:`VectorEnvCollector`: a gymnasium vector env with same-step autoreset;
+- :class:`WorkerCollector`: a :class:`hdpg.workers.WorkerPool`, whose worker k
+  runs :func:`collect_env_column` (the single-env loop over column k of a
+  shared-memory buffer) in its own process.
+
+Episode returns are summed after the batch from the stored rewards, in the
+order the steps happened (:func:`episode_returns`).
+"""
+import numpy as np
+
+from .env import is_vector_env, num_envs_of
+from .rollout import RolloutBuffer
+from .workers import WorkerPool, shared_zeros
+
+try:
+    from .kernels import KernelError, STATUS_NONFINITE
+except ImportError:  # kernels built before the status-carrying exception existed
+    KernelError, STATUS_NONFINITE = None, None
+
+
+class ObservationError(ValueError):
+    """An observation holds NaN or inf (or has the wrong shape)."""
+
+
+def step_loop(views, obs, forward, step, on_end, low, high, clipped, env_action, rewards,
+              stop, merge=None, merge_every=0):
+    """Run one batch of steps; return the observation after the last one, or None
+    when ``stop[0]`` became true (the batch is then incomplete).
+
+    views: the buffer's per-step row views (o, s, cos, sin, mu, v, action, noise);
+    forward(o, s, c, si, mu, v): the fused forward pass; step(env_action): the env's
+    step, returning gymnasium's 5-tuple (a vector collector folds its K flags into
+    "some env terminated / truncated"); on_end(t, obs, term, trunc, info) -> obs
+    handles an episode end at step t. ``clipped`` is the float32 array the clip
+    writes into and ``env_action`` what the env is given (``clipped`` or a view of
+    it). ``merge(steps_done)`` is called before steps every-1, 2·every-1, ... when
+    ``merge_every`` > 0 (the in-batch normaliser merges).
+    """
+    minimum, maximum, add, copyto = np.minimum, np.maximum, np.add, np.copyto
+    merge_at = merge_every - 1 if merge_every else -1
+    for t, (o, s, c, si, mu, v, a, noise) in enumerate(views):
+        if stop[0]:
+            return None
+        copyto(o, obs)
+        if t == merge_at:
+            merge(t + 1)
+            merge_at += merge_every
+        forward(o, s, c, si, mu, v)
+        add(mu, noise, out=a)
+        maximum(a, low, out=clipped)
+        minimum(clipped, high, out=clipped)
+        obs, r, term, trunc, info = step(env_action)
+        rewards[t] = r
+        if term or trunc:
+            obs = on_end(t, obs, term, trunc, info)
+    return obs
+
+
+def episode_returns(rewards, ends, carry, by_env=False):
+    """The returns of the episodes that ended in this batch (a list), in step order
+    (env order within a step), or env by env with ``by_env``.
+
+    rewards, ends: (T, K); carry (K, float64): the partial returns of the episodes
+    running at the batch's start, updated in place to those running at its end.
+    Each return is summed in step order, one addition per step.
+    """
+    T, K = rewards.shape
+    done = []
+    for k in range(K):
+        acc = float(carry[k])
+        for t, (r, end) in enumerate(zip(rewards[:, k].tolist(), ends[:, k].tolist())):
+            acc += r
+            if end:
+                done.append((t, acc))
+                acc = 0.0
+        carry[k] = acc
+    if not by_env:
+        done.sort(key=lambda item: item[0])  # stable: env order within a step
+    return [ret for _, ret in done]
+
+
+class ValueOf:
+    """V of raw observation rows through a forward pass, into scratch rows kept per row count."""
+
+    def __init__(self, n, m, D):
+        self.n, self.m, self.D = n, m, D
+        self._scratch = {}
+
+    def __call__(self, forward, rows):
+        K = rows.shape[0]
+        sc = self._scratch.get(K)
+        if sc is None:
+            n, m, D = self.n, self.m, self.D
+            sc = self._scratch[K] = (
+                np.zeros((K, n), np.float64), np.zeros((K, n), np.float32),
+                np.zeros((K, D), np.float32), np.zeros((K, D), np.float32),
+                np.zeros((K, m), np.float32), np.zeros(K, np.float32))
+        o, s, c, si, mu, v = sc
+        o[:] = rows
+        forward(o, s, c, si, mu, v)
+        return v.astype(np.float64)
+
+
+def nonfinite_error(e, steps):
+    """An ObservationError when the kernel error ``e`` says an observation was NaN/inf."""
+    nonfinite = (getattr(e, "status", None) == STATUS_NONFINITE if KernelError is not None
+                 else "nan" in str(e).lower() or "inf" in str(e).lower())
+    if nonfinite:
+        return ObservationError(f"the env returned an observation holding NaN or inf "
+                                f"(in the batch from step {steps})")
+    return None
+
+
+class Collector:
+    """The env, its current observations (K x n) and the returns of the running
+    episodes: what carries over from one batch to the next."""
+
+    def __init__(self, env, n, m, D):
+        self.env = env
+        self.K = num_envs_of(env)
+        self.n, self.m, self.D = n, m, D
+        self.value_of = ValueOf(n, m, D)
+        self.obs = None
+        self.carry = np.zeros(self.K, np.float64)
+        self.buffer = None
+
+    def make_buffer(self, T):
+        """The rollout buffer for batches of T steps (kept while T stays the same)."""
+        if self.buffer is None or self.buffer.T != T:
+            self.buffer = RolloutBuffer(T, self.K, self.n, self.m, self.D)
+        return self.buffer
+
+    def reset(self, seed):
+        """Reset every env (episode returns start at 0)."""
+        obs, _ = self.env.reset(seed=seed)
+        self.obs = np.array(obs, np.float64).reshape(self.K, self.n)
+        self.carry[:] = 0.0
+
+    def collect(self, buf, model, stop, merge=None, merge_every=0):
+        """Fill ``buf`` with one batch under ``model`` (a backend's BoundModel).
+
+        Returns the finished episodes' returns, or None when interrupted (``stop``).
+        """
+        clipped = np.zeros((self.K, self.m), np.float32)
+        obs = step_loop(buf.step_views, self.obs, model.forward, self.step_fn(),
+                        self.on_end_fn(buf, model.forward), *self.bounds, clipped,
+                        self.env_action(clipped), self.rewards_of(buf), stop, merge, merge_every)
+        if obs is None:
+            return None
+        self.obs = np.array(obs, np.float64).reshape(self.K, self.n)
+        buf.last_values[:] = self.value_of(model.forward, self.obs)
+        return episode_returns(buf.rewards, buf.terminated | buf.truncated, self.carry)
+
+    def close(self):
+        self.env.close()
+
+
+class SingleEnvCollector(Collector):
+    """One gymnasium env in this process."""
+
+    def __init__(self, env, n, m, D, act_low, act_high):
+        super().__init__(env, n, m, D)
+        # float32 bounds and action (the Box's dtype): a ufunc over mixed dtypes costs
+        # twice as much per call as one over a single dtype.
+        self.bounds = (act_low.astype(np.float32).reshape(1, -1),
+                       act_high.astype(np.float32).reshape(1, -1))
+
+    def step_fn(self):
+        return self.env.step
+
+    def env_action(self, clipped):
+        return clipped[0]
+
+    def rewards_of(self, buf):
+        return buf.rewards[:, 0]
+
+    def on_end_fn(self, buf, forward):
+        return single_env_on_end(self.env, buf, 0, self.value_of, forward)
+
+
+class VectorEnvCollector(Collector):
+    """A gymnasium vector env with same-step autoreset (its final observations in
+    ``info["final_obs"]``)."""
+
+    def __init__(self, env, n, m, D, act_low, act_high):
+        super().__init__(env, n, m, D)
+        self.bounds = (act_low.astype(np.float32), act_high.astype(np.float32))
+        self._flags = None
+
+    def step_fn(self):
+        env = self.env
+
+        def step(action):
+            obs, r, term, trunc, info = env.step(action)
+            self._flags = (term, trunc)
+            return obs, r, bool(np.logical_or(term, trunc).any()), False, info
+        return step
+
+    def env_action(self, clipped):
+        return clipped
+
+    def rewards_of(self, buf):
+        return buf.rewards
+
+    def on_end_fn(self, buf, forward):
+        value_of = self.value_of
+
+        def on_end(t, obs, any_end, _, info):
+            term, trunc = self._flags
+            tr = np.logical_and(trunc, np.logical_not(term))
+            buf.terminated[t] = term
+            buf.truncated[t] = tr
+            if tr.any():
+                final = info["final_obs"]
+                idx = np.flatnonzero(tr)
+                rows = np.stack([np.asarray(final[k], np.float64) for k in idx])
+                buf.trunc_values[t, idx] = value_of(forward, rows)
+            return obs
+        return on_end
+
+
+class WorkerCollector(Collector):
+    """A WorkerPool: the workers run the step loop themselves over a shared buffer;
+    the model's arrays are copied into shared memory before each batch."""
+
+    def __init__(self, env, n, m, D, H, B, obs_clip):
+        super().__init__(env, n, m, D)
+        self.H, self.B, self.obs_clip = H, B, obs_clip
+
+    def make_buffer(self, T):
+        """A shared-memory buffer, and the workers forked anew over it."""
+        if self.buffer is None or self.buffer.T != T:
+            self.buffer = RolloutBuffer(T, self.K, self.n, self.m, self.D, alloc=shared_zeros)
+            self.env.share_model(self.n, self.m, self.D)
+            self.env.start(self.buffer, self.H, self.B, self.obs_clip)
+            self.obs = None
+        return self.buffer
+
+    def collect(self, buf, model, stop, merge=None, merge_every=0):
+        if merge_every:
+            raise ValueError("obs_norm_every > 0 is not supported with worker processes "
+                             "(--num-envs K > 1 with vectorization='workers'); use 0")
+        self.env.sync(*model.arrays)
+        self.env.collect(buf.T)  # the batch always completes (SIGINT waits for it)
+        self.obs = True  # the workers hold the observations
+        return episode_returns(buf.rewards, buf.terminated | buf.truncated, self.carry,
+                               by_env=True)
+
+
+def single_env_on_end(env, buf, k, value_of, forward):
+    """on_end for env k of ``buf`` when that env is a plain gymnasium env: flag the
+    end, bootstrap a truncation with V(final observation), reset the env."""
+    terminated, truncated = buf.terminated[:, k], buf.truncated[:, k]
+    trunc_values = buf.trunc_values[:, k]
+
+    def on_end(t, obs, term, trunc, info):
+        if term:
+            terminated[t] = True
+        else:
+            truncated[t] = True
+            trunc_values[t] = value_of(forward, np.asarray(obs, np.float64).reshape(1, -1))[0]
+        obs, _ = env.reset()
+        return obs
+    return on_end
+
+
+def make_collector(env, n, m, D, act_low, act_high, H, B, obs_clip):
+    """The collector for ``env``: workers, a vector env or a single env."""
+    if isinstance(env, WorkerPool):
+        return WorkerCollector(env, n, m, D, H, B, obs_clip)
+    if not is_vector_env(env):
+        return SingleEnvCollector(env, n, m, D, act_low, act_high)
+    return VectorEnvCollector(env, n, m, D, act_low, act_high)
+
+
+def collect_env_column(env, buf, k, views, forward, value_of, obs, low, high, clipped):
+    """Worker k's batch: the single-env step loop over column k of ``buf`` (rows
+    t·K + k). Returns the observation after the last step."""
+    on_end = single_env_on_end(env, buf, k, value_of, forward)
+    obs = step_loop(views, obs, forward, env.step, on_end, low, high, clipped, clipped[0],
+                    buf.rewards[:, k], (False,))
+    obs = np.asarray(obs, np.float64)
+    buf.last_values[k] = value_of(forward, obs.reshape(1, -1))[0]
+    return obs

@@ -1,0 +1,80 @@
+"""Building and checking the environments HDPG trains on.
+
+HDPG needs 1-D Box observation and action spaces with finite action bounds.
+An env is a gymnasium env, a gymnasium vector env (same-step autoreset), or a
+:class:`hdpg.workers.WorkerPool` (K processes, one exchange per batch).
+"""
+import numpy as np
+
+from .workers import WorkerPool
+
+
+class EnvError(ValueError):
+    """The environment cannot be used: unknown id, not Box spaces, shapes that do not fit."""
+
+
+def is_vector_env(env):
+    import gymnasium as gym
+    return isinstance(env, (gym.vector.VectorEnv, WorkerPool))
+
+
+def make_env(env_id, num_envs=1, vectorization="workers"):
+    """A gymnasium env (num_envs == 1), or for num_envs > 1: a WorkerPool
+    ("workers", the default: one process per env, one exchange per batch), or a
+    gymnasium AsyncVectorEnv / SyncVectorEnv ("async" / "sync", same-step autoreset).
+
+    Raises EnvError for an unknown id.
+    """
+    import gymnasium as gym
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error as e:
+        raise EnvError(f"unknown env id {env_id!r} ({e})") from None
+    if num_envs == 1:
+        return gym.make(spec)
+    if vectorization == "workers":
+        return WorkerPool(env_id, num_envs)
+    mode = gym.vector.AutoresetMode.SAME_STEP
+    fns = [lambda: gym.make(spec) for _ in range(num_envs)]
+    if vectorization == "async":
+        return gym.vector.AsyncVectorEnv(fns, autoreset_mode=mode)
+    if vectorization == "sync":
+        return gym.vector.SyncVectorEnv(fns, autoreset_mode=mode)
+    raise ValueError(f"vectorization={vectorization!r}: must be workers, async or sync")
+
+
+def check_spaces(env):
+    """(single observation space, single action space) of ``env``, checked: 1-D Boxes
+    with finite action bounds. Raises EnvError naming what does not fit."""
+    import gymnasium as gym
+    if is_vector_env(env):
+        obs_space, act_space = env.single_observation_space, env.single_action_space
+    else:
+        obs_space, act_space = env.observation_space, env.action_space
+    if not isinstance(act_space, gym.spaces.Box):
+        raise EnvError(f"HDPG needs a continuous (Box) action space; this env has "
+                       f"{type(act_space).__name__} {act_space}")
+    if not isinstance(obs_space, gym.spaces.Box):
+        raise EnvError(f"HDPG needs a Box observation space; this env has "
+                       f"{type(obs_space).__name__}")
+    if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
+        raise EnvError("HDPG needs finite action bounds")
+    if len(obs_space.shape) != 1 or len(act_space.shape) != 1:
+        raise EnvError(f"HDPG needs 1-D Box spaces; got observations {obs_space.shape}, "
+                       f"actions {act_space.shape}")
+    return obs_space, act_space
+
+
+def env_id_of(env):
+    """The gymnasium id of ``env`` (of its sub-envs for a vector env), or None."""
+    spec = getattr(env, "spec", None)
+    if spec is None and is_vector_env(env):
+        try:
+            spec = env.get_attr("spec")[0]
+        except Exception:  # a vector env that cannot say
+            spec = None
+    return getattr(spec, "id", None)
+
+
+def num_envs_of(env):
+    return env.num_envs if is_vector_env(env) else 1

@@ -1,0 +1,140 @@
+"""Training in int16 (``precision='int16'``): the int16 backend of hdpg/backend.py.
+
+Integer (the arithmetic of the golden model, bit-exact C kernels in csrc/):
+
+- **Every forward pass** while collecting: the observation quantiser, the phase
+  accumulator, the cos/sin table, the actor mean ``mu_q`` and the critic value
+  ``V_q``, with int64 accumulators. The env receives ``mu_q * 2^-16 + noise``.
+- **The batch encodings** the updates use are the int16 ``cos_q``, ``sin_q`` of
+  the same quantised observations, stored as ``cos_q * 2^-15`` in the float32
+  buffer (exact: 15 bits fit float32's 24).
+- **The critic update** (paper eq. 6, sample by sample): an int32 master copy
+  ``W = M / D`` in Q(``W_FRAC``) = Q20 (range +-2048, step 9.5e-7), targets in
+  Q15.16, ``beta / D`` in Q30, int64 accumulators, rounding shifts and
+  saturation as stated in csrc/q15_train.c. The critic's V for the advantages
+  comes from V_q.
+
+Not integer: the actor update keeps the float32 master copy of C (Adam on the
+analytic gradient with X = the dequantised int16 ``cos_q``), as an FPGA design
+would keep a wider master copy; C is re-quantised (per-column exponents) when
+the backend is bound after an update. Returns, advantages, the normaliser
+statistics, the noise and log-probabilities stay float64, as in float training.
+"""
+import numpy as np
+
+from . import quant as q
+from .backend import BoundModel
+from .critic import Critic
+from .quant_train import W_FRAC, quantize_targets, step_q, weights_to_q15
+
+
+class Q15Critic:
+    """The int16 critic: its int32 master copy W = M / D in Q(W_FRAC). ``M_re`` and
+    ``M_im`` are the float32 values W stands for (for saving and the float tools)."""
+
+    plan = staticmethod(Critic.plan)
+
+    def __init__(self, D):
+        from hdpg import _q15
+        self._q15 = _q15
+        self.D = int(D)
+        if self.D > (1 << 15):
+            raise ValueError("int16 training supports D <= 32768")
+        self.W_re = np.zeros(self.D, np.int32)
+        self.W_im = np.zeros(self.D, np.int32)
+
+    @property
+    def M_re(self):
+        return (self.W_re * (self.D * 2.0 ** -W_FRAC)).astype(np.float32)
+
+    @property
+    def M_im(self):
+        return (self.W_im * (self.D * 2.0 ** -W_FRAC)).astype(np.float32)
+
+    def _from_float(self, W, M):
+        x = np.rint(np.asarray(M, np.float64) / self.D * 2.0 ** W_FRAC)
+        W[:] = np.clip(x, q.INT32_MIN, q.INT32_MAX).astype(np.int32)
+
+    def set_M_re(self, values):
+        """W_re from float M_re (a float model, or a file without W): rint(M / D 2^W_FRAC)."""
+        self._from_float(self.W_re, values)
+
+    def set_M_im(self, values):
+        self._from_float(self.W_im, values)
+
+    def update(self, cos_P, sin_P, targets, beta, plan):
+        """Paper eq. 6 in fixed point over the batch. cos_P, sin_P are the float32
+        buffers holding cos_q 2^-15 exactly; they turn back into int16 without loss."""
+        cq = np.rint(np.asarray(cos_P, np.float32) * 32768.0).astype(np.int16)
+        sq = np.rint(np.asarray(sin_P, np.float32) * 32768.0).astype(np.int16)
+        R = quantize_targets(targets)
+        st = step_q(beta, self.D)
+        for order in plan:
+            self._q15.critic_update(self.W_re, self.W_im, cq, sq, R, st, W_FRAC, rows=order)
+
+
+class Int16Backend:
+    """The int16 forward pass (quantised H, B, C and critic) and the Q15Critic."""
+
+    precision = "int16"
+
+    def __init__(self, H, B):
+        from hdpg import _q15
+        self._q15 = _q15
+        self.H, self.B = H, B
+        self.critic = Q15Critic(H.shape[1])
+        self._bound = None
+
+    def model_changed(self):
+        """C, the critic or the normaliser changed: quantise again at the next bind."""
+        self._bound = None
+
+    def bind(self, mean32, inv_std32, obs_clip, C):
+        if self._bound is None:
+            self._bound = self._quantise(mean32, inv_std32, obs_clip, C)
+        return self._bound
+
+    def _quantise(self, mean32, inv_std32, obs_clip, C):
+        if obs_clip is None or not np.isfinite(obs_clip):
+            raise ValueError("int16 training needs observation normalisation (its clip "
+                             "bounds |s|)")
+        D = self.H.shape[1]
+        p = q.QuantizedPolicy.from_float(self.H, self.B, np.asarray(C, np.float64), np.zeros(D),
+                                         np.zeros(D), np.asarray(mean32, np.float64),
+                                         np.asarray(inv_std32, np.float64), float(obs_clip),
+                                         backend="c")
+        p.M_re_q, p.M_im_q, p.m_frac = weights_to_q15(self.critic.W_re, self.critic.W_im)
+        model = self._q15.Q15Model(p)
+        encode, scratch = self._q15.encode, {}
+        s_scale, out_scale = np.float32(2.0 ** -p.s_frac), np.float32(2.0 ** -q.OUT_FRAC)
+        cos_scale = np.float32(2.0 ** -15)
+
+        def forward(o, s, c, si, mu, v):
+            K = o.shape[0]
+            if K not in scratch:
+                scratch[K] = (np.empty((K, mu.shape[1]), np.int32), np.empty(K, np.int32),
+                              np.empty((K, s.shape[1]), np.int16))
+            mu_q, V_q, s_q = scratch[K]
+            model.act(np.ascontiguousarray(o, np.float64), mu_q, V_q, s_q)
+            cq, sq = encode(s_q, p.H_q, p.B_q, p.phase_shift)
+            np.multiply(cq, cos_scale, out=c, casting="unsafe")
+            np.multiply(sq, cos_scale, out=si, casting="unsafe")
+            np.multiply(s_q, s_scale, out=s, casting="unsafe")
+            np.multiply(mu_q, out_scale, out=mu, casting="unsafe")
+            np.multiply(V_q, out_scale, out=v, casting="unsafe")
+        return BoundModel(forward, (mean32, inv_std32, C, self.critic.M_re, self.critic.M_im))
+
+
+def int16_policy(arrays, cfg, act_low, act_high):
+    """A deterministic int16 policy f(obs_rows) -> clipped actions for a model's arrays."""
+    from .collect import ObservationError
+    if not cfg.normalize_obs:
+        raise ValueError("int16 needs a model trained with observation normalisation")
+    qp = q.QuantizedPolicy.from_model(arrays, obs_clip=cfg.obs_clip)
+
+    def policy(rows):
+        rows = np.asarray(rows, np.float64)
+        if not np.all(np.isfinite(rows)):
+            raise ObservationError("observation holds NaN or inf")
+        return np.clip(qp.predict(rows).astype(np.float64), act_low, act_high)
+    return policy

@@ -1,0 +1,92 @@
+"""One update from a collected batch: returns and advantages, then the actor and
+the critic, then the observation statistics. The one place where a new critic
+solver or policy step goes.
+
+The actor and critic updates are independent given the advantages (both read
+the batch, neither reads the other's model), so with ``parallel_update`` the
+critic runs in a second thread while the actor runs in this one (the kernels
+release the GIL). The critic's visiting order is drawn before either starts,
+so the random stream, and the result, are the same as running them one after
+the other.
+"""
+import threading
+import time
+
+import numpy as np
+
+from .critic import Critic
+from .rollout import compute_returns
+
+
+def targets_and_advantages(buf, cfg):
+    """(critic targets, advantages, explained variance) of a batch, float64, per sample.
+
+    Advantages are GAE(λ); the targets are the λ-return, or with
+    ``critic_target='mc'`` SPEC's Monte Carlo R_t (λ = 1). The explained variance
+    is that of the targets by the values the batch was collected with.
+    """
+    T, K = buf.T, buf.K
+    args = (buf.rewards, buf.values.reshape(T, K), buf.terminated, buf.truncated,
+            buf.trunc_values, buf.last_values, cfg.gamma)
+    returns, adv = compute_returns(*args, cfg.gae_lambda)
+    if cfg.critic_target == "mc" and cfg.gae_lambda != 1.0:
+        returns, _ = compute_returns(*args, 1.0)
+    returns, adv = returns.reshape(-1), adv.reshape(-1)
+    values = buf.values.astype(np.float64)
+    var_r = returns.var()
+    explained = float(1.0 - (returns - values).var() / var_r) if var_r > 0 else float("nan")
+    if cfg.norm_adv:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    return returns, adv, explained
+
+
+def update(buf, actor, critic, normalizer, cfg, rng):
+    """Update ``actor`` and ``critic`` from ``buf``, then merge the batch's remaining
+    observations into ``normalizer``. Returns the update's diagnostics (a dict)."""
+    t0 = time.perf_counter()
+    returns, adv, explained = targets_and_advantages(buf, cfg)
+    plan = Critic.plan(buf.N, cfg.critic_epochs, rng if cfg.critic_shuffle else None,
+                       cfg.critic_shuffle_block)
+    t1 = time.perf_counter()
+    critic_job = Job(critic.update, buf.cos, buf.sin, returns.astype(np.float32),
+                     cfg.critic_beta, plan)
+    if cfg.parallel_update:
+        critic_job.start()
+    stats = actor.update(buf.cos, buf.actions, buf.logp, adv.astype(np.float32), rng)
+    t2 = time.perf_counter()
+    critic_job.join() if cfg.parallel_update else critic_job.run()
+    t3 = time.perf_counter()
+    normalizer.update(buf.raw_obs[buf.merged_rows:])
+    stats.update(explained_variance=explained, returns_s=t1 - t0, actor_s=t2 - t1,
+                 critic_s=critic_job.seconds, critic_wait_s=t3 - t2,
+                 update_s=time.perf_counter() - t0)
+    return stats
+
+
+class Job:
+    """A function run in a thread (start/join) or inline (run), re-raising its error."""
+
+    def __init__(self, fn, *args):
+        self.fn, self.args = fn, args
+        self.error = None
+        self.seconds = 0.0
+        self.thread = None
+
+    def run(self):
+        t = time.perf_counter()
+        try:
+            self.fn(*self.args)
+        except BaseException as e:  # re-raised in the caller's thread
+            self.error = e
+        self.seconds = time.perf_counter() - t
+        if self.thread is None and self.error is not None:
+            raise self.error
+
+    def start(self):
+        self.thread = threading.Thread(target=self.run, name="hdpg-critic", daemon=True)
+        self.thread.start()
+
+    def join(self):
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
