@@ -83,6 +83,7 @@ class Int16Backend:
         self._q15 = _q15
         self.H, self.B = H, B
         self.critic = Q15Critic(H.shape[1])
+        self.policy = None  # the QuantizedPolicy last bound (its int16 arrays and exponents)
         self._bound = None
 
     def model_changed(self):
@@ -104,6 +105,7 @@ class Int16Backend:
                                          np.asarray(inv_std32, np.float64), float(obs_clip),
                                          backend="c")
         p.M_re_q, p.M_im_q, p.m_frac = weights_to_q15(self.critic.W_re, self.critic.W_im)
+        self.policy = p
         model = self._q15.Q15Model(p)
         encode, scratch = self._q15.encode, {}
         s_scale, out_scale = np.float32(2.0 ** -p.s_frac), np.float32(2.0 ** -q.OUT_FRAC)

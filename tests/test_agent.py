@@ -54,12 +54,19 @@ def toy(max_steps=None, **kw):
 
 
 # ---------------------------------------------------------------- collection
+def collect_batch(model):
+    """One more batch into the model's buffer, without an update."""
+    buf = model.collector.buffer
+    model._begin_batch(buf)
+    assert model.collector.collect(buf, model._bound(), [False]) is not None
+    return buf
+
+
 def test_collection_flags_and_truncation_bootstrap():
     env = toy(max_steps=30, terminate_at=None)
     model = HDPG(env, seed=3, **SMALL)
     model.learn(200)  # one update, so that V is non-zero
-    buf = model._buffer
-    model._collect(buf)
+    buf = collect_batch(model)
     trunc_steps = np.flatnonzero(buf.truncated[:, 0])
     assert len(trunc_steps) >= 6 and not buf.terminated.any()
     assert np.all(np.diff(trunc_steps) == 30)
@@ -72,9 +79,8 @@ def test_truncation_bootstrap_is_value_of_final_observation():
     env = ToyEnv(truncate_at=40)
     model = HDPG(env, seed=4, **SMALL)
     model.learn(200)
-    buf = model._buffer
     env.finals.clear()
-    model._collect(buf)
+    buf = collect_batch(model)
     steps = np.flatnonzero(buf.truncated[:, 0])
     assert len(steps) == len(env.finals) >= 4
     # the critic of this batch (frozen during collection) applied to each final observation
@@ -87,9 +93,8 @@ def test_truncation_bootstrap_is_value_of_final_observation():
 
 def test_collection_termination():
     model = HDPG(toy(terminate_at=7), seed=0, **SMALL)
-    buf = model._buffer = None
     model.learn(200)
-    buf = model._buffer
+    buf = model.collector.buffer
     assert np.array_equal(np.flatnonzero(buf.terminated[:, 0]) % 7, np.full(28, 6))
     assert not buf.truncated.any() and not buf.trunc_values.any()
     assert model.episodes == 28
@@ -99,8 +104,7 @@ def test_collection_termination():
 def test_stored_logp_matches_kernel_at_unchanged_policy():
     model = HDPG(toy(), seed=1, **SMALL)
     model.learn(200)
-    buf = model._buffer
-    model._collect(buf)
+    buf = collect_batch(model)
     lp = np.zeros(buf.N, np.float32)
     kernels.actor_grad(buf.cos, buf.actions, buf.logp, np.ones(buf.N, np.float32),
                        model.actor.C, model.actor.sigma32, 0.2, logp_out=lp)
@@ -126,7 +130,7 @@ def test_vector_env_same_step_autoreset():
     model = HDPG(venv, seed=0, **SMALL)
     model.learn(400)
     assert model.num_timesteps == 400 and model.num_updates == 2
-    buf = model._buffer
+    buf = model.collector.buffer
     assert buf.K == 2 and buf.T == 100
     assert buf.truncated.sum() == 8 and np.all(buf.trunc_values[buf.truncated] != 0)
     obs = np.zeros((5, 3))

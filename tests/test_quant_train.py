@@ -95,24 +95,24 @@ def test_int16_training_end_to_end():
         m.learn(1000)
         return m
     m = run()
-    qs = m._q15
-    assert np.abs(qs.critic.W_re).max() > 0 and m.num_updates == 2
-    qs._sync()
+    assert np.abs(m.critic.W_re).max() > 0 and m.num_updates == 2
+    forward = m._bound().forward
+    policy = m.backend.policy
     rng = np.random.default_rng(0)
     obs = rng.standard_normal((5, m.n))
     K, n, D, mm = 5, m.n, m.dim, m.m
     s, c, si = (np.zeros((K, n), np.float32), np.zeros((K, D), np.float32),
                 np.zeros((K, D), np.float32))
     mu, v = np.zeros((K, mm), np.float32), np.zeros(K, np.float32)
-    qs.act(obs, None, None, None, None, None, None, None, None, s, c, si, mu, v)
-    gmu, gV = q.golden_act(qs.policy, obs)
+    forward(obs, s, c, si, mu, v)
+    gmu, gV = q.golden_act(policy, obs)
     np.testing.assert_array_equal(mu, (gmu * 2.0 ** -16).astype(np.float32))
     np.testing.assert_array_equal(v, (gV * 2.0 ** -16).astype(np.float32))
-    S_q = q.quantize_obs(obs, qs.policy.obs_mean, qs.policy.obs_inv_std, qs.policy.obs_clip,
-                         qs.policy.s_frac)
-    gc, gs = q.encode(S_q, qs.policy.H_q, qs.policy.B_q, qs.policy.phase_shift)
+    S_q = q.quantize_obs(obs, policy.obs_mean, policy.obs_inv_std, policy.obs_clip,
+                         policy.s_frac)
+    gc, gs = q.encode(S_q, policy.H_q, policy.B_q, policy.phase_shift)
     np.testing.assert_array_equal(c * 32768.0, gc)
     np.testing.assert_array_equal(si * 32768.0, gs)
     m2 = run()
-    np.testing.assert_array_equal(m2._q15.critic.W_re, qs.critic.W_re)
+    np.testing.assert_array_equal(m2.critic.W_re, m.critic.W_re)
     np.testing.assert_array_equal(m2.actor.C, m.actor.C)
