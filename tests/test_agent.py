@@ -213,21 +213,26 @@ def test_resume_continues_counts_and_is_deterministic(tmp_path):
     assert m.actor.opt.t == 4 * 2 * 4
 
 
-def test_determinism_same_seed_bit_identical(tmp_path):
-    """As SB3's test_deterministic: two runs, one seed, identical model files."""
+@pytest.mark.parametrize("precision, num_envs", [("float32", 1), ("int16", 1), ("float32", 2)])
+def test_determinism_same_seed_bit_identical(tmp_path, precision, num_envs):
+    """As SB3's test_deterministic: two runs, one seed, identical model files (float32
+    and int16, one env and two worker processes)."""
+    if precision == "int16":
+        pytest.importorskip("hdpg._q15")
+    kw = dict(dim=64, update_every=500, minibatch_size=100, epochs=2, critic_epochs=2,
+              precision=precision, num_envs=num_envs)
     files = []
     for i in range(2):
-        m = HDPG("InvertedPendulum-v4", seed=7, dim=64, update_every=500, minibatch_size=100,
-                 epochs=2, critic_epochs=2)
+        m = HDPG("InvertedPendulum-v4", seed=7, **kw)
         m.learn(1500)
         m.save(tmp_path / f"m{i}.npz")
         m.close()
         files.append((tmp_path / f"m{i}.npz").read_bytes())
     assert files[0] == files[1]
-    m = HDPG("InvertedPendulum-v4", seed=8, dim=64, update_every=500, minibatch_size=100,
-             epochs=2, critic_epochs=2)
+    m = HDPG("InvertedPendulum-v4", seed=8, **kw)
     m.learn(1500)
     m.save(tmp_path / "other.npz")
+    m.close()
     assert (tmp_path / "other.npz").read_bytes() != files[0]
 
 

@@ -1,0 +1,100 @@
+"""The checkpoint schema (hdpg/modelio.py): what is saved comes back exactly, for
+float32 and int16 models, and a loaded model trains on as the original would."""
+import copy
+
+import numpy as np
+import pytest
+
+from hdpg import HDPG, kernels, modelio
+from hdpg.update import update
+
+kernels.set_num_threads(1)
+SMALL = dict(dim=64, update_every=500, minibatch_size=100, epochs=2, critic_epochs=2)
+
+
+def trained(precision, steps=1000, seed=3):
+    if precision == "int16":
+        pytest.importorskip("hdpg._q15")
+    model = HDPG("InvertedPendulum-v4", seed=seed, precision=precision, **SMALL)
+    model.learn(steps)
+    return model
+
+
+def arrays_of(path):
+    return modelio.load_model(path)
+
+
+@pytest.mark.parametrize("precision", ["float32", "int16"])
+def test_save_load_save_is_identical(tmp_path, precision):
+    model = trained(precision)
+    model.save(tmp_path / "a.npz")
+    HDPG.load(tmp_path / "a.npz").save(tmp_path / "b.npz")
+    (a, meta_a), (b, meta_b) = arrays_of(tmp_path / "a.npz"), arrays_of(tmp_path / "b.npz")
+    assert sorted(a) == sorted(b)
+    for name in a:
+        assert a[name].dtype == b[name].dtype
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    meta_a.pop("hdpg_version"), meta_b.pop("hdpg_version")
+    assert meta_a == meta_b
+    model.close()
+
+
+def test_schema_names_every_saved_array(tmp_path):
+    model = trained("float32", steps=500)
+    model.save(tmp_path / "m.npz")
+    arrays, meta = arrays_of(tmp_path / "m.npz")
+    assert set(arrays) == {a.name for a in modelio.ARRAYS if a.precision is None}
+    assert set(meta) == {k.name for k in modelio.META}
+    model.close()
+
+
+def test_int16_master_copy_survives_values_float32_cannot_hold(tmp_path):
+    """W above 2^24 loses bits as the float32 M it stands for; the file keeps W itself."""
+    model = trained("int16", steps=500)
+    rng = np.random.default_rng(0)
+    big = rng.integers(1 << 25, 1 << 30, model.dim).astype(np.int32) | 1  # odd: needs 31 bits
+    model.critic.W_re[:] = big
+    model.critic.W_im[:] = -big
+    assert not np.array_equal(
+        np.rint(model.critic.M_re.astype(np.float64) / model.dim * 2.0 ** 20), big)
+    model.save(tmp_path / "m.npz")
+    loaded = HDPG.load(tmp_path / "m.npz")
+    np.testing.assert_array_equal(loaded.critic.W_re, big)
+    np.testing.assert_array_equal(loaded.critic.W_im, -big)
+    model.close()
+
+
+def test_int16_file_without_master_copy_loads_from_float(tmp_path):
+    """A model written before W_re/W_im were saved loads its master copy from M."""
+    model = trained("int16", steps=500)
+    model.save(tmp_path / "m.npz")
+    arrays, meta = arrays_of(tmp_path / "m.npz")
+    del arrays["W_re"], arrays["W_im"]
+    modelio.save_model(tmp_path / "old.npz", arrays, meta)
+    loaded = HDPG.load(tmp_path / "old.npz")
+    np.testing.assert_array_equal(loaded.critic.W_re, model.critic.W_re)  # small W: exact
+    model.close()
+
+
+@pytest.mark.parametrize("precision", ["float32", "int16"])
+def test_loaded_model_updates_as_the_original(tmp_path, precision):
+    """Collect one batch, then update the original and its saved-and-loaded copy from
+    that same batch: every array of the two models is then bit-identical."""
+    model = trained(precision)
+    buf = model.collector.buffer
+    model._begin_batch(buf)
+    assert model.collector.collect(buf, model._bound(), [False]) is not None
+    model.save(tmp_path / "before.npz")
+    loaded = HDPG.load(tmp_path / "before.npz")
+    batch = copy.deepcopy(buf)
+    for m, b in ((model, buf), (loaded, batch)):
+        update(b, m.actor, m.critic, m.normalizer, m.config, m.rng)
+        m.backend.model_changed()
+    model.save(tmp_path / "a.npz")
+    loaded.save(tmp_path / "b.npz")
+    (a, _), (b, _) = arrays_of(tmp_path / "a.npz"), arrays_of(tmp_path / "b.npz")
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    obs = np.random.default_rng(1).standard_normal((4, model.n))
+    np.testing.assert_array_equal(model.action_mean(obs), loaded.action_mean(obs))
+    model.close()
