@@ -88,6 +88,16 @@ class Actor:
         return (-0.5 * np.einsum("ij,ij->i", noise, noise)
                 - self.log_sigma.sum() - 0.5 * self.m * LOG_2PI)
 
+    def begin_batch(self, buf, rng, steps):
+        """σ for the batch (scheduled by ``steps``, or as learned), and the batch's
+        pre-drawn noise σ·ε and its log-probabilities into ``buf``."""
+        if self.cfg.sigma_mode == "schedule":
+            self.set_sigma(self.scheduled_sigma(steps))
+        eps = rng.standard_normal((buf.N, self.m))
+        buf.logp[:] = self.log_prob_of_noise(eps)
+        np.multiply(eps, self.sigma, out=eps)
+        buf.noise[:] = eps
+
     # ---- update ------------------------------------------------------------
     def update(self, X, actions, logp_old, adv, rng):
         """Epochs x minibatches of the clipped objective on one batch.

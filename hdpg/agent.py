@@ -29,10 +29,10 @@ from . import modelio
 from .actor import Actor
 from .backend import make_backend
 from .callbacks import make_callback
-from .collect import ObservationError, make_collector, nonfinite_error
+from .collect import ObservationError, make_collector, merge_rows, nonfinite_error
 from .config import HDPGConfig
 from .encoder import Encoder
-from .env import EnvError, check_spaces, env_id_of, make_env, num_envs_of
+from .env import EnvError, check_fits, check_spaces, env_id_of, make_env, num_envs_of
 from .interrupt import ForcedStop, SigintGuard
 from .normalizer import RunningNormalizer
 from .update import update
@@ -52,6 +52,33 @@ def _positive_int(name, value):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
         raise ValueError(f"{name}={value!r}: must be a positive integer")
     return int(value)
+
+
+def _config(config, preset, env_id, dim, hyperparameters):
+    """The HDPGConfig of a new model: ``config`` (copied), or the preset with the env's
+    defaults and ``hyperparameters``; then ``dim``."""
+    if config is not None:
+        if hyperparameters:
+            raise ValueError("pass either config or hyperparameters, not both")
+        cfg = HDPGConfig.from_dict(config.to_dict())
+    else:
+        cfg = HDPGConfig.preset(preset, env_id=env_id, **hyperparameters)
+    if dim is not None:
+        cfg.dim = _positive_int("dim", dim)
+    return cfg
+
+
+def _loaded_config(path, meta, overrides):
+    """The HDPGConfig stored in a model file, with ``overrides`` applied."""
+    try:
+        cfg = HDPGConfig.from_dict(meta["config"])
+    except (TypeError, ValueError) as e:
+        raise modelio.ModelFormatError(f"{path}: bad hyperparameters ({e})") from None
+    for k, v in overrides.items():  # e.g. a longer run with another setting
+        if not hasattr(cfg, k):
+            raise ValueError(f"unknown hyperparameter {k!r}")
+        setattr(cfg, k, v)
+    return cfg.validate()
 
 
 class HDPG:
@@ -76,14 +103,7 @@ class HDPG:
         if env is None:
             raise ValueError("HDPG needs an env (or use HDPG.load)")
         env_id = env if isinstance(env, str) else env_id_of(env)
-        if config is not None:
-            if hyperparameters:
-                raise ValueError("pass either config or hyperparameters, not both")
-            cfg = HDPGConfig.from_dict(config.to_dict())
-        else:
-            cfg = HDPGConfig.preset(preset, env_id=env_id, **hyperparameters)
-        if dim is not None:
-            cfg.dim = _positive_int("dim", dim)
+        cfg = _config(config, preset, env_id, dim, hyperparameters)
         num_envs = _positive_int("num_envs", num_envs)
         self._setup(cfg, seed, env_id, verbose)
         if isinstance(env, str):
@@ -145,14 +165,7 @@ class HDPG:
         if isinstance(env, str):
             env = make_env(env, 1)
             self._owns_env = True
-        obs_space, act_space = check_spaces(env)
-        name = env_id_of(env) or self.env_id
-        if (obs_space.shape[0], act_space.shape[0]) != (self.n, self.m):
-            raise EnvError(f"the model has observation size {self.n} and action size {self.m}; "
-                           f"env {name} has {obs_space.shape[0]} and {act_space.shape[0]}")
-        if not (np.array_equal(act_space.low, self.act_low)
-                and np.array_equal(act_space.high, self.act_high)):
-            raise EnvError(f"the model's action bounds differ from those of env {name}")
+        obs_space, act_space = check_fits(env, self.n, self.m, self.act_low, self.act_high)
         self.observation_space, self.action_space = obs_space, act_space
         self._attach(env)
 
@@ -207,10 +220,11 @@ class HDPG:
         cfg = self.config
         rng_state = self.rng.bit_generator.state
         norm_state = self.normalizer.state() if cfg.obs_norm_every else None
-        self._begin_batch(buf)
+        self.actor.begin_batch(buf, self.rng, self.num_timesteps)
+        buf.reset()
         every = cfg.obs_norm_every if self.normalizer.enabled else 0
         try:
-            finished = self.collector.collect(buf, self._bound(), stop, self._merger(buf),
+            finished = self.collector.collect(buf, self._bound(), stop, merge_rows(self.normalizer, buf),
                                               every)
         except ValueError as e:
             err = nonfinite_error(e, self.num_timesteps)
@@ -233,27 +247,6 @@ class HDPG:
                      episodes=self.episodes, mean_return_100=self.mean_return_100,
                      sigma=float(self.actor.sigma.mean()))
         return stats
-
-    def _begin_batch(self, buf):
-        """Pre-draw the batch's noise and its log-probabilities (σ is fixed for the batch)."""
-        actor = self.actor
-        if self.config.sigma_mode == "schedule":
-            actor.set_sigma(actor.scheduled_sigma(self.num_timesteps))
-        eps = self.rng.standard_normal((buf.N, self.m))
-        buf.logp[:] = actor.log_prob_of_noise(eps)
-        np.multiply(eps, actor.sigma, out=eps)
-        buf.noise[:] = eps
-        buf.reset()
-
-    def _merger(self, buf):
-        """merge(steps_done): merge the batch's raw observations so far into the
-        statistics (obs_norm_every); the kernel reads mean / inv_std in place."""
-        def merge(steps_done):
-            upto = steps_done * buf.K
-            if upto > buf.merged_rows:
-                self.normalizer.update(buf.raw_obs[buf.merged_rows:upto])
-                buf.merged_rows = upto
-        return merge
 
     def _bound(self):
         norm = self.normalizer
@@ -325,23 +318,10 @@ class HDPG:
         ``learn`` makes the env from the stored id. Raises FileNotFoundError or
         hdpg.modelio.ModelFormatError for a missing or bad file.
         """
-        import gymnasium as gym
         arrays, meta = modelio.load_model(path)
-        try:
-            cfg = HDPGConfig.from_dict(meta["config"])
-        except (TypeError, ValueError) as e:
-            raise modelio.ModelFormatError(f"{path}: bad hyperparameters ({e})") from None
-        for k, v in overrides.items():  # e.g. a longer run with another setting
-            if not hasattr(cfg, k):
-                raise ValueError(f"unknown hyperparameter {k!r}")
-            setattr(cfg, k, v)
-        cfg.validate()
         self = cls.__new__(cls)
-        self._setup(cfg, meta["seed"], meta["env_id"])
-        obs_space = gym.spaces.Box(arrays["obs_low"], arrays["obs_high"], dtype=np.float64)
-        act_space = gym.spaces.Box(arrays["act_low"].astype(np.float32),
-                                   arrays["act_high"].astype(np.float32), dtype=np.float32)
-        self._build(obs_space, act_space, meta["dim"])
+        self._setup(_loaded_config(path, meta, overrides), meta["seed"], meta["env_id"])
+        self._build(*modelio.spaces_of(arrays), meta["dim"])
         try:
             modelio.restore(self, arrays, meta)
         except modelio.ModelFormatError as e:

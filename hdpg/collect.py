@@ -91,6 +91,17 @@ def episode_returns(rewards, ends, carry, by_env=False):
     return [ret for _, ret in done]
 
 
+def merge_rows(normalizer, buf):
+    """merge(steps_done) for step_loop: merge the batch's raw observations so far into
+    the normaliser's statistics (obs_norm_every; the kernel reads them in place)."""
+    def merge(steps_done):
+        upto = steps_done * buf.K
+        if upto > buf.merged_rows:
+            normalizer.update(buf.raw_obs[buf.merged_rows:upto])
+            buf.merged_rows = upto
+    return merge
+
+
 class ValueOf:
     """V of raw observation rows through a forward pass, into scratch rows kept per row count."""
 

@@ -65,6 +65,19 @@ def check_spaces(env):
     return obs_space, act_space
 
 
+def check_fits(env, n, m, act_low, act_high):
+    """check_spaces, and that the spaces fit a model of observation size n, action
+    size m and these action bounds; returns the spaces."""
+    obs_space, act_space = check_spaces(env)
+    name = env_id_of(env) or "given"
+    if (obs_space.shape[0], act_space.shape[0]) != (n, m):
+        raise EnvError(f"the model has observation size {n} and action size {m}; "
+                       f"env {name} has {obs_space.shape[0]} and {act_space.shape[0]}")
+    if not (np.array_equal(act_space.low, act_low) and np.array_equal(act_space.high, act_high)):
+        raise EnvError(f"the model's action bounds differ from those of env {name}")
+    return obs_space, act_space
+
+
 def env_id_of(env):
     """The gymnasium id of ``env`` (of its sub-envs for a vector env), or None."""
     spec = getattr(env, "spec", None)

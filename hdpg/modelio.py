@@ -159,6 +159,15 @@ def state_of(model):
     return arrays, {k.name: k.get(model) for k in META}
 
 
+def spaces_of(arrays):
+    """The (observation, action) Box spaces a model's arrays describe."""
+    import gymnasium as gym
+    obs = gym.spaces.Box(arrays["obs_low"], arrays["obs_high"], dtype=np.float64)
+    act = gym.spaces.Box(arrays["act_low"].astype(np.float32),
+                         arrays["act_high"].astype(np.float32), dtype=np.float32)
+    return obs, act
+
+
 def restore(model, arrays, meta):
     """Set ``model``'s state from validated ``arrays`` and ``meta``. The model must
     have been built with the file's sizes and config; rows without a setter were

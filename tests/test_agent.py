@@ -57,7 +57,8 @@ def toy(max_steps=None, **kw):
 def collect_batch(model):
     """One more batch into the model's buffer, without an update."""
     buf = model.collector.buffer
-    model._begin_batch(buf)
+    model.actor.begin_batch(buf, model.rng, model.num_timesteps)
+    buf.reset()
     assert model.collector.collect(buf, model._bound(), [False]) is not None
     return buf
 

@@ -82,7 +82,8 @@ def test_loaded_model_updates_as_the_original(tmp_path, precision):
     that same batch: every array of the two models is then bit-identical."""
     model = trained(precision)
     buf = model.collector.buffer
-    model._begin_batch(buf)
+    model.actor.begin_batch(buf, model.rng, model.num_timesteps)
+    buf.reset()
     assert model.collector.collect(buf, model._bound(), [False]) is not None
     model.save(tmp_path / "before.npz")
     loaded = HDPG.load(tmp_path / "before.npz")
