@@ -1,38 +1,38 @@
 """Options shared by the commands, and the hyperparameter options generated
-from :class:`hdpg.config.HDPGConfig` (one option per field, its help from the
-field's metadata), so that hyperparameters are listed in one place only.
+from :class:`hdpg.config.HDPGConfig` (one option per field, its help and its click
+type from the field's metadata), so that hyperparameters and their domains are
+listed in one place only.
 
 Only the dataclass module is imported here (it is pure Python), so ``--help``
 stays instant.
 """
 import dataclasses
-import typing
 
 import click
 
-from hdpg.config import PRESETS, HDPGConfig
+from hdpg.config import PRESETS, HDPGConfig, boolean
+
+HDPG_FIELDS = {f.name: f for f in dataclasses.fields(HDPGConfig)}
 
 
 def _option_for(f):
-    """A click option for one dataclass field; its default is None (= not given)."""
+    """A click option for one dataclass field; its default is None (= not given).
+
+    The option's type is the field's constraint (``metadata["check"]``) as a click
+    type, so the CLI refuses what HDPGConfig.validate() would refuse; a bool field
+    is a --name/--no-name flag.
+    """
     name = "--" + f.name.replace("_", "-")
     default = f.default
     help_text = f.metadata.get("help", "")
     if default is not None:
         help_text += f"  [default: {default:g}]" if isinstance(default, float) and \
             not isinstance(default, bool) else f"  [default: {default}]"
-    choices = f.metadata.get("choices")
-    hint = typing.get_type_hints(HDPGConfig)[f.name]
-    if choices:
-        kind = click.Choice(choices)
-    elif hint is bool:
+    check = f.metadata["check"]
+    if check is boolean:
         return click.option(f"{name}/--no-{f.name.replace('_', '-')}", f.name, default=None,
                             help=help_text)
-    elif hint is int or hint == typing.Optional[int]:
-        kind = click.IntRange(min=1)
-    else:
-        kind = float
-    return click.option(name, f.name, type=kind, default=None, help=help_text)
+    return click.option(name, f.name, type=check.click_type(), default=None, help=help_text)
 
 
 def config_options(func):
@@ -70,8 +70,8 @@ model_argument = click.argument("model", type=click.Path(exists=True, dir_okay=F
 seed_option = click.option("--seed", type=int, default=0, show_default=True,
                            help="Seed of every random draw.")
 precision_option = click.option(
-    "--precision", type=click.Choice(["float32", "int16"]), default="float32",
-    show_default=True, help="Arithmetic of the policy (int16: the FPGA fixed-point model).")
+    "--precision", type=HDPG_FIELDS["precision"].metadata["check"].click_type(),
+    default="float32", show_default=True, help="Arithmetic of the policy (int16: the FPGA fixed-point model).")
 json_option = click.option("--json", "as_json", is_flag=True,
                            help="Print one JSON object on stdout instead of text.")
 

@@ -2,8 +2,11 @@
 
 The CLI options (``cli/_options.py``) and ``config.json`` are generated from
 :class:`HDPGConfig`; nothing else lists hyperparameters. Each field carries its
-help text in ``metadata["help"]`` (and ``metadata["choices"]`` where the value is
-one of a few names).
+help text in ``metadata["help"]`` and its domain in ``metadata["check"]``: one of
+the named :class:`Constraint` objects below, which both checks a value
+(:meth:`HDPGConfig.validate`) and gives the click type of the field's option, so
+a domain is stated once, beside its field. Rules that tie two fields together
+live in :meth:`HDPGConfig.validate`.
 
 The defaults are the settings that learned best in the measurements recorded in
 ``shared/SPEC.md`` ("What is already known") and ``docs/algorithm.md``: bandwidth 3,
@@ -17,8 +20,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional
+from typing import Any, Callable, Dict, Optional, Tuple
 
 # Hypervector dimension by environment family when --dim is not given: the
 # paper's D for its two tasks, 1000 otherwise.
@@ -46,9 +50,85 @@ def env_family(env_id: Optional[str]) -> Optional[str]:
     return env_id.split("/")[-1].split("-v")[0]
 
 
-def _f(default, help, **extra):
-    """A dataclass field with its help text (and optional choices) as metadata."""
-    return field(default=default, metadata=dict(help=help, **extra))
+class Constraint:
+    """The domain of a hyperparameter, stated once beside its field.
+
+    :meth:`check` raises ValueError ``"name=value: why"`` for a value outside the
+    domain; :meth:`click_type` is the click type of the field's CLI option (click is
+    imported only then), so that the CLI refuses the same values before a config is
+    built and ``--help`` shows the range. Where a click type cannot say all of it
+    (click's FloatRange lets ``inf`` through), :meth:`check` still runs on the built
+    config and the CLI reports its ValueError against the same option.
+    """
+
+    def __init__(self, why: str, test: Callable[[Any], bool], click_type: Callable[[Any], Any],
+                 choices: Tuple[str, ...] = ()):
+        self.why = why
+        self.choices = choices
+        self._test = test
+        self._click_type = click_type
+
+    def accepts(self, value) -> bool:
+        return bool(self._test(value))
+
+    def check(self, name: str, value) -> None:
+        if not self.accepts(value):
+            raise ValueError(f"{name}={value!r}: {self.why}")
+
+    def click_type(self):
+        import click
+        return self._click_type(click)
+
+    def __repr__(self):
+        return f"Constraint({self.why!r})"
+
+
+def _is_int(v):
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_real(v):
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+positive_int = Constraint("must be a positive integer", lambda v: _is_int(v) and v > 0,
+                          lambda click: click.IntRange(min=1))
+non_negative_int = Constraint("must be a non-negative integer", lambda v: _is_int(v) and v >= 0,
+                              lambda click: click.IntRange(min=0))
+unit_interval = Constraint("must be in [0, 1]", lambda v: _is_real(v) and 0 <= v <= 1,
+                           lambda click: click.FloatRange(0.0, 1.0))
+unit_interval_open_above = Constraint(
+    "must be in [0, 1)", lambda v: _is_real(v) and 0 <= v < 1,
+    lambda click: click.FloatRange(0.0, 1.0, max_open=True))
+unit_interval_open_below = Constraint(
+    "must be in (0, 1]", lambda v: _is_real(v) and 0 < v <= 1,
+    lambda click: click.FloatRange(0.0, 1.0, min_open=True))
+positive_finite = Constraint(
+    "must be a positive finite number", lambda v: _is_real(v) and math.isfinite(v) and v > 0,
+    lambda click: click.FloatRange(min=0.0, min_open=True))
+non_negative = Constraint("must be >= 0", lambda v: _is_real(v) and v >= 0,  # nan fails
+                          lambda click: click.FloatRange(min=0.0))
+finite = Constraint("must be a finite number", lambda v: _is_real(v) and math.isfinite(v),
+                    lambda click: click.FLOAT)
+boolean = Constraint("must be true or false", lambda v: isinstance(v, bool),
+                     lambda click: click.BOOL)
+
+
+def one_of(*choices: str) -> Constraint:
+    """One of a few names (a click.Choice on the CLI)."""
+    return Constraint(f"must be one of {', '.join(choices)}", lambda v: v in choices,
+                      lambda click: click.Choice(choices), choices=choices)
+
+
+# One message wherever int16 meets a model without observation normalisation.
+INT16_NEEDS_NORMALIZATION = ("int16 needs observation normalisation (normalize_obs: its clip "
+                             "bounds |s| for the fixed-point scale)")
+
+
+def _f(default, help, check: Constraint):
+    """A dataclass field with its help text and its domain as metadata. A field whose
+    default is None also takes None (meaning: chosen elsewhere, e.g. D by env)."""
+    return field(default=default, metadata=dict(help=help, check=check))
 
 
 @dataclass
@@ -57,112 +137,112 @@ class HDPGConfig:
 
     dim: Optional[int] = _f(
         None, "Hypervector dimension D. Default by env id: HalfCheetah 1000, Walker2d 1500, "
-              "anything else 1000.")
+              "anything else 1000.", check=positive_int)
     update_every: int = _f(
         3000, "Environment steps collected per update (summed over --num-envs; rounded up to "
-              "a multiple of it).")
-    gamma: float = _f(0.99, "Discount factor γ.")
+              "a multiple of it).", check=positive_int)
+    gamma: float = _f(0.99, "Discount factor γ.", check=unit_interval)
     gae_lambda: float = _f(
         0.95, "GAE λ for advantages and critic targets; 1.0 is the paper's Monte Carlo "
-              "return R_t - V(S_t).")
+              "return R_t - V(S_t).", check=unit_interval)
     critic_target: str = _f(
         "gae", "What the critic regresses on: 'gae' (the λ-return Â_t + V(S_t)) or 'mc' (SPEC's "
                "R_t: the discounted return to go plus γ^k·V at a truncation or batch end, "
-               "whatever λ the advantages use).", choices=("gae", "mc"))
-    clip_eps: float = _f(0.2, "PPO clip range ε of the probability ratio.")
+               "whatever λ the advantages use).", check=one_of("gae", "mc"))
+    clip_eps: float = _f(0.2, "PPO clip range ε of the probability ratio.", check=positive_finite)
     bandwidth: float = _f(
-        3.0, "Kernel bandwidth: H ~ N(0, 1/bandwidth²). 1 is the paper's N(0, 1).")
+        3.0, "Kernel bandwidth: H ~ N(0, 1/bandwidth²). 1 is the paper's N(0, 1).",
+        check=positive_finite)
     normalize_obs: bool = _f(
         True, "Normalise observations with running mean/variance (updated once per batch, "
-              "saved in the model).")
+              "saved in the model).", check=boolean)
     obs_norm_every: int = _f(
         0, "Merge the observations collected so far into the normaliser's statistics every "
            "k env steps while a batch is collected (k = 1: per step, as SB3's VecNormalize); "
            "0 merges the batch once, after its update (SPEC: frozen during an update). Not "
-           "with --num-envs worker processes.")
-    obs_clip: float = _f(10.0, "Clip normalised observations to ±obs_clip.")
+           "with --num-envs worker processes.", check=non_negative_int)
+    obs_clip: float = _f(10.0, "Clip normalised observations to ±obs_clip.",
+                         check=positive_finite)
     sigma_mode: str = _f(
         "schedule", "How σ evolves: 'schedule' (σ = max(σ_min, σ₀·0.5^(steps/half_life)), "
                     "the paper's annealing) or 'learned' (a state-independent log σ trained "
                     "by Adam on the same clipped loss).",
-        choices=("schedule", "learned"))
-    sigma_init: float = _f(0.6, "Initial policy standard deviation σ₀.")
-    sigma_min: float = _f(0.05, "Floor of σ (both modes).")
+        check=one_of("schedule", "learned"))
+    sigma_init: float = _f(0.6, "Initial policy standard deviation σ₀.", check=positive_finite)
+    sigma_min: float = _f(0.05, "Floor of σ (both modes).", check=positive_finite)
     sigma_half_life: float = _f(
-        300_000.0, "Env steps over which the scheduled σ halves; 0 keeps σ constant.")
-    log_sigma_lr: float = _f(3e-4, "Adam rate of log σ when sigma_mode='learned'.")
+        300_000.0, "Env steps over which the scheduled σ halves; 0 keeps σ constant.",
+        check=non_negative)
+    log_sigma_lr: float = _f(3e-4, "Adam rate of log σ when sigma_mode='learned'.",
+                             check=positive_finite)
     optimizer: str = _f(
         "adam", "Actor optimiser: 'adam' or 'sgd' (plain gradient ascent, the paper's).",
-        choices=("adam", "sgd"))
-    lr: float = _f(1e-4, "Actor learning rate at σ = σ₀.")
+        check=one_of("adam", "sgd"))
+    lr: float = _f(1e-4, "Actor learning rate at σ = σ₀.", check=positive_finite)
     lr_sigma_power: float = _f(
         1.0, "The actor rate is lr·(σ/σ₀)^p: 1 for Adam (SPEC.md: a fixed rate with a "
-             "shrinking σ diverges), 2 suits plain gradient ascent, 0 keeps it fixed.")
-    adam_beta1: float = _f(0.9, "Adam β₁.")
-    adam_beta2: float = _f(0.999, "Adam β₂.")
-    adam_eps: float = _f(1e-8, "Adam ε.")
-    epochs: int = _f(10, "Actor epochs over each batch.")
-    minibatch_size: int = _f(250, "Actor minibatch size (3000/250 = 12 minibatches).")
-    norm_adv: bool = _f(True, "Normalise advantages to zero mean, unit std per batch.")
+             "shrinking σ diverges), 2 suits plain gradient ascent, 0 keeps it fixed.",
+        check=finite)
+    adam_beta1: float = _f(0.9, "Adam β₁.", check=unit_interval_open_above)
+    adam_beta2: float = _f(0.999, "Adam β₂.", check=unit_interval_open_above)
+    adam_eps: float = _f(1e-8, "Adam ε.", check=positive_finite)
+    epochs: int = _f(10, "Actor epochs over each batch.", check=positive_int)
+    minibatch_size: int = _f(250, "Actor minibatch size (3000/250 = 12 minibatches).",
+                             check=positive_int)
+    norm_adv: bool = _f(True, "Normalise advantages to zero mean, unit std per batch.",
+                        check=boolean)
     target_kl: float = _f(
-        0.0, "Stop the actor epochs early when the approximate KL exceeds this; 0 = never.")
+        0.0, "Stop the actor epochs early when the approximate KL exceeds this; 0 = never.",
+        check=non_negative)
     critic_beta: float = _f(
-        0.05, "Critic step β of paper eq. 6 (moves V(S_t) by β·δ, so 0 < β ≤ 1).")
-    critic_epochs: int = _f(10, "Critic epochs over each batch.")
+        0.05, "Critic step β of paper eq. 6 (moves V(S_t) by β·δ, so 0 < β ≤ 1).",
+        check=unit_interval_open_below)
+    critic_epochs: int = _f(10, "Critic epochs over each batch.", check=positive_int)
     critic_shuffle: bool = _f(
         True, "Shuffle the critic's sample order every epoch (in trajectory order the "
-              "critic tracks only the latest samples; SPEC.md).")
+              "critic tracks only the latest samples; SPEC.md).", check=boolean)
     critic_shuffle_block: int = _f(
         1, "Granularity of that shuffle: 1 shuffles single samples; k > 1 visits blocks of k "
            "consecutive samples in a fresh random order (an option from before the kernel "
-           "read rows by index; 8 matched 1 on held-out MSE, docs/algorithm.md).")
+           "read rows by index; 8 matched 1 on held-out MSE, docs/algorithm.md).",
+        check=positive_int)
     parallel_update: bool = _f(
         True, "Run the critic's update in a second thread while the actor's runs (they are "
-              "independent given the advantages; the result is bit-identical either way).")
+              "independent given the advantages; the result is bit-identical either way).",
+        check=boolean)
     precision: str = _f(
         "float32", "Arithmetic of training: 'float32', or 'int16' (every forward pass and the "
                    "critic update in fixed point with int64 accumulators and an int32 critic "
                    "master copy; the actor's master copy of C stays float32; "
                    "hdpg/quant_train.py).",
-        choices=("float32", "int16"))
+        check=one_of("float32", "int16"))
 
     # ------------------------------------------------------------------
     def validate(self) -> "HDPGConfig":
-        """Raise ValueError naming the first field whose value is out of its domain."""
-        def bad(name, why):
-            raise ValueError(f"{name}={getattr(self, name)!r}: {why}")
-
-        if self.dim is not None and (not isinstance(self.dim, int) or self.dim <= 0):
-            bad("dim", "must be a positive integer")
-        for name in ("update_every", "epochs", "minibatch_size", "critic_epochs",
-                     "critic_shuffle_block"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
-                bad(name, "must be a positive integer")
-        for name in ("gamma", "gae_lambda"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                bad(name, "must be in [0, 1]")
-        for name in ("clip_eps", "bandwidth", "obs_clip", "sigma_init", "sigma_min", "lr",
-                     "adam_eps", "log_sigma_lr"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                bad(name, "must be a positive finite number")
-        for name in ("adam_beta1", "adam_beta2"):
-            if not 0.0 <= getattr(self, name) < 1.0:
-                bad(name, "must be in [0, 1)")
-        if not 0.0 < self.critic_beta <= 1.0:
-            bad("critic_beta", "must be in (0, 1]")
-        if not (self.sigma_half_life >= 0 and self.target_kl >= 0):
-            bad("sigma_half_life" if self.sigma_half_life < 0 else "target_kl", "must be >= 0")
-        if isinstance(self.obs_norm_every, bool) or not isinstance(self.obs_norm_every, int) \
-                or self.obs_norm_every < 0:
-            bad("obs_norm_every", "must be a non-negative integer")
-        if self.sigma_min > self.sigma_init:
-            bad("sigma_min", "must not exceed sigma_init")
+        """Raise ValueError naming the first field whose value is out of its domain (the
+        field's ``check``), then the rules that tie fields together."""
         for f in dataclasses.fields(self):
-            choices = f.metadata.get("choices")
-            if choices and getattr(self, f.name) not in choices:
-                bad(f.name, f"must be one of {', '.join(choices)}")
+            value = getattr(self, f.name)
+            if value is None and f.default is None:
+                continue  # "not given": chosen elsewhere (D by env)
+            f.metadata["check"].check(f.name, value)
+        if self.sigma_min > self.sigma_init:
+            raise ValueError(f"sigma_min={self.sigma_min!r}: must not exceed sigma_init")
+        if self.precision == "int16":
+            try:
+                self.check_int16()
+            except ValueError as e:
+                raise ValueError(f"precision='int16': {e}") from None
+        return self
+
+    def check_int16(self) -> "HDPGConfig":
+        """Raise ValueError (one message, :data:`INT16_NEEDS_NORMALIZATION`) unless a model
+        with this config can run in int16: the fixed-point scale of the normalised
+        observation comes from obs_clip, so there must be a normaliser. For a trained
+        model's config too (``hdpg export``, ``policy("int16")``), whatever precision it
+        was trained in."""
+        if not self.normalize_obs:
+            raise ValueError(INT16_NEEDS_NORMALIZATION)
         return self
 
     def dim_for(self, env_id: Optional[str]) -> int:

@@ -150,8 +150,10 @@ def build_blob(arrays, meta, precision="int16", critic=True):
               "act_high": np.asarray(arrays["act_high"], np.float64)} \
         if arrays.get("act_low") is not None else {}
     if precision == "int16":
-        if not cfg.normalize_obs:
-            raise ExportError("int16 needs a model trained with observation normalisation")
+        try:
+            cfg.check_int16()
+        except ValueError as e:
+            raise ExportError(str(e)) from None
         from hdpg.quant import QuantizedPolicy
         # Exactly what HDPG.policy("int16") builds, so the bits match `hdpg predict`.
         qp = QuantizedPolicy.from_model(arrays, obs_clip=cfg.obs_clip, backend="numpy")
