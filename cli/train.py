@@ -1,81 +1,21 @@
-"""``hdpg train``: train HDPG on a gymnasium env, with checkpoints and resume."""
-import csv
-import math
+"""``hdpg train``: train HDPG on a gymnasium env, with checkpoints and resume.
+
+The run folder's logic (resume, progress.csv, config.json, curve.png) is
+:class:`hdpg.runfolder.RunFolder`; this module turns options into it and its
+failures into one-line errors.
+"""
 import os
 import sys
-import time
 
 import click
 
 from ._options import build_config, config_options, config_overrides, make_env_or_fail, seed_option
 
-PROGRESS_COLUMNS = ["env_steps", "wall_s", "mean_return_100", "episodes", "sigma", "updates",
-                    "steps_per_s", "explained_variance", "approx_kl", "clip_frac", "epochs",
-                    "update_s"]
 
-
-def _last_wall_s(path):
-    """wall_s of the last row of an existing progress.csv (0 when none)."""
-    try:
-        with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
-        return float(rows[-1]["wall_s"]) if rows else 0.0
-    except (OSError, KeyError, ValueError, IndexError):
-        return 0.0
-
-
-def _trim_progress(path, max_steps):
-    """Drop rows past the checkpoint (written after it, before a kill), atomically."""
-    if not os.path.isfile(path):
-        return
-    with open(path, newline="") as f:
-        lines = f.read().splitlines(keepends=True)
-    if not lines:
-        return
-    keep = [lines[0]]
-    for line in lines[1:]:
-        try:
-            steps = float(line.split(",", 1)[0])
-        except ValueError:
-            continue  # a row cut short by a kill
-        if steps <= max_steps and line.endswith("\n"):
-            keep.append(line)
-    if len(keep) != len(lines):
-        tmp = path + ".tmp"
-        with open(tmp, "w", newline="") as f:
-            f.writelines(keep)
-        os.replace(tmp, path)
-
-
-def write_curve(run_dir):
-    """curve.png from progress.csv; a one-line note when matplotlib is missing."""
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+def _write_curve(run):
+    if not run.write_curve():
         click.echo("note: curve.png not written (matplotlib missing; pip install 'hdpg[plot]')",
                    err=True)
-        return
-    xs, ys = [], []
-    with open(os.path.join(run_dir, "progress.csv"), newline="") as f:
-        for row in csv.DictReader(f):
-            try:
-                xs.append(float(row["env_steps"]))
-                ys.append(float(row["mean_return_100"]))
-            except (KeyError, ValueError):
-                pass
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(xs, ys)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("mean return (last 100 episodes)")
-    ax.set_title(os.path.basename(os.path.abspath(run_dir)))
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    tmp = os.path.join(run_dir, ".curve.png.tmp")
-    fig.savefig(tmp, format="png", dpi=100)
-    plt.close(fig)
-    os.replace(tmp, os.path.join(run_dir, "curve.png"))
 
 
 @click.command("train")
@@ -117,138 +57,102 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
     cfg = build_config(preset, overrides, env_id)
     dim = cfg.dim_for(env_id)
     out = out or os.path.join("runs", f"{env_id}-d{dim}-s{seed}")
-    model_path = os.path.join(out, "model.npz")
-    progress_path = os.path.join(out, "progress.csv")
-    config_path = os.path.join(out, "config.json")
+    from hdpg.runfolder import RunFolder
+    run = RunFolder(out)
 
     if resume:
-        if not os.path.isfile(model_path):
-            raise click.BadParameter(f"no checkpoint at {model_path} to resume",
+        if not run.has_checkpoint():
+            raise click.BadParameter(f"no checkpoint at {run.model_path} to resume",
                                      param_hint="--resume")
-    elif os.path.exists(out):
+    elif run.exists():
         raise click.ClickException(f"run folder {out} exists; pass --resume to continue it, "
                                    f"or choose another --out")
 
     env = make_env_or_fail(env_id, num_envs)  # checks the id and the spaces first
 
     from hdpg import kernels
-    from hdpg.agent import HDPG, EnvError, ForcedStop, ObservationError
-    from hdpg.fileio import write_json
-    from hdpg.modelio import ModelFormatError
+    from hdpg.agent import ForcedStop, ObservationError
 
     kernels.set_num_threads(threads)
     try:
         if resume:
-            try:
-                model = HDPG.load(model_path)
-            except (ModelFormatError, FileNotFoundError) as e:
-                raise click.ClickException(f"cannot resume: {e}") from None
-            if model.env_id != env_id:
-                raise click.BadParameter(f"the run in {out} trains {model.env_id}, not {env_id}",
-                                         param_hint="--env")
-            if cfg.dim is not None and cfg.dim != model.dim:
-                raise click.BadParameter(f"the run in {out} has D={model.dim}; D cannot change",
-                                         param_hint="--dim")
-            for k, v in overrides.items():  # explicit options change the rest of the run
-                if k != "dim":
-                    setattr(model.config, k, v)
-            try:
-                model.config.validate()
-                model.set_env(env)
-            except (ValueError, EnvError) as e:
-                raise click.ClickException(str(e)) from None
-            model._owns_env = True
+            model = _resume(run, env, env_id, cfg, overrides)
             if model.num_timesteps >= steps:
                 click.echo(f"{out} is already trained to {model.num_timesteps} steps "
                            f"(--steps {steps}); nothing to do", err=True)
                 return
-            _trim_progress(progress_path, model.num_timesteps)
-            for name in os.listdir(out):  # temporary files of a save that a kill cut short
-                if name.startswith(".tmp-model.npz-"):
-                    os.unlink(os.path.join(out, name))
-            wall0 = _last_wall_s(progress_path)
         else:
-            if cfg.dim is None:
-                click.echo(f"{env_id}: D = {dim} (the default for this env; --dim to change)",
-                           err=True)
-            from hdpg.config import ENV_DEFAULTS, env_family
-            per_env = {k: v for k, v in ENV_DEFAULTS.get(env_family(env_id), {}).items()
-                       if k not in overrides} if preset == "default" else {}
-            if per_env:
-                click.echo(f"{env_id}: per-env defaults " + ", ".join(
-                    f"--{k.replace('_', '-')} {v}" for k, v in per_env.items())
-                    + " (docs/algorithm.md)", err=True)
-            os.makedirs(out)
-            model = HDPG(env, config=cfg, seed=seed)
-            model.env_id = env_id
-            model._owns_env = True
-            wall0 = 0.0
-        write_json(config_path, {
-            "env": env_id, "steps": steps, "seed": model.seed, "num_envs": num_envs,
-            "preset": preset, "dim": model.dim, "hyperparameters": model.config.to_dict(),
-            "kernel_threads": kernels.get_num_threads(), "command": sys.argv,
-            "hdpg_version": _version(),
-        })
-        new_csv = not os.path.isfile(progress_path) or os.path.getsize(progress_path) == 0
-        csv_file = open(progress_path, "a", newline="")
-        writer = csv.DictWriter(csv_file, fieldnames=PROGRESS_COLUMNS, extrasaction="ignore")
-        if new_csv:
-            writer.writeheader()
-        t0 = time.perf_counter()
-
-        def callback(m, stats):
-            row = dict(stats, wall_s=round(wall0 + time.perf_counter() - t0, 3))
-            writer.writerow({k: _fmt(row.get(k)) for k in PROGRESS_COLUMNS})
-            csv_file.flush()
-            if m.num_updates % checkpoint_every == 0:
-                m.save(model_path)
-            return True
-
+            model = _start(run, env, env_id, cfg, dim, seed, preset, overrides)
+        run.write_config(model, steps, preset=preset, num_envs=num_envs, command=sys.argv)
         resume_cmd = (f"hdpg train --env {env_id} --steps {steps} --out {out} --resume"
                       + (f" --num-envs {num_envs}" if num_envs > 1 else ""))
         try:
-            model.learn(steps - model.num_timesteps, progress_bar=not quiet, callback=callback)
+            run.train(model, steps, checkpoint_every=checkpoint_every, progress_bar=not quiet)
         except ForcedStop:
-            csv_file.close()
             click.echo(f"\nstopped by a second interrupt, without a new checkpoint; the last "
-                       f"one is {model_path} (if any)\nresume with: {resume_cmd}", err=True)
+                       f"one is {run.model_path} (if any)\nresume with: {resume_cmd}", err=True)
             sys.exit(130)
-        except KeyboardInterrupt:
-            model.save(model_path)
-            csv_file.close()
-            write_curve(out)
+        except KeyboardInterrupt:  # run.train saved the checkpoint
+            _write_curve(run)
             click.echo(f"\ninterrupted: checkpoint at {model.num_timesteps} steps saved to "
-                       f"{model_path}\nresume with: {resume_cmd}", err=True)
-            model.close()
+                       f"{run.model_path}\nresume with: {resume_cmd}", err=True)
             sys.exit(130)
         except ObservationError as e:
-            last = (f"; the last checkpoint is {model_path}" if os.path.isfile(model_path)
+            last = (f"; the last checkpoint is {run.model_path}" if run.has_checkpoint()
                     else "; no checkpoint was written")
             raise click.ClickException(f"{e}{last}") from None
-        model.save(model_path)
-        csv_file.close()
-        write_curve(out)
+        _write_curve(run)
         click.echo(f"trained {env_id} to {model.num_timesteps} steps: mean return (last 100 "
-                   f"episodes) {model.mean_return_100:.1f}; model in {model_path}", err=True)
+                   f"episodes) {model.mean_return_100:.1f}; model in {run.model_path}", err=True)
     except KeyboardInterrupt:  # before training started: nothing to save
         click.echo("\ninterrupted before training started; nothing written beyond config",
                    err=True)
         sys.exit(130)
     finally:
         try:
-            env.close()
+            env.close()  # the env this command made (the model does not own it)
         except Exception:  # vector env workers already gone (SIGINT reaches them too)
             pass
 
 
-def _fmt(v):
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else f"{v:.6g}"
-    return v
+def _resume(run, env, env_id, cfg, overrides):
+    """The run's checkpoint on ``env``, with the explicitly given options applied."""
+    from hdpg.agent import EnvError
+    from hdpg.modelio import ModelFormatError
+    try:
+        model = run.load()
+    except (ModelFormatError, FileNotFoundError) as e:
+        raise click.ClickException(f"cannot resume: {e}") from None
+    if model.env_id != env_id:
+        raise click.BadParameter(f"the run in {run.path} trains {model.env_id}, not {env_id}",
+                                 param_hint="--env")
+    if cfg.dim is not None and cfg.dim != model.dim:
+        raise click.BadParameter(f"the run in {run.path} has D={model.dim}; D cannot change",
+                                 param_hint="--dim")
+    for k, v in overrides.items():  # explicit options change the rest of the run
+        if k != "dim":
+            setattr(model.config, k, v)
+    try:
+        model.config.validate()
+        model.set_env(env)
+    except (ValueError, EnvError) as e:
+        raise click.ClickException(str(e)) from None
+    return model
 
 
-def _version():
-    from hdpg import __version__
-    return __version__
+def _start(run, env, env_id, cfg, dim, seed, preset, overrides):
+    """A new model in a new run folder, saying which defaults were chosen for the env."""
+    from hdpg.agent import HDPG
+    from hdpg.config import ENV_DEFAULTS, env_family
+    if cfg.dim is None:
+        click.echo(f"{env_id}: D = {dim} (the default for this env; --dim to change)", err=True)
+    per_env = {k: v for k, v in ENV_DEFAULTS.get(env_family(env_id), {}).items()
+               if k not in overrides} if preset == "default" else {}
+    if per_env:
+        click.echo(f"{env_id}: per-env defaults " + ", ".join(
+            f"--{k.replace('_', '-')} {v}" for k, v in per_env.items())
+            + " (docs/algorithm.md)", err=True)
+    run.create()
+    model = HDPG(env, config=cfg, seed=seed)
+    model.env_id = env_id
+    return model

@@ -16,7 +16,6 @@ import collections
 import json
 import math
 import signal
-import sys
 import threading
 import time
 
@@ -24,6 +23,7 @@ import numpy as np
 
 from . import __version__, kernels
 from .actor import Actor
+from .callbacks import make_callback
 from .config import HDPGConfig
 from .critic import Critic
 from .encoder import Encoder
@@ -217,8 +217,10 @@ class HDPG:
         """Train for ``total_timesteps`` more env steps (counted over all envs).
 
         Steps come in batches of ``update_every`` (the last one shorter if needed)
-        and each batch ends with one update. ``callback(model, stats)`` is called
-        after every update (``stats``: a dict of diagnostics); returning False stops.
+        and each batch ends with one update. ``callback`` (a
+        :class:`hdpg.callbacks.BaseCallback`, a function ``fn(model, stats)`` or a
+        list of these) is called after every update (``stats``: a dict of
+        diagnostics); returning False stops (hdpg/callbacks.py says when and how).
         SIGINT during learn() finishes the running update or drops the partial
         batch (the model stays at the last update), then raises KeyboardInterrupt,
         so a checkpoint saved afterwards is consistent. Returns self.
@@ -244,7 +246,9 @@ class HDPG:
                 self._pool_buffer = self._buffer
                 self._obs = None
         target = self.num_timesteps + int(total_timesteps)
-        bar = _ProgressBar(int(total_timesteps)) if progress_bar else None
+        callback = make_callback(callback, progress_bar)
+        callback.init_callback(self)
+        callback.on_training_start(target)
         start_steps, t0 = self.num_timesteps, time.perf_counter()
         self._interrupted[0] = False
         old_handler = self._install_sigint()
@@ -267,16 +271,13 @@ class HDPG:
                 elapsed = time.perf_counter() - t0
                 stats["steps_per_s"] = (self.num_timesteps - start_steps) / max(elapsed, 1e-9)
                 self.last_stats = stats
-                if bar is not None:
-                    bar.update(self.num_timesteps - start_steps, stats)
-                if callback is not None and callback(self, stats) is False:
+                if not callback.on_update(stats):
                     break
                 if self._interrupted[0]:
                     break
         finally:
             self._restore_sigint(old_handler)
-            if bar is not None:
-                bar.close()
+            callback.on_training_end()
         if self._interrupted[0]:
             self._obs = None  # the envs are mid-episode; start afresh next time
             raise KeyboardInterrupt
@@ -747,33 +748,3 @@ class _Job:
         self.thread.join()
         if self.error is not None:
             raise self.error
-
-
-class _ProgressBar:
-    """A one-line progress bar on stderr (no dependency), redrawn once per update."""
-
-    def __init__(self, total, stream=None, width=28):
-        self.total, self.width = max(1, total), width
-        self.stream = stream or sys.stderr
-        self.tty = getattr(self.stream, "isatty", lambda: False)()
-        self._last = 0.0
-
-    def update(self, done, stats):
-        now = time.perf_counter()
-        final = done >= self.total
-        if not self.tty and not final and now - self._last < 10:
-            return
-        self._last = now
-        frac = min(1.0, done / self.total)
-        fill = int(self.width * frac)
-        ret = stats.get("mean_return_100", float("nan"))
-        line = (f"[{'#' * fill}{'.' * (self.width - fill)}] {done}/{self.total} "
-                f"{stats.get('steps_per_s', 0):.0f} steps/s  mean return {ret:.1f}  "
-                f"sigma {stats.get('sigma', float('nan')):.3f}")
-        self.stream.write(("\r" + line) if self.tty else line + "\n")
-        self.stream.flush()
-
-    def close(self):
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()

@@ -16,7 +16,7 @@ Layout of ``out``::
     sweep.json              the budget and the grid (a rerun must match it)
     summary.csv             one row per finished trial, in grid order
     <trial id>/params.json  what the trial trains (written when it starts)
-    <trial id>/progress.csv one row per update: steps, wall, 100-episode mean, timings
+    <trial id>/progress.csv one row per update (hdpg.callbacks.PROGRESS_COLUMNS, as hdpg train)
     <trial id>/model.npz    the trained model
     <trial id>/result.json  written last, atomically: a trial is finished iff it exists
     _ray/                   Ray Tune's own records (backend "ray" only)
@@ -36,6 +36,7 @@ The extras (``ray``) are imported only when asked for; a missing one raises
 :class:`MissingExtra` whose message says what to install.
 """
 import csv
+import io
 import itertools
 import json
 import math
@@ -43,15 +44,11 @@ import os
 import re
 import shutil
 import sys
-import time
 
-from hdpg.fileio import write_json
+from hdpg.fileio import write_json, write_text
 
 # Reward goals of the paper (100-episode mean), by env family.
 GOALS = {"HalfCheetah": 1000.0, "Walker2d": 600.0}
-
-CURVE_COLUMNS = ["env_steps", "wall_s", "episodes", "mean_return_100", "sigma", "batch_steps",
-                 "actor_s", "critic_s", "update_s"]
 
 SUMMARY_COLUMNS = ["trial", "env", "dim", "seed", "params", "steps", "final_mean_return_100",
                    "episodes", "wall_s", "steps_per_s", "goal", "goal_steps", "goal_episodes",
@@ -128,7 +125,9 @@ def expand_grid(envs, seeds, dims=(None,), params=None, preset="default"):
 
 # --------------------------------------------------------------- one trial
 def summarise_curve(curve, goal, batch=3000):
-    """Final mean, time to goal and update costs from a curve (list of row dicts).
+    """Final mean, time to goal and update costs from a curve: rows of
+    :data:`hdpg.callbacks.PROGRESS_COLUMNS` (as dicts of numbers), the rows that
+    CSVLogger writes and :func:`hdpg.callbacks.read_progress` reads back.
 
     The costs per batch are medians over the full batches (``batch`` samples):
     the machine may be shared, and a median is not moved by a few slow updates.
@@ -162,54 +161,36 @@ def _median(xs):
 
 
 def train_hdpg(env_id, steps, seed=0, dim=None, threads=1, preset="default", params=None,
-               out_dir=None, on_update=None):
+               out_dir=None, callback=None):
     """Train one HDPG run and return ``(result, curve)``.
 
-    ``curve`` has one dict per update (:data:`CURVE_COLUMNS`; ``actor_s`` and
+    ``curve`` has one dict per update, the row of progress.csv
+    (:data:`hdpg.callbacks.PROGRESS_COLUMNS`, as for ``hdpg train``; ``actor_s`` and
     ``critic_s`` are the agent's own timings of that update). With ``out_dir``,
     progress.csv is written as training goes and model.npz at the end.
-    ``on_update(row)`` is called after every update.
+    ``callback`` (anything ``HDPG.learn`` takes) runs after every update, after
+    the row is logged.
     """
     from . import kernels
     from .agent import HDPG
+    from .callbacks import CSVLogger
+    from .runfolder import RunFolder
     kernels.set_num_threads(threads)
+    run = RunFolder(out_dir) if out_dir is not None else None
+    if run is not None:
+        run.create(exist_ok=True)
     model = HDPG(env_id, dim=dim, seed=seed, preset=preset, **(params or {}))
-    curve = []
-    f = writer = None
-    if out_dir is not None:
-        os.makedirs(out_dir, exist_ok=True)
-        f = open(os.path.join(out_dir, "progress.csv"), "w", newline="")
-        writer = csv.DictWriter(f, fieldnames=CURVE_COLUMNS)
-        writer.writeheader()
-    prev = [0]
-    t0 = time.perf_counter()
-
-    def cb(m, s):
-        row = dict(env_steps=m.num_timesteps, wall_s=time.perf_counter() - t0,
-                   episodes=m.episodes, mean_return_100=s["mean_return_100"],
-                   sigma=s["sigma"], batch_steps=m.num_timesteps - prev[0],
-                   actor_s=s["actor_s"], critic_s=s["critic_s"], update_s=s["update_s"])
-        prev[0] = m.num_timesteps
-        curve.append(row)
-        if writer is not None:
-            writer.writerow({k: _csv(v) for k, v in row.items()})
-            f.flush()
-        if on_update is not None:
-            on_update(row)
-        return True
-
+    log = CSVLogger(run.progress_path if run is not None else None, keep_rows=True)
     try:
-        model.learn(steps, callback=cb)
-        if out_dir is not None:
-            model.save(os.path.join(out_dir, "model.npz"))
+        model.learn(steps, callback=[log] + ([callback] if callback is not None else []))
+        if run is not None:
+            model.save(run.model_path)
     finally:
-        if f is not None:
-            f.close()
         model.close()
-    result = summarise_curve(curve, goal_for(env_id), batch=model.config.update_every)
+    result = summarise_curve(log.rows, goal_for(env_id), batch=model.config.update_every)
     result.update(env=env_id, dim=model.dim, seed=seed, steps=model.num_timesteps,
                   threads=threads, preset=preset, params=dict(params or {}))
-    return result, curve
+    return result, log.rows
 
 
 def _csv(v):
@@ -241,8 +222,7 @@ def _run_trial_local(trial, trial_dir, steps, threads):
     except Exception as e:  # noqa: BLE001 - reported to the driver, written to error.txt
         msg = f"{type(e).__name__}: {e}"
         try:
-            with open(os.path.join(trial_dir, "error.txt"), "w") as f:
-                f.write(msg + "\n")
+            write_text(os.path.join(trial_dir, "error.txt"), msg + "\n")
         except OSError:
             pass
         return trial["id"], None, msg
@@ -409,8 +389,7 @@ def _run_ray(pending, out, steps, workers, address, threads, log):
             if not os.path.isfile(os.path.join(d, "result.json")):
                 # the trial ran on a node whose disk the driver does not see
                 os.makedirs(d, exist_ok=True)
-                with open(os.path.join(d, "progress.csv"), "w") as f:
-                    f.write(r.metrics["progress_csv"])
+                write_text(os.path.join(d, "progress.csv"), r.metrics["progress_csv"])
                 write_json(os.path.join(d, "params.json"),
                             dict(spec["trial"], steps=steps, threads=threads))
                 write_json(os.path.join(d, "result.json"), res)
@@ -439,11 +418,10 @@ def write_summary(out, trials):
         row.update(trial=t["id"], env=t["env"], dim=r.get("dim"), seed=t["seed"],
                    params=json.dumps(t.get("params", {}), sort_keys=True))
         rows.append(row)
-    tmp = os.path.join(out, ".summary.csv.tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=SUMMARY_COLUMNS)
-        w.writeheader()
-        for row in rows:
-            w.writerow({k: ("" if v is None else _csv(v)) for k, v in row.items()})
-    os.replace(tmp, os.path.join(out, "summary.csv"))
+    text = io.StringIO()
+    w = csv.DictWriter(text, fieldnames=SUMMARY_COLUMNS)
+    w.writeheader()
+    for row in rows:
+        w.writerow({k: ("" if v is None else _csv(v)) for k, v in row.items()})
+    write_text(os.path.join(out, "summary.csv"), text.getvalue())
     return rows

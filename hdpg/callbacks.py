@@ -1,0 +1,395 @@
+"""Callbacks of :meth:`HDPG.learn`, after Stable-Baselines3's ``common/callbacks.py``.
+
+A callback is called once per *update* (one batch of ``update_every`` env steps),
+not per env step as in SB3: a Python call per step would cost in the collection
+loop, and nothing in HDPG changes between two updates. ``learn()`` turns its
+``callback`` argument into one :class:`BaseCallback` with :func:`make_callback`
+and then calls, in this order::
+
+    callback.init_callback(model)
+    callback.on_training_start(target)     # target: the absolute step count trained to
+    try:
+        ... after every update:
+            if not callback.on_update(stats):   # stats: learn()'s dict of the update
+                break
+    finally:
+        callback.on_training_end()         # also after an error or Ctrl-C
+
+``on_update`` returning False stops training after that update. As in SB3,
+:meth:`BaseCallback._on_update` must return True to continue: any false value,
+None included, stops. A plain function ``fn(model, stats)`` (the callbacks of
+hdpg before this module) is wrapped in :class:`FunctionCallback`, which keeps
+their rule: only ``False`` stops, ``None`` continues.
+
+Here: :class:`CallbackList`, :class:`FunctionCallback`,
+:class:`ProgressBarCallback` (click's progress bar), :class:`CSVLogger` (the one
+progress-CSV schema, :data:`PROGRESS_COLUMNS`, of ``hdpg train`` and
+``hdpg sweep``) and :class:`CheckpointCallback`.
+"""
+import csv
+import math
+import os
+import sys
+import time
+
+# One row per update. ``hdpg train``'s progress.csv and ``hdpg sweep``'s trial
+# curves both use it; env_steps comes first (a resumed run trims by it).
+PROGRESS_COLUMNS = [
+    "env_steps",           # env steps so far (over all envs), absolute
+    "wall_s",              # training wall clock so far, continued across resumes
+    "mean_return_100",     # mean return of the last (up to) 100 episodes
+    "episodes",            # episodes finished so far
+    "sigma",               # mean policy σ after the update
+    "updates",             # updates so far
+    "steps_per_s",         # env steps per second of this learn() call so far
+    "explained_variance",  # of the critic on the batch's returns
+    "approx_kl",           # actor's approximate KL of the last epoch
+    "clip_frac",           # fraction of clipped ratios
+    "epochs",              # actor epochs run (fewer when target_kl stops them)
+    "batch_steps",         # env steps in this update's batch (the last one may be short)
+    "actor_s",             # seconds of the actor's update
+    "critic_s",            # seconds of the critic's update (in its own thread)
+    "update_s",            # seconds of the whole update
+]
+_INT_COLUMNS = {"env_steps", "episodes", "updates", "epochs", "batch_steps"}
+
+
+class BaseCallback:
+    """Base class of the callbacks of :meth:`HDPG.learn` (SB3's, once per update).
+
+    Subclasses override the underscore hooks; ``learn()`` calls the public ones.
+    Attributes: ``model`` (set by :meth:`init_callback`), ``n_calls`` (updates seen,
+    over every learn() call), ``num_timesteps`` (the model's, at the last call),
+    ``total_timesteps`` (the absolute step count of the current learn() call),
+    ``start_timesteps`` (the model's step count when it started), ``stats`` (the
+    last update's dict) and ``parent`` (the callback that holds this one, when
+    one does: SB3's hook for event callbacks; None here).
+
+    SB3's ``_on_step`` is abstract; ``_on_update`` returns True here so that a
+    callback that only acts at the end needs no empty method.
+    """
+
+    def __init__(self, verbose=0):
+        self.verbose = verbose
+        self.model = None
+        self.n_calls = 0
+        self.num_timesteps = 0
+        self.total_timesteps = None
+        self.start_timesteps = 0
+        self.stats = {}
+        self.parent = None
+
+    def init_callback(self, model):
+        """Called by learn() first: keep the model, then :meth:`_init_callback`."""
+        self.model = model
+        self._init_callback()
+
+    def on_training_start(self, total_timesteps):
+        """Called by learn() before its first batch with the absolute step count it
+        trains to (the model's num_timesteps + learn()'s total_timesteps)."""
+        self.total_timesteps = int(total_timesteps)
+        self.start_timesteps = self.num_timesteps = int(self.model.num_timesteps)
+        self._on_training_start()
+
+    def on_update(self, stats) -> bool:
+        """Called by learn() after every update; False stops training."""
+        self.n_calls += 1
+        self.num_timesteps = int(self.model.num_timesteps)
+        self.stats = stats
+        return bool(self._on_update())
+
+    def on_training_end(self):
+        """Called by learn() in its ``finally``: after the last update, a stop, an
+        error or Ctrl-C."""
+        self._on_training_end()
+
+    def _init_callback(self):
+        pass
+
+    def _on_training_start(self):
+        pass
+
+    def _on_update(self) -> bool:
+        return True
+
+    def _on_training_end(self):
+        pass
+
+
+class CallbackList(BaseCallback):
+    """Several callbacks called in order. Every one sees every update, even after an
+    earlier one asked to stop (as in SB3); training stops if any asks to."""
+
+    def __init__(self, callbacks):
+        super().__init__()
+        self.callbacks = list(callbacks)
+
+    def _init_callback(self):
+        for c in self.callbacks:
+            c.init_callback(self.model)
+
+    def _on_training_start(self):
+        for c in self.callbacks:
+            c.on_training_start(self.total_timesteps)
+
+    def _on_update(self):
+        go_on = True
+        for c in self.callbacks:
+            go_on = c.on_update(self.stats) and go_on
+        return go_on
+
+    def _on_training_end(self):
+        # Every callback gets its end (files closed, bar finished), even if one fails.
+        error = None
+        for c in self.callbacks:
+            try:
+                c.on_training_end()
+            except BaseException as e:  # noqa: BLE001 - re-raised below
+                error = error or e
+        if error is not None:
+            raise error
+
+
+class FunctionCallback(BaseCallback):
+    """A plain ``fn(model, stats)``, called after every update; it stops training by
+    returning False (None, or anything else, continues)."""
+
+    def __init__(self, fn):
+        super().__init__()
+        self.fn = fn
+
+    def _on_update(self):
+        return self.fn(self.model, self.stats) is not False
+
+
+def make_callback(callback=None, progress_bar=False):
+    """One BaseCallback from what ``learn(callback=...)`` accepts: None, a
+    BaseCallback, a function ``fn(model, stats)``, or a list of these; with
+    ``progress_bar`` a :class:`ProgressBarCallback` goes first."""
+    if isinstance(callback, BaseCallback):
+        out = callback
+    elif callback is None:
+        out = None
+    elif isinstance(callback, (list, tuple)):
+        out = CallbackList([make_callback(c) for c in callback])
+    elif callable(callback):
+        out = FunctionCallback(callback)
+    else:
+        raise TypeError(f"callback must be a BaseCallback, a function (model, stats) or a "
+                        f"list of these, not {type(callback).__name__}")
+    if progress_bar:
+        return CallbackList([ProgressBarCallback()] + ([out] if out is not None else []))
+    return out if out is not None else CallbackList([])
+
+
+# ------------------------------------------------------------- progress bar
+def _hms(seconds):
+    if not math.isfinite(seconds):
+        return "--:--:--"
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+class ProgressBarCallback(BaseCallback):
+    """Progress on ``stream`` (stderr by default), with absolute step counts (a run
+    resumed at 321000 of 1000000 shows 321000/1000000), elapsed time and ETA of
+    this learn() call, steps/s, the mean return and σ.
+
+    On a terminal it is click's progress bar, redrawn after every update. Elsewhere
+    (a CI log, a file) it writes a plain line when another 10% of this call's steps
+    are done or a minute has passed since the last line, whichever comes first,
+    and a last line at the end.
+    """
+
+    EVERY_FRACTION = 0.1
+    EVERY_SECONDS = 60.0
+
+    def __init__(self, stream=None):
+        super().__init__()
+        self.stream = stream
+        self._bar = None
+
+    def _on_training_start(self):
+        self._out = self.stream if self.stream is not None else sys.stderr
+        self._t0 = self._last_t = time.perf_counter()
+        self._last_steps = self.start_timesteps
+        self._written = True  # nothing new to write yet
+        if getattr(self._out, "isatty", lambda: False)():
+            import click
+            self._bar = click.progressbar(
+                length=self.total_timesteps, file=self._out, width=20, show_pos=True,
+                show_percent=True, show_eta=False, item_show_func=lambda text: text)
+            self._bar.__enter__()
+            self._bar.update(self.start_timesteps)
+
+    def text(self):
+        """The status after the last update (without the bar and the position)."""
+        elapsed = time.perf_counter() - self._t0
+        done = self.num_timesteps - self.start_timesteps
+        rate = done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total_timesteps - self.num_timesteps) / rate if rate > 0 else math.inf
+        s = self.stats
+        episodes = int(s.get("episodes") or 0)
+        if episodes:
+            ret = (f"mean return (last {min(episodes, 100)} episodes) "
+                   f"{s.get('mean_return_100', math.nan):.1f}")
+        else:
+            ret = "no episode finished yet"
+        return (f"elapsed {_hms(elapsed)}, ETA {_hms(eta)}  {rate:.0f} steps/s  {ret}  "
+                f"sigma {s.get('sigma', math.nan):.3f}")
+
+    def line(self):
+        """The plain line written where there is no terminal."""
+        pct = 100.0 * self.num_timesteps / max(1, self.total_timesteps)
+        return f"{self.num_timesteps}/{self.total_timesteps} ({pct:.0f}%)  {self.text()}"
+
+    def _on_update(self):
+        if self._bar is not None:
+            self._bar.update(self.num_timesteps - self._bar.pos, self.text())
+            return True
+        now = time.perf_counter()
+        step = self.EVERY_FRACTION * (self.total_timesteps - self.start_timesteps)
+        if (self.num_timesteps >= self.total_timesteps or now - self._last_t >= self.EVERY_SECONDS
+                or self.num_timesteps - self._last_steps >= step):
+            self._write()
+        else:
+            self._written = False
+        return True
+
+    def _write(self):
+        self._out.write(self.line() + "\n")
+        self._out.flush()
+        self._last_t, self._last_steps = time.perf_counter(), self.num_timesteps
+        self._written = True
+
+    def _on_training_end(self):
+        if self._bar is not None:
+            self._bar.__exit__(None, None, None)
+            self._bar = None
+        elif self.n_calls and not self._written:
+            self._write()  # where a stopped or interrupted run ended
+
+
+# --------------------------------------------------------------- CSV log
+def _fmt(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.6g}"
+    return v
+
+
+def _parse(name, text):
+    if text == "" or text is None:
+        return None
+    if name in _INT_COLUMNS:
+        try:
+            return int(text)
+        except ValueError:
+            return float(text)
+    return float(text)
+
+
+def read_progress(path):
+    """The rows of a progress CSV as dicts of numbers (None where a cell is empty)."""
+    with open(path, newline="") as f:
+        return [{k: _parse(k, v) for k, v in row.items() if k is not None}
+                for row in csv.DictReader(f)]
+
+
+def last_wall_s(path):
+    """wall_s of the last row of a progress CSV (0 when there is none)."""
+    try:
+        rows = read_progress(path)
+        return float(rows[-1]["wall_s"]) if rows else 0.0
+    except (OSError, KeyError, ValueError, TypeError):
+        return 0.0
+
+
+def read_header(path):
+    """The column names of a CSV file (None when it is missing or empty)."""
+    try:
+        with open(path, newline="") as f:
+            return next(csv.reader(f), None)
+    except FileNotFoundError:
+        return None
+
+
+class CSVLogger(BaseCallback):
+    """One :data:`PROGRESS_COLUMNS` row per update, written to ``path`` and flushed.
+
+    ``append`` continues an existing file (whose header must be
+    PROGRESS_COLUMNS; :func:`hdpg.runfolder.trim_progress` brings an older one to
+    it) and its wall clock; otherwise the first training replaces the file. A
+    later learn() with the same logger appends. progress.csv is an append-only
+    log, the one file not written through :mod:`hdpg.fileio`: a kill can leave a
+    torn last row, which a resumed run drops.
+
+    ``path=None`` writes no file; ``keep_rows`` keeps every row in ``rows`` (the
+    sweep summarises them). ``last_row`` is the latest row.
+    """
+
+    def __init__(self, path, append=False, keep_rows=False):
+        super().__init__()
+        self.path = os.fspath(path) if path is not None else None
+        self.append = append
+        self.rows = [] if keep_rows else None
+        self.last_row = None
+        self._file = self._writer = None
+        self._wall0 = 0.0
+
+    def _on_training_start(self):
+        self._t0 = time.perf_counter()
+        self._prev_steps = self.start_timesteps
+        if self.last_row is not None:  # a later learn() with this logger
+            self._wall0 = self.last_row["wall_s"]
+        if self.path is None:
+            return
+        header = read_header(self.path)
+        continuing = bool(header) and (self.append or self.last_row is not None)
+        if continuing and header != PROGRESS_COLUMNS:
+            raise ValueError(f"{self.path} has the columns {','.join(header)}, not "
+                             f"{','.join(PROGRESS_COLUMNS)}")
+        if continuing and self.last_row is None:
+            self._wall0 = last_wall_s(self.path)
+        self._file = open(self.path, "a" if continuing else "w", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=PROGRESS_COLUMNS)
+        if not continuing:
+            self._writer.writeheader()
+            self._file.flush()
+
+    def _on_update(self):
+        row = {k: self.stats.get(k) for k in PROGRESS_COLUMNS}
+        row.update(env_steps=self.num_timesteps, batch_steps=self.num_timesteps - self._prev_steps,
+                   wall_s=self._wall0 + time.perf_counter() - self._t0)
+        self._prev_steps = self.num_timesteps
+        self.last_row = row
+        if self.rows is not None:
+            self.rows.append(row)
+        if self._writer is not None:
+            self._writer.writerow({k: _fmt(v) for k, v in row.items()})
+            self._file.flush()
+        return True
+
+    def _on_training_end(self):
+        if self._file is not None:
+            self._file.close()
+            self._file = self._writer = None
+
+
+class CheckpointCallback(BaseCallback):
+    """``model.save(path)`` (atomic) after every ``every_updates``-th update, counted
+    in the model's own updates so that a resumed run keeps the same checkpoints."""
+
+    def __init__(self, path, every_updates=1):
+        super().__init__()
+        if isinstance(every_updates, bool) or int(every_updates) != every_updates \
+                or every_updates < 1:
+            raise ValueError(f"every_updates={every_updates!r}: must be a positive integer")
+        self.path = os.fspath(path)
+        self.every_updates = int(every_updates)
+
+    def _on_update(self):
+        if self.stats["updates"] % self.every_updates == 0:
+            self.model.save(self.path)
+        return True

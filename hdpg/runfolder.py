@@ -1,0 +1,180 @@
+"""A training run's folder: the layout ``hdpg train`` writes, usable from Python.
+
+Layout::
+
+    model.npz      the model: every ``checkpoint_every`` updates, at the end, on Ctrl-C
+    progress.csv   one row per update (hdpg.callbacks.PROGRESS_COLUMNS)
+    config.json    what was run: env, steps, seed, D, hyperparameters, command, version
+    curve.png      the learning curve (when matplotlib is installed)
+
+::
+
+    from hdpg import HDPG
+    from hdpg.runfolder import RunFolder
+    run = RunFolder("runs/hc1")
+    model = run.load(env) if run.has_checkpoint() else HDPG(env, seed=0)
+    run.create(exist_ok=True)
+    run.write_config(model, steps=1_000_000)
+    run.train(model, 1_000_000, checkpoint_every=5, progress_bar=True)
+    run.write_curve()
+
+:meth:`RunFolder.train` resumes where the model is: progress.csv loses the rows
+written after the model's checkpoint (a kill between a row and the next
+checkpoint, or in the middle of a row), the temporary files of writes that a
+kill cut short are removed, and the wall clock continues from the last row.
+Every file but the append-only progress.csv is written through
+:mod:`hdpg.fileio` (atomically).
+"""
+import csv
+import io
+import os
+import sys
+
+from .callbacks import PROGRESS_COLUMNS, CheckpointCallback, CSVLogger, read_progress
+from .fileio import atomic_write, remove_stale_temporaries, write_json, write_text
+
+MODEL, PROGRESS, CONFIG, CURVE = "model.npz", "progress.csv", "config.json", "curve.png"
+
+
+def trim_progress(path, max_steps):
+    """Keep the rows of a progress CSV up to ``max_steps`` env steps, whole rows only
+    (a row cut short by a kill is dropped), under the PROGRESS_COLUMNS header (the
+    rows of an older header are carried over by column name); atomically, and only
+    when something changes. A missing or empty file is left alone."""
+    if not os.path.isfile(path):
+        return
+    with open(path, newline="") as f:
+        lines = f.read().splitlines(keepends=True)
+    if not lines:
+        return
+    header = next(csv.reader(lines[:1]))
+    keep = []
+    for line in lines[1:]:
+        values = next(csv.reader([line]), [])
+        if not line.endswith("\n") or len(values) != len(header):
+            continue  # cut short by a kill
+        row = dict(zip(header, values))
+        try:
+            steps = float(row.get("env_steps", ""))
+        except ValueError:
+            continue
+        if steps <= max_steps:
+            keep.append(row)
+    if header == PROGRESS_COLUMNS and len(keep) == len(lines) - 1:
+        return
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=PROGRESS_COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(keep)
+    write_text(path, out.getvalue())
+
+
+def write_curve(progress_path, png_path, title=""):
+    """``png_path`` (mean return against env steps) from a progress CSV, atomically.
+    Returns False, writing nothing, when matplotlib is missing."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    rows = [r for r in read_progress(progress_path)
+            if r.get("env_steps") is not None and r.get("mean_return_100") is not None]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    try:
+        ax.plot([r["env_steps"] for r in rows], [r["mean_return_100"] for r in rows])
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("mean return (last 100 episodes)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        with atomic_write(png_path, "wb") as f:
+            fig.savefig(f, format="png", dpi=100)
+    finally:
+        plt.close(fig)
+    return True
+
+
+class RunFolder:
+    """The files of one training run in ``path`` (see the module docstring)."""
+
+    def __init__(self, path):
+        self.path = os.fspath(path)
+        self.model_path = os.path.join(self.path, MODEL)
+        self.progress_path = os.path.join(self.path, PROGRESS)
+        self.config_path = os.path.join(self.path, CONFIG)
+        self.curve_path = os.path.join(self.path, CURVE)
+
+    def __repr__(self):
+        return f"RunFolder({self.path!r})"
+
+    def exists(self):
+        return os.path.exists(self.path)
+
+    def has_checkpoint(self):
+        return os.path.isfile(self.model_path)
+
+    def create(self, exist_ok=False):
+        """Make the folder (FileExistsError if it exists, unless ``exist_ok``)."""
+        os.makedirs(self.path, exist_ok=exist_ok)
+
+    def load(self, env=None, num_envs=None):
+        """The checkpoint as an HDPG model (HDPG.load: FileNotFoundError,
+        ModelFormatError, EnvError for an env that does not fit)."""
+        from .agent import HDPG
+        return HDPG.load(self.model_path, env=env, num_envs=num_envs)
+
+    def write_config(self, model, steps, preset="default", num_envs=1, command=None):
+        """config.json: what this run trains (``command`` defaults to sys.argv)."""
+        from . import __version__, kernels
+        write_json(self.config_path, {
+            "env": model.env_id, "steps": int(steps), "seed": model.seed,
+            "num_envs": int(num_envs), "preset": preset, "dim": model.dim,
+            "hyperparameters": model.config.to_dict(),
+            "kernel_threads": kernels.get_num_threads(),
+            "command": list(sys.argv if command is None else command),
+            "hdpg_version": __version__,
+        })
+
+    def prepare_resume(self, num_timesteps):
+        """Make the folder agree with a model at ``num_timesteps``: drop the progress
+        rows past it and the temporaries of killed writes."""
+        trim_progress(self.progress_path, num_timesteps)
+        for name in (MODEL, PROGRESS, CONFIG, CURVE):
+            remove_stale_temporaries(self.path, name)
+
+    def train(self, model, total_timesteps, checkpoint_every=1, progress_bar=False,
+              callback=None):
+        """Train ``model`` up to ``total_timesteps`` env steps in all (absolute, as
+        ``hdpg train --steps``; nothing happens when it is there already).
+
+        Appends to progress.csv, saves model.npz every ``checkpoint_every`` updates
+        (None: only at the end) and at the end; ``callback`` (anything
+        ``HDPG.learn`` takes) runs after those. Ctrl-C saves a checkpoint and
+        re-raises KeyboardInterrupt; a second Ctrl-C (hdpg.agent.ForcedStop)
+        re-raises at once without one. Returns the model.
+        """
+        from .agent import ForcedStop
+        if model.num_timesteps >= total_timesteps:
+            return model
+        self.prepare_resume(model.num_timesteps)
+        callbacks = [CSVLogger(self.progress_path, append=True)]
+        if checkpoint_every:
+            callbacks.append(CheckpointCallback(self.model_path, checkpoint_every))
+        if callback is not None:
+            callbacks.append(callback)
+        try:
+            model.learn(total_timesteps - model.num_timesteps, progress_bar=progress_bar,
+                        callback=callbacks)
+        except ForcedStop:
+            raise
+        except KeyboardInterrupt:
+            model.save(self.model_path)
+            raise
+        model.save(self.model_path)
+        return model
+
+    def write_curve(self):
+        """curve.png from progress.csv; False when matplotlib is missing."""
+        return write_curve(self.progress_path, self.curve_path,
+                           title=os.path.basename(os.path.abspath(self.path)))
