@@ -26,6 +26,7 @@ Here: :class:`CallbackList`, :class:`FunctionCallback`,
 progress-CSV schema, :data:`PROGRESS_COLUMNS`, of ``hdpg train`` and
 ``hdpg sweep``) and :class:`CheckpointCallback`.
 """
+import contextlib
 import csv
 import math
 import os
@@ -216,10 +217,12 @@ class ProgressBarCallback(BaseCallback):
         self._written = True  # nothing new to write yet
         if getattr(self._out, "isatty", lambda: False)():
             import click
-            self._bar = click.progressbar(
+            # The ETA is ours (of this call's rate): click's divides this call's time
+            # by the absolute position, which is wrong for a resumed run.
+            self._stack = contextlib.ExitStack()
+            self._bar = self._stack.enter_context(click.progressbar(
                 length=self.total_timesteps, file=self._out, width=20, show_pos=True,
-                show_percent=True, show_eta=False, item_show_func=lambda text: text)
-            self._bar.__enter__()
+                show_percent=True, show_eta=False, item_show_func=lambda text: text))
             self._bar.update(self.start_timesteps)
 
     def text(self):
@@ -245,7 +248,8 @@ class ProgressBarCallback(BaseCallback):
 
     def _on_update(self):
         if self._bar is not None:
-            self._bar.update(self.num_timesteps - self._bar.pos, self.text())
+            self._bar.update(self.num_timesteps - self._last_steps, self.text())
+            self._last_steps = self.num_timesteps
             return True
         now = time.perf_counter()
         step = self.EVERY_FRACTION * (self.total_timesteps - self.start_timesteps)
@@ -264,7 +268,7 @@ class ProgressBarCallback(BaseCallback):
 
     def _on_training_end(self):
         if self._bar is not None:
-            self._bar.__exit__(None, None, None)
+            self._stack.close()  # click ends the bar's line
             self._bar = None
         elif self.n_calls and not self._written:
             self._write()  # where a stopped or interrupted run ended

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from hdpg.callbacks import PROGRESS_COLUMNS
 from hdpg.cli.main import main
 
 ENV = "InvertedPendulum-v4"
@@ -71,6 +72,7 @@ def test_train_writes_run_folder(trained):
     with open(trained / "progress.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2
+    assert list(rows[0]) == PROGRESS_COLUMNS  # the one schema, shared with hdpg sweep
     for col in ("env_steps", "wall_s", "mean_return_100", "episodes", "sigma"):
         assert col in rows[0]
     assert [int(float(r["env_steps"])) for r in rows] == [500, 1000]
@@ -105,6 +107,42 @@ def test_resume_appends(tmp_path):
     assert_one_line_error(r, 2, "trains InvertedPendulum-v4")
     r = run("train", "--env", ENV, "--steps", 3000, "--out", tmp_path / "none", "--resume")
     assert_one_line_error(r, 2, "no checkpoint")
+
+
+def test_obs_norm_every_zero_is_accepted(tmp_path):
+    """0 (merge once per batch) is the default; the CLI used to refuse it (IntRange(min=1))."""
+    out = tmp_path / "o"
+    r = run("train", "--env", ENV, "--steps", 500, "--out", out, "--obs-norm-every", 0, *FAST)
+    assert r.exit_code == 0, r.output
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["hyperparameters"]["obs_norm_every"] == 0
+    r = run("train", "--env", ENV, "--steps", 500, "--out", tmp_path / "o5",
+            "--obs-norm-every", 5, *FAST)
+    assert r.exit_code == 0, r.output
+
+
+def test_resume_shows_absolute_progress_and_migrates_an_old_progress_csv(tmp_path):
+    out = tmp_path / "old"
+    assert run("train", "--env", ENV, "--steps", 1000, "--out", out, *FAST).exit_code == 0
+    old = ["env_steps", "wall_s", "mean_return_100", "episodes", "sigma", "updates",
+           "steps_per_s", "explained_variance", "approx_kl", "clip_frac", "epochs", "update_s"]
+    with open(out / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    with open(out / "progress.csv", "w", newline="") as f:  # as an older hdpg wrote it
+        w = csv.DictWriter(f, fieldnames=old, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    args = [a for a in FAST if a != "--quiet"]
+    r = run("train", "--env", ENV, "--steps", 2000, "--out", out, "--resume", *args)
+    assert r.exit_code == 0, r.output
+    assert "2000/2000 (100%)" in r.output and "/1000 (" not in r.output
+    assert "mean return (last " in r.output
+    with open(out / "progress.csv", newline="") as f:
+        new = list(csv.DictReader(f))
+    assert list(new[0]) == PROGRESS_COLUMNS
+    assert [int(x["env_steps"]) for x in new] == [500, 1000, 1500, 2000]
+    assert new[1]["wall_s"] == rows[1]["wall_s"] and new[1]["batch_steps"] == ""
+    assert float(new[2]["wall_s"]) >= float(new[1]["wall_s"])
 
 
 def test_eval_json(trained):
@@ -157,6 +195,9 @@ def test_predict_bad_lines(trained):
     (["train", "--env", ENV, "--steps", "0"], 2, "--steps"),
     (["train", "--env", ENV, "--gamma", "1.5"], 2, "gamma"),
     (["train", "--env", ENV, "--sigma-mode", "wild"], 2, "--sigma-mode"),
+    (["train", "--env", ENV, "--obs-norm-every", "-1"], 2, "--obs-norm-every"),
+    (["train", "--env", ENV, "--lr", "inf"], 2, "--lr"),
+    (["train", "--env", ENV, "--precision", "int16", "--no-normalize-obs"], 2, "normalisation"),
     (["eval", "/nonexistent/model.npz"], 2, "does not exist"),
     (["info", "/nonexistent/model.npz"], 2, "does not exist"),
     (["predict", "/nonexistent/model.npz"], 2, "does not exist"),

@@ -12,10 +12,11 @@ import time
 import pytest
 from click.testing import CliRunner
 
+from hdpg.callbacks import PROGRESS_COLUMNS
 from hdpg.cli.main import main
 from hdpg.cli.sweep import parse_param, parse_seeds
 from hdpg.sweep import (MissingExtra, SweepError, expand_grid, run_sweep, summarise_curve,
-                        trial_id)
+                        train_hdpg, trial_id)
 
 ENV = "InvertedPendulum-v4"
 TINY = {"update_every": [500], "epochs": [2], "critic_epochs": [2], "minibatch_size": [100]}
@@ -65,6 +66,20 @@ def test_summarise_curve_goal_and_costs():
     assert summarise_curve(curve, goal=5000.0)["goal_steps"] is None
 
 
+def test_train_hdpg_curve_is_the_progress_csv(tmp_path):
+    from hdpg.callbacks import read_progress
+    seen = []
+    result, curve = train_hdpg(ENV, 1000, dim=32, params={k: v[0] for k, v in TINY.items()},
+                               out_dir=str(tmp_path / "t"),
+                               callback=lambda m, s: seen.append(s["env_steps"]))
+    assert seen == [500, 1000]
+    on_disk = read_progress(tmp_path / "t" / "progress.csv")
+    assert [set(r) for r in curve] == [set(PROGRESS_COLUMNS)] * 2
+    assert [r["env_steps"] for r in on_disk] == [r["env_steps"] for r in curve] == [500, 1000]
+    assert summarise_curve(on_disk, None, batch=500)["episodes"] == result["episodes"]
+    assert sorted(os.listdir(tmp_path / "t")) == ["model.npz", "progress.csv"]
+
+
 def test_local_pool_runs_summarises_and_resumes(tmp_path):
     out = str(tmp_path / "sw")
     trials = expand_grid([ENV], [0, 1, 2], dims=[32], params=TINY)
@@ -78,6 +93,8 @@ def test_local_pool_runs_summarises_and_resumes(tmp_path):
         with open(os.path.join(d, "progress.csv")) as f:
             progress = list(csv.DictReader(f))
         assert [int(p["env_steps"]) for p in progress] == [500, 1000]
+        assert list(progress[0]) == PROGRESS_COLUMNS  # hdpg train's schema
+        assert [int(p["batch_steps"]) for p in progress] == [500, 500]
         assert int(r["steps"]) == 1000 and int(r["dim"]) == 32
         assert float(r["final_mean_return_100"]) > 0
         assert float(r["actor_s_per_batch"]) > 0 and float(r["critic_s_per_batch"]) > 0
