@@ -243,8 +243,8 @@ class ProgressBarCallback(BaseCallback):
 
     def line(self):
         """The plain line written where there is no terminal."""
-        pct = 100.0 * self.num_timesteps / max(1, self.total_timesteps)
-        return f"{self.num_timesteps}/{self.total_timesteps} ({pct:.0f}%)  {self.text()}"
+        pct = 100 * self.num_timesteps // max(1, self.total_timesteps)  # floor, as click
+        return f"{self.num_timesteps}/{self.total_timesteps} ({pct}%)  {self.text()}"
 
     def _on_update(self):
         if self._bar is not None:

@@ -124,12 +124,14 @@ class RunFolder:
         from .agent import HDPG
         return HDPG.load(self.model_path, env=env, num_envs=num_envs)
 
-    def write_config(self, model, steps, preset="default", num_envs=1, command=None):
-        """config.json: what this run trains (``command`` defaults to sys.argv)."""
+    def write_config(self, model, steps, preset="default", num_envs=None, command=None):
+        """config.json: what this run trains (``num_envs`` defaults to the model's,
+        ``command`` to sys.argv)."""
         from . import __version__, kernels
         write_json(self.config_path, {
             "env": model.env_id, "steps": int(steps), "seed": model.seed,
-            "num_envs": int(num_envs), "preset": preset, "dim": model.dim,
+            "num_envs": int(model.num_envs if num_envs is None else num_envs),
+            "preset": preset, "dim": model.dim,
             "hyperparameters": model.config.to_dict(),
             "kernel_threads": kernels.get_num_threads(),
             "command": list(sys.argv if command is None else command),

@@ -207,7 +207,7 @@ def test_progress_bar_shows_absolute_counts_of_a_resumed_run():
     drive(ProgressBarCallback(out), 321000, 1000000, [324000, 327000], stats)
     lines = out.getvalue().splitlines()
     assert len(lines) == 1  # off a terminal: not every update; the last state at the end
-    assert lines[0].startswith("327000/1000000 (33%)")
+    assert lines[0].startswith("327000/1000000 (32%)")
     assert "mean return (last 40 episodes) 12.5" in lines[0] and "ETA" in lines[0]
     assert "3000/" not in out.getvalue() and "/679000" not in out.getvalue()
     tty = TTY()
