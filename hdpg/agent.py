@@ -192,9 +192,9 @@ class HDPG:
         cb = make_callback(callback, progress_bar)
         cb.init_callback(self)
         start_steps, t0 = self.num_timesteps, time.perf_counter()
+        cb.on_training_start(target)
         with SigintGuard() as stop:
             try:
-                cb.on_training_start(target)
                 if self.collector.obs is None:
                     self.collector.reset(int(self.rng.integers(2 ** 31 - 1)))
                 while self.num_timesteps < target and not stop[0]:
@@ -205,7 +205,7 @@ class HDPG:
                     elapsed = max(time.perf_counter() - t0, 1e-9)
                     stats["steps_per_s"] = (self.num_timesteps - start_steps) / elapsed
                     self.last_stats = stats
-                    if cb.on_update(stats) is False:
+                    if not cb.on_update(stats):
                         break
             finally:
                 cb.on_training_end()

@@ -130,8 +130,7 @@ class Int16Backend:
 def int16_policy(arrays, cfg, act_low, act_high):
     """A deterministic int16 policy f(obs_rows) -> clipped actions for a model's arrays."""
     from .collect import ObservationError
-    if not cfg.normalize_obs:
-        raise ValueError("int16 needs a model trained with observation normalisation")
+    cfg.check_int16()
     qp = q.QuantizedPolicy.from_model(arrays, obs_clip=cfg.obs_clip)
 
     def policy(rows):
