@@ -1,6 +1,8 @@
 /*
  * act.c -- the fused per-step path: normalise -> project -> cos/sin ->
  * actor mean and critic value, one call per env step (or per K vector envs).
+ * The model runtime (model.c) streams the same helpers over D and gives the
+ * same bits (see hdpg_dot_lanes in hdpg_internal.h).
  */
 #include <math.h>
 #include "hdpg_internal.h"
@@ -18,16 +20,13 @@ hdpg_status hdpg_act_f32(float *mu, float *V, float *s, float *cos_P,
     HDPG_CHECK(K > 0 && n > 0 && D > 0 && m > 0, HDPG_ERR_SIZE);
     HDPG_CHECK(obs_clip > 0.0f, HDPG_ERR_VALUE);
     for (size_t i = 0; i < (size_t)K * n; i++)
-        HDPG_CHECK(isfinite(obs[i]), HDPG_ERR_VALUE);
+        HDPG_CHECK(isfinite(obs[i]), HDPG_ERR_NONFINITE);
 
     const float inv_D = 1.0f / (float)D;
     for (int i = 0; i < K; i++) {
         float *si = s + (size_t)i * n;
         float *c = cos_P + (size_t)i * D, *sn = sin_P + (size_t)i * D;
-        for (int k = 0; k < n; k++) {
-            const float z = ((float)obs[(size_t)i * n + k] - obs_mean[k]) * obs_inv_std[k];
-            si[k] = z < -obs_clip ? -obs_clip : (z > obs_clip ? obs_clip : z);
-        }
+        hdpg_normalize_row(si, obs + (size_t)i * n, obs_mean, obs_inv_std, obs_clip, n);
         hdpg_encode_row(c, sn, si, H, B, n, D);
         for (int j = 0; j < m; j++)
             mu[(size_t)i * m + j] = hdpg_dot(c, Ct + (size_t)j * D, D);

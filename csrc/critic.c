@@ -52,7 +52,7 @@ HDPG_HOT
 hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
                                    const float *cos_P, const float *sin_P,
                                    const float *targets, const int64_t *rows,
-                                   int count, float beta, int N, int D)
+                                   float beta, int N, int D, int count)
 {
     HDPG_CHECK(M_re && M_im && cos_P && sin_P && targets, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);

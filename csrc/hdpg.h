@@ -12,9 +12,10 @@
  *      Fortran order has exactly this layout.
  *   M = M_re + i M_im  critic model (D)
  *
- * Conventions (MuJoCo / CMSIS style):
+ * Conventions (MuJoCo / CMSIS style), shared with hdpg_q15.h:
  *   - every array is dense, row-major (C order), float32 unless named *_q15;
- *   - outputs come first, then inputs, sizes last;
+ *   - outputs come first (a model updated in place counts as an output),
+ *     then inputs, then scalar parameters, sizes last;
  *   - the caller allocates every buffer; no kernel allocates, prints or exits;
  *   - every kernel returns an hdpg_status; HDPG_OK is 0.
  *   - OpenMP (when compiled with it) splits work over samples or over
@@ -42,7 +43,8 @@ typedef enum {
     HDPG_ERR_SIZE = 2,      /* a size is <= 0 (or too large) */
     HDPG_ERR_VALUE = 3,     /* a parameter is out of its domain (e.g. sigma <= 0) */
     HDPG_ERR_FORMAT = 4,    /* a model blob has a bad magic / version / size */
-    HDPG_ERR_CHECKSUM = 5   /* a model blob's payload checksum does not match */
+    HDPG_ERR_CHECKSUM = 5,  /* a model blob's payload checksum does not match */
+    HDPG_ERR_NONFINITE = 6  /* an input (an observation) holds NaN or inf */
 } hdpg_status;
 
 /* A short, static, human-readable message for a status code. */
@@ -83,17 +85,18 @@ hdpg_status hdpg_critic_value_f32(float *V, const float *cos_P,
                                   const float *M_im, int N, int D);
 
 /* Paper eq. 6, sample by sample, i = 0..count-1, on row r = rows[i]
- * (r = i when rows is NULL, and then count = N):
+ * (r = i when rows is NULL, and then count is ignored: all N rows):
  *   delta = targets[r] - V(r)   (V with the model as updated so far)
  *   M_re += beta * delta * cos_P[r,:];  M_im += beta * delta * sin_P[r,:]
  * M_re, M_im (D) are updated in place. rows lets a caller shuffle the visiting
- * order per epoch without copying rows; every index must be in [0, N)
- * (HDPG_ERR_VALUE otherwise, before anything is written). Serial over
- * samples by definition; vectorised over D. */
+ * order per epoch without copying rows; count >= 1 (HDPG_ERR_SIZE) and every
+ * index must be in [0, N) (HDPG_ERR_VALUE otherwise, before anything is
+ * written). Serial over samples by definition; vectorised over D. The int16
+ * twin hdpg_critic_update_q15 takes its arguments in the same order. */
 hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
                                    const float *cos_P, const float *sin_P,
                                    const float *targets, const int64_t *rows,
-                                   int count, float beta, int N, int D);
+                                   float beta, int N, int D, int count);
 
 /* Clipped policy loss and its analytic gradient w.r.t. C (SPEC.md):
  *   mu = X.C;  logp_t = sum_j -(a_tj-mu_tj)^2/(2 sigma_j^2) - log sigma_j - log(2 pi)/2
@@ -127,7 +130,8 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
  *   V = (cos_P.M_re + sin_P.M_im)/D (K).
  * obs is float64 (what simulators produce); every other array is float32.
  * All outputs are written (the trainer keeps s, cos_P, sin_P in its rollout
- * buffer). HDPG_ERR_VALUE if obs holds NaN or inf. */
+ * buffer). HDPG_ERR_NONFINITE if obs holds NaN or inf (checked before
+ * anything is written). */
 hdpg_status hdpg_act_f32(float *mu, float *V, float *s, float *cos_P,
                          float *sin_P, const double *obs,
                          const float *obs_mean, const float *obs_inv_std,

@@ -45,20 +45,52 @@
 
 #define HDPG_CHECK(cond, code) do { if (!(cond)) return (code); } while (0)
 
-/* sum_d x[d] y[d], HDPG_LANES partial sums combined pairwise. */
-static inline float hdpg_dot(const float *restrict x, const float *restrict y, int len)
+/* Dot products as HDPG_LANES partial sums ("lanes"), kept by the caller so
+ * that a product over D can be accumulated block by block: x[d] y[d] is added
+ * to lane d mod HDPG_LANES, in increasing d, as long as every block starts at
+ * a multiple of HDPG_LANES (its length is free). hdpg_lanes_sum combines the
+ * lanes in a fixed pairwise order. hdpg_dot / hdpg_dot2 are the one-block
+ * case, so a blocked sum equals them bit for bit (model.c's float32 path
+ * streams over D this way and gives the actions of hdpg_act_f32). */
+static inline void hdpg_dot_lanes(float *restrict acc, const float *restrict x,
+                                  const float *restrict y, int len)
 {
-    float acc[HDPG_LANES] = {0};
     int d = 0;
     for (; d + HDPG_LANES <= len; d += HDPG_LANES)
         for (int l = 0; l < HDPG_LANES; l++)
             acc[l] += x[d + l] * y[d + l];
     for (int l = 0; d < len; d++, l++)
         acc[l] += x[d] * y[d];
+}
+
+/* Lanes of sum_d x1[d] y1[d] + x2[d] y2[d], in one pass. */
+static inline void hdpg_dot2_lanes(float *restrict acc, const float *restrict x1,
+                                   const float *restrict y1, const float *restrict x2,
+                                   const float *restrict y2, int len)
+{
+    int d = 0;
+    for (; d + HDPG_LANES <= len; d += HDPG_LANES)
+        for (int l = 0; l < HDPG_LANES; l++)
+            acc[l] += x1[d + l] * y1[d + l] + x2[d + l] * y2[d + l];
+    for (int l = 0; d < len; d++, l++)
+        acc[l] += x1[d] * y1[d] + x2[d] * y2[d];
+}
+
+/* The total of HDPG_LANES lanes (combined in place, pairwise). */
+static inline float hdpg_lanes_sum(float *acc)
+{
     for (int w = HDPG_LANES / 2; w >= 1; w /= 2)
         for (int l = 0; l < w; l++)
             acc[l] += acc[l + w];
     return acc[0];
+}
+
+/* sum_d x[d] y[d]. */
+static inline float hdpg_dot(const float *restrict x, const float *restrict y, int len)
+{
+    float acc[HDPG_LANES] = {0};
+    hdpg_dot_lanes(acc, x, y, len);
+    return hdpg_lanes_sum(acc);
 }
 
 /* sum_d x1[d] y1[d] + x2[d] y2[d], in one pass. */
@@ -66,16 +98,20 @@ static inline float hdpg_dot2(const float *restrict x1, const float *restrict y1
                               const float *restrict x2, const float *restrict y2, int len)
 {
     float acc[HDPG_LANES] = {0};
-    int d = 0;
-    for (; d + HDPG_LANES <= len; d += HDPG_LANES)
-        for (int l = 0; l < HDPG_LANES; l++)
-            acc[l] += x1[d + l] * y1[d + l] + x2[d + l] * y2[d + l];
-    for (int l = 0; d < len; d++, l++)
-        acc[l] += x1[d] * y1[d] + x2[d] * y2[d];
-    for (int w = HDPG_LANES / 2; w >= 1; w /= 2)
-        for (int l = 0; l < w; l++)
-            acc[l] += acc[l + w];
-    return acc[0];
+    hdpg_dot2_lanes(acc, x1, y1, x2, y2, len);
+    return hdpg_lanes_sum(acc);
+}
+
+/* s[k] = clip((float)obs[k] - mean[k]) * inv_std[k], +-clip): the normalised
+ * observation of the float32 act path (hdpg_act_f32 and the model runtime). */
+static inline void hdpg_normalize_row(float *restrict s, const double *restrict obs,
+                                      const float *restrict mean,
+                                      const float *restrict inv_std, float clip, int n)
+{
+    for (int k = 0; k < n; k++) {
+        const float z = ((float)obs[k] - mean[k]) * inv_std[k];
+        s[k] = z < -clip ? -clip : (z > clip ? clip : z);
+    }
 }
 
 /* p[d] = B[d] + sum_k s[k] H[k, d0 + d] for d < len: one row of P, columns

@@ -65,8 +65,11 @@ extern "C" {
 #define HDPG_MODEL_MAX_OBS 4096
 #define HDPG_MODEL_MAX_DIM (1 << 20)
 #define HDPG_MODEL_MAX_ACT HDPG_MAX_ACT
-/* Columns the float32 act path processes per pass (in the work buffer). */
+/* Columns the float32 act path processes per pass (in the work buffer), and
+ * the partial sums it keeps per dot product (those of the float32 kernels,
+ * so that its actions are theirs bit for bit). */
 #define HDPG_MODEL_F32_BLOCK 64
+#define HDPG_MODEL_F32_LANES 16
 
 typedef enum {
     HDPG_PRECISION_INT16 = 1,
@@ -95,7 +98,7 @@ typedef struct {
  * precision; an upper bound of hdpg_model_work_bytes), as a constant for
  * static buffers; _WORDS is the same in uint64_t (which makes it aligned). */
 #define HDPG_MODEL_WORK_BYTES(n, m) \
-    (12 * ((size_t)(m) + 1) + 4 * (size_t)(n) + 3 * 4 * HDPG_MODEL_F32_BLOCK)
+    (4 * HDPG_MODEL_F32_LANES * ((size_t)(m) + 1) + 4 * (size_t)(n) + 3 * 4 * HDPG_MODEL_F32_BLOCK)
 #define HDPG_MODEL_WORK_WORDS(n, m) ((HDPG_MODEL_WORK_BYTES(n, m) + 7) / 8)
 /* The exact need of an int16 model (acc int64[m+1], mu_q int32[m], s_q int16[n]). */
 #define HDPG_MODEL_WORK_BYTES_Q15(n, m) (12 * (size_t)(m) + 8 + 2 * (size_t)(n))
@@ -122,15 +125,15 @@ hdpg_status hdpg_model_load(hdpg_model *model, const void *data, size_t size);
 size_t hdpg_model_work_bytes(const hdpg_model *model);
 
 /* The deterministic action for one raw observation obs (n, float64), exactly
- * as `hdpg predict --precision int16|float32` computes it:
+ * as `hdpg predict --precision int16|float32` computes it (bit for bit):
  *   int16:   mu = (double)(float)(mu_q 2^-16), mu_q from hdpg_act_q15;
- *   float32: mu = (double)(float mu) of the float32 act path;
+ *   float32: mu = (double)(float mu), mu of hdpg_act_f32 (streamed over D);
  *   action[j] = min(max(mu[j], act_low[j]), act_high[j]) when bounds exist.
  * value (may be NULL): the critic's V(obs) (needs has_critic). work: at
  * least hdpg_model_work_bytes(model) bytes, 8-byte aligned, caller-owned,
  * contents need not survive between calls. Allocates nothing; O(n + m)
  * memory (int16 also uses ~0.5 KB of stack in hdpg_forward_q15).
- * HDPG_ERR_VALUE if obs holds NaN or inf (action is not written). */
+ * HDPG_ERR_NONFINITE if obs holds NaN or inf (action is not written). */
 hdpg_status hdpg_model_act(double *action, double *value, void *work, size_t work_bytes,
                            const hdpg_model *model, const double *obs);
 

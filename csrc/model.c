@@ -10,6 +10,7 @@
  */
 #include <math.h>
 #include <string.h>
+#include "hdpg_internal.h"
 #include "hdpg_model.h"
 
 #define MODEL_CHECK(cond, code) do { if (!(cond)) return (code); } while (0)
@@ -268,14 +269,19 @@ hdpg_status hdpg_model_load(hdpg_model *model, const void *data, size_t size)
 
 /* ---- act ------------------------------------------------------------------------ */
 /* int16 work: acc int64[m + 1], mu_q int32[m], s_q int16[n].
- * float32 work: acc float[m + 1], s float[n], P, cos P, sin P float[block]. */
+ * float32 work: the lanes of the m + 1 dot products (float[(m + 1) x 16],
+ * see hdpg_dot_lanes), s float[n], P, cos P, sin P float[block]. */
+typedef char f32_lanes_match[HDPG_MODEL_F32_LANES == HDPG_LANES ? 1 : -1];
+typedef char f32_block_is_lanes[HDPG_MODEL_F32_BLOCK % HDPG_LANES == 0 ? 1 : -1];
+
 static size_t q15_work(int n, int m)
 {
     return 8 * ((size_t)m + 1) + 4 * (size_t)m + 2 * (size_t)n;
 }
 static size_t f32_work(int n, int m)
 {
-    return 4 * ((size_t)m + 1) + 4 * (size_t)n + 3 * 4 * HDPG_MODEL_F32_BLOCK;
+    return 4 * (size_t)HDPG_MODEL_F32_LANES * ((size_t)m + 1) + 4 * (size_t)n
+           + 3 * 4 * HDPG_MODEL_F32_BLOCK;
 }
 
 size_t hdpg_model_work_bytes(const hdpg_model *model)
@@ -286,60 +292,44 @@ size_t hdpg_model_work_bytes(const hdpg_model *model)
                                                     : f32_work(model->n, model->m);
 }
 
-/* The float32 act path of hdpg_act_f32 (same normalisation, same float32
- * arithmetic, table-free hdpg_sincos_f32), streamed over D in blocks of
- * HDPG_MODEL_F32_BLOCK so that its memory is O(n + m): P, cos P, sin P of one
- * block live in the work buffer. Sums run in another order than the batch
- * kernels, so results agree with them to float32 rounding (~1e-6), not bits. */
-static hdpg_status f32_forward(float *work, int critic, const hdpg_model *M, const double *obs)
+/* The float32 act path of hdpg_act_f32 on the same helpers (hdpg_internal.h:
+ * normalisation, projection, table-free sincos, dot-product lanes), streamed
+ * over D in blocks of HDPG_MODEL_F32_BLOCK so that its memory is O(n + m): P,
+ * cos P, sin P of one block and the lanes of the m + 1 dot products live in
+ * the work buffer. Every block starts at a multiple of HDPG_LANES, so each
+ * lane sums the same terms in the same order as hdpg_dot over the whole row:
+ * mu and V are those of hdpg_act_f32 (and `hdpg predict`) bit for bit. */
+static hdpg_status f32_act(double *action, double *value, float *work, const hdpg_model *M,
+                           const double *obs)
 {
 #ifdef HDPG_MODEL_NO_F32
-    (void)work; (void)critic; (void)M; (void)obs;
+    (void)action; (void)value; (void)work; (void)M; (void)obs;
     return HDPG_ERR_FORMAT;
 #else
     const int n = M->n, D = M->D, m = M->m;
-    float *acc = work;                 /* m + 1 */
-    float *s = acc + m + 1;            /* n */
+    float *lanes = work;                                   /* (m + 1) x HDPG_LANES */
+    float *s = lanes + ((size_t)m + 1) * HDPG_LANES;       /* n */
     float *P = s + n, *c = P + HDPG_MODEL_F32_BLOCK, *sn = c + HDPG_MODEL_F32_BLOCK;
-    const float clip = M->f32.obs_clip;
-    for (int k = 0; k < n; k++) {
+    for (int k = 0; k < n; k++)
         if (!isfinite(obs[k]))
-            return HDPG_ERR_VALUE;
-        const float z = ((float)obs[k] - M->f32.obs_mean[k]) * M->f32.obs_inv_std[k];
-        s[k] = z < -clip ? -clip : (z > clip ? clip : z);
-    }
-    for (int j = 0; j <= m; j++)
-        acc[j] = 0.0f;
+            return HDPG_ERR_NONFINITE;
+    hdpg_normalize_row(s, obs, M->f32.obs_mean, M->f32.obs_inv_std, M->f32.obs_clip, n);
+    for (size_t l = 0; l < ((size_t)m + 1) * HDPG_LANES; l++)
+        lanes[l] = 0.0f;
     for (int d0 = 0; d0 < D; d0 += HDPG_MODEL_F32_BLOCK) {
         const int len = D - d0 < HDPG_MODEL_F32_BLOCK ? D - d0 : HDPG_MODEL_F32_BLOCK;
-        for (int d = 0; d < len; d++)
-            P[d] = 0.0f;
-        for (int k = 0; k < n; k++) {
-            const float sk = s[k];
-            const float *h = M->f32.H + (size_t)k * D + d0;
-            for (int d = 0; d < len; d++)
-                P[d] += sk * h[d];
-        }
-        for (int d = 0; d < len; d++)
-            P[d] += M->f32.B[d0 + d];
-        hdpg_status st = hdpg_sincos_f32(c, sn, P, len);
-        if (st != HDPG_OK)
-            return st;
-        for (int j = 0; j < m; j++) {
-            const float *w = M->f32.Ct + (size_t)j * D + d0;
-            float a = 0.0f;
-            for (int d = 0; d < len; d++)
-                a += c[d] * w[d];
-            acc[j] += a;
-        }
-        if (critic) {
-            float a = 0.0f;
-            for (int d = 0; d < len; d++)
-                a += c[d] * M->f32.M_re[d0 + d] + sn[d] * M->f32.M_im[d0 + d];
-            acc[m] += a;
-        }
+        hdpg_project_row(P, s, M->f32.H, M->f32.B, n, D, d0, len);
+        hdpg_sincos_block(c, sn, P, len);
+        for (int j = 0; j < m; j++)
+            hdpg_dot_lanes(lanes + (size_t)j * HDPG_LANES, c, M->f32.Ct + (size_t)j * D + d0, len);
+        if (value)
+            hdpg_dot2_lanes(lanes + (size_t)m * HDPG_LANES, c, M->f32.M_re + d0, sn,
+                            M->f32.M_im + d0, len);
     }
-    acc[m] *= 1.0f / (float)D;    /* V, as hdpg_act_f32 */
+    for (int j = 0; j < m; j++)
+        action[j] = (double)hdpg_lanes_sum(lanes + (size_t)j * HDPG_LANES);
+    if (value)   /* V as hdpg_act_f32: the float sum times the float 1 / D */
+        *value = (double)(hdpg_lanes_sum(lanes + (size_t)m * HDPG_LANES) * (1.0f / (float)D));
     return HDPG_OK;
 #endif
 }
@@ -367,14 +357,9 @@ hdpg_status hdpg_model_act(double *action, double *value, void *work, size_t wor
         if (value)
             *value = (double)V_q * (1.0 / 65536.0);
     } else if (model->precision == HDPG_PRECISION_FLOAT32) {
-        float *acc = (float *)work;   /* mu (m), then V */
-        st = f32_forward(acc, value != NULL, model, obs);
+        st = f32_act(action, value, (float *)work, model, obs);
         if (st != HDPG_OK)
             return st;
-        for (int j = 0; j < m; j++)
-            action[j] = (double)acc[j];
-        if (value)
-            *value = (double)acc[m];
     } else {
         return HDPG_ERR_VALUE;
     }

@@ -152,7 +152,7 @@ int main(int argc, char **argv)
             break;
         }
         st = hdpg_model_act(action, NULL, work, work_bytes, &model, obs);
-        if (st == HDPG_ERR_VALUE) {
+        if (st == HDPG_ERR_NONFINITE) {
             fprintf(stderr, "hdpg_run: line %ld: observation holds NaN or inf\n", lineno);
             rc = 1;
             break;

@@ -160,7 +160,7 @@ int main(int argc, char **argv)
                         obs[k] = ((double)(int64_t)next_u64()) * 1e-17 * (r == 3 ? 1e20 : 1.0);
                     const hdpg_status as = hdpg_model_act(a, model.has_critic ? &v : NULL, work,
                                                           wb, &model, obs);
-                    if (as == HDPG_ERR_VALUE) {
+                    if (as == HDPG_ERR_NONFINITE) {
                         /* legitimate: e.g. obs - mean = inf at the edge of binary64 */
                         value_acts++;
                     } else if (as != HDPG_OK) {

@@ -63,7 +63,7 @@ static void test_shapes(int N, int n, int D, int m)
 
     /* critic_update with beta = 1 on one sample puts its value on the target. */
     float target = 7.25f;
-    EXPECT(hdpg_critic_update_f32(Mre, Mim, c, s, &target, NULL, 0, 1.0f, 1, D) == HDPG_OK, "update status");
+    EXPECT(hdpg_critic_update_f32(Mre, Mim, c, s, &target, NULL, 1.0f, 1, D, 0) == HDPG_OK, "update status");
     EXPECT(hdpg_critic_value_f32(V, c, s, Mre, Mim, 1, D) == HDPG_OK, "value status");
     EXPECT(fabs(V[0] - target) < 1e-4 * (1 + sqrt(D)), "beta=1 update: V=%g target=%g", V[0], target);
 
@@ -124,19 +124,21 @@ static void test_errors(void)
     EXPECT(hdpg_project_f32(NULL, x, x, x, 1, 1, 1) == HDPG_ERR_NULL, "project NULL");
     EXPECT(hdpg_project_f32(x, x, x, x, 0, 1, 1) == HDPG_ERR_SIZE, "project N=0");
     EXPECT(hdpg_encode_f32(x, y, x, x, x, 1, -1, 1) == HDPG_ERR_SIZE, "encode n<0");
-    EXPECT(hdpg_critic_update_f32(x, y, x, y, x, NULL, 0, 0.1f, 1, 0) == HDPG_ERR_SIZE, "update D=0");
+    EXPECT(hdpg_critic_update_f32(x, y, x, y, x, NULL, 0.1f, 1, 0, 0) == HDPG_ERR_SIZE, "update D=0");
     EXPECT(hdpg_actor_grad_f32(x, &loss, NULL, NULL, y, x, x, x, x, x, sigma_bad, NULL, 0, 0.2f,
                                1, 1, 1) == HDPG_ERR_VALUE, "actor_grad sigma=0");
     const int64_t bad_rows[2] = {0, 1};
     float one_sigma[1] = {1.0f};
     EXPECT(hdpg_actor_grad_f32(x, &loss, NULL, NULL, y, x, x, x, x, x, one_sigma, bad_rows, 2,
                                0.2f, 1, 1, 1) == HDPG_ERR_VALUE, "actor_grad row out of range");
-    EXPECT(hdpg_critic_update_f32(x, y, x, y, x, bad_rows, 2, 0.1f, 1, 1) == HDPG_ERR_VALUE,
+    EXPECT(hdpg_critic_update_f32(x, y, x, y, x, bad_rows, 0.1f, 1, 1, 2) == HDPG_ERR_VALUE,
            "critic_update row out of range");
     EXPECT(hdpg_act_f32(x, x, x, x, x, obs, x, x, 10.0f, x, x, x, x, x, 1, 2, 1, 1)
-           == HDPG_ERR_VALUE, "act NaN obs");
+           == HDPG_ERR_NONFINITE, "act NaN obs");
     EXPECT(hdpg_set_num_threads(0) == HDPG_ERR_VALUE, "threads 0");
     EXPECT(strlen(hdpg_status_str(HDPG_ERR_CHECKSUM)) > 0, "status string");
+    EXPECT(strcmp(hdpg_status_str(HDPG_ERR_NONFINITE), "observation holds NaN or inf") == 0,
+           "non-finite status string");
     EXPECT(strcmp(hdpg_status_str((hdpg_status)99), "unknown status") == 0, "unknown status");
 }
 

@@ -1,8 +1,8 @@
 /*
  * test_model.c -- the model format and runtime (hdpg_model.h): a blob from
  * an independent writer (test_blob.h) loads and gives exactly the actions of
- * the int16 kernel (hdpg_act_q15) and, to 1e-5, of the float32 kernel
- * (hdpg_act_f32); every rejection path returns its status code.
+ * the int16 kernel (hdpg_act_q15) and of the float32 kernel (hdpg_act_f32),
+ * bit for bit; every rejection path returns its status code.
  * Run by `make test` (also under ASan/UBSan by tests/test_csrc.py).
  */
 #include <math.h>
@@ -184,8 +184,10 @@ static void test_f32_matches_kernel(int n, int D, int m, int bounds)
                 want = clipd(want, t.lo[j], t.hi[j]);
             EXPECT(fabs(action[j] - want) <= 1e-5, "f32 action[%d] %.9g vs %.9g", j,
                    action[j], want);
+            EXPECT(action[j] == want, "f32 action[%d] %.9g != %.9g (bits)", j, action[j], want);
         }
         EXPECT(fabs(value - V) <= 1e-4 * (1.0 + fabs(V)), "f32 value %.9g vs %.9g", value, V);
+        EXPECT(value == (double)V, "f32 value %.9g != %.9g (bits)", value, V);
     }
     free(c);
     free(sn);
@@ -307,9 +309,9 @@ static void test_rejections(void)
                "misaligned work");
         EXPECT(hdpg_model_act(NULL, &v, work, wb, &model, obs) == HDPG_ERR_NULL, "NULL action");
         obs[1] = NAN;
-        EXPECT(hdpg_model_act(a, &v, work, wb, &model, obs) == HDPG_ERR_VALUE, "NaN obs");
+        EXPECT(hdpg_model_act(a, &v, work, wb, &model, obs) == HDPG_ERR_NONFINITE, "NaN obs");
         obs[1] = -INFINITY;
-        EXPECT(hdpg_model_act(a, &v, work, wb, &model, obs) == HDPG_ERR_VALUE, "inf obs");
+        EXPECT(hdpg_model_act(a, &v, work, wb, &model, obs) == HDPG_ERR_NONFINITE, "inf obs");
         EXPECT(a[0] == 7 && a[1] == 7, "action untouched on error");
         hdpg_model zero;
         memset(&zero, 0, sizeof zero);

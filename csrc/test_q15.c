@@ -1,7 +1,9 @@
 /*
  * test_q15.c -- C tests of the int16 kernels (no Python): table error bound,
- * exact modular projection, fused act == batch kernels, edge sizes, status
- * codes. The bit-exact comparison with the golden model is tests/test_q15.py.
+ * the packed table, exact modular projection, every batch kernel against its
+ * portable twin (_ref) on odd sizes, fused act == batch kernels, edge sizes,
+ * the critic update's visiting order, status codes. The bit-exact comparison
+ * with the golden model is tests/test_q15.py (both paths).
  * Run: make -C csrc test   (and make SANITIZE=1 test for ASan + UBSan).
  */
 #include <math.h>
@@ -9,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "hdpg_q15.h"
+#include "q15_internal.h"   /* the packed table and Q15_AVX2 */
 
 static int failures = 0;
 #define CHECK(cond) do { if (!(cond)) { failures++; \
@@ -42,6 +45,17 @@ static void test_table_error(void)
     CHECK(emax <= 1.5);
     CHECK(hdpg_q15_cos_table[0] == 32767 && hdpg_q15_cos_table[HDPG_Q15_LUT_SIZE] == 32767);
     CHECK(hdpg_q15_cos_table[HDPG_Q15_LUT_SIZE / 2] == -32767);
+#if Q15_AVX2
+    /* the AVX2 copy: T[i] in the low half, T[i+1] - T[i] in the high half */
+    for (int i = 0; i < HDPG_Q15_LUT_SIZE; i++) {
+        const int32_t e = hdpg_q15_packed_table[i];
+        const uint32_t u = (uint32_t)e & 0xFFFFu;                 /* T[i] mod 2^16 */
+        const int32_t lo = u >= 32768u ? (int32_t)u - 65536 : (int32_t)u;
+        const int32_t hi = (int32_t)(((int64_t)e - (int64_t)u) / 65536);   /* exact */
+        CHECK(lo == hdpg_q15_cos_table[i]);
+        CHECK(hi == hdpg_q15_cos_table[i + 1] - hdpg_q15_cos_table[i]);
+    }
+#endif
 }
 
 static void test_project_modular(void)
@@ -190,10 +204,28 @@ static void test_status_codes(void)
     CHECK(hdpg_quantize_obs_q15(a, d, d, one, 10.0, 16, 1, 2) == HDPG_ERR_VALUE);
     CHECK(hdpg_quantize_obs_q15(a, d, d, one, NAN, 11, 1, 2) == HDPG_ERR_VALUE);
     double bad[2] = {0, INFINITY};
-    CHECK(hdpg_quantize_obs_q15(a, bad, d, one, 10.0, 11, 1, 2) == HDPG_ERR_VALUE);
+    CHECK(hdpg_quantize_obs_q15(a, bad, d, one, 10.0, 11, 1, 2) == HDPG_ERR_NONFINITE);
     hdpg_q15_model M = {2, 2, 2, 11, 17, 11, cf, 10.0, d, one, a, b, a, a, a};
     CHECK(hdpg_q15_model_check(&M) == HDPG_OK);
-    CHECK(hdpg_act_q15(o, o + 2, a, acc, &M, bad, 1) == HDPG_ERR_VALUE);
+    CHECK(hdpg_act_q15(o, o + 2, a, acc, &M, bad, 1) == HDPG_ERR_NONFINITE);
+    CHECK(hdpg_act_q15_ref(o, o + 2, a, acc, &M, bad, 1) == HDPG_ERR_NONFINITE);
+    /* the _ref twins check their arguments as the dispatching kernels do */
+    CHECK(hdpg_project_q15_ref(th, a, a, b, 32, 1, 1, 1) == HDPG_ERR_VALUE);
+    CHECK(hdpg_sincos_q15_ref(a, a, th, 0) == HDPG_ERR_SIZE);
+    CHECK(hdpg_encode_q15_ref(NULL, a, a, a, b, 0, 1, 1, 1) == HDPG_ERR_NULL);
+    CHECK(hdpg_actor_mean_q15_ref(o, a, a, cf, 1, 1, 0) == HDPG_ERR_SIZE);
+    CHECK(hdpg_critic_value_q15_ref(o, a, a, a, a, 0, 1, 1) == HDPG_ERR_VALUE);
+    CHECK(hdpg_forward_q15_ref(o, o + 2, acc, NULL, a) == HDPG_ERR_NULL);
+    /* the critic update: argument order of hdpg_critic_update_f32 */
+    int32_t W[2] = {0, 0}, W2[2] = {0, 0}, R[2] = {0, 0};
+    const int64_t rows_bad[2] = {0, 2}, rows_ok[2] = {1, 0};
+    CHECK(hdpg_critic_update_q15(W, W2, a, a, R, rows_bad, 10, 20, 2, 2, 2) == HDPG_ERR_VALUE);
+    CHECK(hdpg_critic_update_q15(W, W2, a, a, R, rows_ok, 10, 20, 2, 2, 0) == HDPG_ERR_SIZE);
+    CHECK(hdpg_critic_update_q15(W, W2, a, a, R, NULL, 10, 0, 2, 2, 0) == HDPG_ERR_VALUE);
+    CHECK(hdpg_critic_update_q15(W, W2, a, a, R, NULL, -1, 20, 2, 2, 0) == HDPG_ERR_VALUE);
+    CHECK(hdpg_critic_update_q15(NULL, W2, a, a, R, NULL, 10, 20, 2, 2, 0) == HDPG_ERR_NULL);
+    CHECK(hdpg_critic_update_q15(W, W2, a, a, R, NULL, 10, 20, 2, 1 << 16, 0) == HDPG_ERR_SIZE);
+    CHECK(hdpg_critic_update_q15(W, W2, a, a, R, rows_ok, 10, 20, 2, 2, 2) == HDPG_OK);
     CHECK(hdpg_act_q15(o, o + 2, a, acc, &M, d, 0) == HDPG_ERR_SIZE);
     CHECK(hdpg_act_q15(o, o + 2, a, acc, NULL, d, 1) == HDPG_ERR_NULL);
     M.h_frac = 22;                              /* F_s + F_h = 33 */
@@ -205,6 +237,103 @@ static void test_status_codes(void)
     M.M_im = a; M.D = 0;
     CHECK(hdpg_q15_model_check(&M) == HDPG_ERR_SIZE);
     CHECK(hdpg_act_q15_work_bytes(17, 6) > 0);
+}
+
+/* Fill x (len int16) with random values, a share of them at -32768 / 32767. */
+static void fill16(int16_t *x, size_t len, uint64_t *st, int extremes)
+{
+    for (size_t i = 0; i < len; i++) {
+        const uint32_t r = rnd(st);
+        x[i] = extremes && (r & 7) == 0 ? ((r & 8) ? 32767 : -32768) : rnd16(st);
+    }
+}
+
+/* Every batch kernel equals its portable twin (_ref) bit for bit, for an N x n
+ * batch at D columns: with table-like inputs (no -32768, the SIMD pair sums)
+ * and with -32768 present (the exact int64 fallback). */
+static void check_simd_equals_ref(int N, int n, int D, int m, uint64_t seed)
+{
+    uint64_t st = seed;
+    const size_t ND = (size_t)N * D;
+    int16_t *S = malloc(sizeof(int16_t) * (size_t)N * n), *H = malloc(sizeof(int16_t) * (size_t)n * D);
+    int16_t *Ct = malloc(sizeof(int16_t) * (size_t)m * D), *Mr = malloc(sizeof(int16_t) * D);
+    int16_t *Mi = malloc(sizeof(int16_t) * D);
+    uint16_t *B = malloc(sizeof(uint16_t) * D);
+    uint32_t *th = malloc(sizeof(uint32_t) * ND), *th2 = malloc(sizeof(uint32_t) * ND);
+    int16_t *c = malloc(sizeof(int16_t) * ND), *s = malloc(sizeof(int16_t) * ND);
+    int16_t *c2 = malloc(sizeof(int16_t) * ND), *s2 = malloc(sizeof(int16_t) * ND);
+    int32_t *mu = malloc(sizeof(int32_t) * (size_t)N * m), *mu2 = malloc(sizeof(int32_t) * (size_t)N * m);
+    int32_t *V = malloc(sizeof(int32_t) * N), *V2 = malloc(sizeof(int32_t) * N);
+    int8_t cf[8];
+    for (int j = 0; j < m; j++) cf[j] = (int8_t)(1 + rnd(&st) % 40);
+    for (int extremes = 0; extremes <= 1; extremes++) {
+        fill16(S, (size_t)N * n, &st, extremes);
+        fill16(H, (size_t)n * D, &st, extremes);
+        fill16(Ct, (size_t)m * D, &st, extremes);
+        fill16(Mr, (size_t)D, &st, extremes);
+        fill16(Mi, (size_t)D, &st, extremes);
+        for (int d = 0; d < D; d++) B[d] = (uint16_t)rnd(&st);
+        for (int sh = 0; sh <= 31; sh += 31) {
+            CHECK(hdpg_project_q15(th, S, H, B, sh, N, n, D) == HDPG_OK);
+            CHECK(hdpg_project_q15_ref(th2, S, H, B, sh, N, n, D) == HDPG_OK);
+            CHECK(memcmp(th, th2, sizeof(uint32_t) * ND) == 0);
+            CHECK(hdpg_encode_q15(c, s, S, H, B, sh, N, n, D) == HDPG_OK);
+            CHECK(hdpg_encode_q15_ref(c2, s2, S, H, B, sh, N, n, D) == HDPG_OK);
+            CHECK(memcmp(c, c2, sizeof(int16_t) * ND) == 0 && memcmp(s, s2, sizeof(int16_t) * ND) == 0);
+        }
+        CHECK(hdpg_sincos_q15(c, s, th, (int)ND) == HDPG_OK);
+        CHECK(hdpg_sincos_q15_ref(c2, s2, th, (int)ND) == HDPG_OK);
+        CHECK(memcmp(c, c2, sizeof(int16_t) * ND) == 0 && memcmp(s, s2, sizeof(int16_t) * ND) == 0);
+        /* table outputs (|x| <= 32767), then raw int16 rows (-32768 included) */
+        for (int raw = 0; raw <= 1; raw++) {
+            if (raw) { fill16(c, ND, &st, 1); fill16(s, ND, &st, 1); }
+            CHECK(hdpg_actor_mean_q15(mu, c, Ct, cf, N, D, m) == HDPG_OK);
+            CHECK(hdpg_actor_mean_q15_ref(mu2, c, Ct, cf, N, D, m) == HDPG_OK);
+            CHECK(memcmp(mu, mu2, sizeof(int32_t) * (size_t)N * m) == 0);
+            for (int mf = 1; mf <= 40; mf += 39) {
+                CHECK(hdpg_critic_value_q15(V, c, s, Mr, Mi, mf, N, D) == HDPG_OK);
+                CHECK(hdpg_critic_value_q15_ref(V2, c, s, Mr, Mi, mf, N, D) == HDPG_OK);
+                CHECK(memcmp(V, V2, sizeof(int32_t) * N) == 0);
+            }
+        }
+        /* the streaming forward pass of one observation */
+        double mean[32], inv[32];
+        for (int k = 0; k < n; k++) { mean[k] = 0.0; inv[k] = 1.0; }
+        hdpg_q15_model M = {n, D, m, 11, 17, 12, cf, 10.0, mean, inv, H, B, Ct, Mr, Mi};
+        int64_t acc[9];
+        CHECK(hdpg_forward_q15(mu, V, acc, &M, S) == HDPG_OK);
+        CHECK(hdpg_forward_q15_ref(mu2, V2, acc, &M, S) == HDPG_OK);
+        CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0 && V[0] == V2[0]);
+    }
+    free(S); free(H); free(Ct); free(Mr); free(Mi); free(B); free(th); free(th2);
+    free(c); free(s); free(c2); free(s2); free(mu); free(mu2); free(V); free(V2);
+}
+
+/* The critic update visits rows in the order given: rows = 0..N-1 is rows =
+ * NULL, and two passes in one call are two calls. */
+static void test_critic_update_order(void)
+{
+    enum { N = 5, D = 33 };
+    uint64_t st = 42;
+    int16_t c[N * D], s[N * D];
+    int32_t R[N], W1[D], V1[D], W2[D], V2[D];
+    int64_t rows[2 * N];
+    for (int i = 0; i < N * D; i++) { c[i] = rnd16(&st); s[i] = rnd16(&st); }
+    for (int i = 0; i < N; i++) R[i] = (int32_t)(rnd(&st) >> 8) - (1 << 23);
+    for (int i = 0; i < 2 * N; i++) rows[i] = i % N;
+    memset(W1, 0, sizeof W1); memset(V1, 0, sizeof V1);
+    memset(W2, 0, sizeof W2); memset(V2, 0, sizeof V2);
+    const int32_t step = (int32_t)(0.05 / D * 1073741824.0);
+    CHECK(hdpg_critic_update_q15(W1, V1, c, s, R, NULL, step, 20, N, D, 0) == HDPG_OK);
+    CHECK(hdpg_critic_update_q15(W2, V2, c, s, R, rows, step, 20, N, D, N) == HDPG_OK);
+    CHECK(memcmp(W1, W2, sizeof W1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
+    int nonzero = 0;
+    for (int d = 0; d < D; d++) nonzero |= W1[d] != 0;
+    CHECK(nonzero);
+    CHECK(hdpg_critic_update_q15(W1, V1, c, s, R, NULL, step, 20, N, D, 0) == HDPG_OK);
+    memset(W2, 0, sizeof W2); memset(V2, 0, sizeof V2);
+    CHECK(hdpg_critic_update_q15(W2, V2, c, s, R, rows, step, 20, N, D, 2 * N) == HDPG_OK);
+    CHECK(memcmp(W1, W2, sizeof W1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
 }
 
 int main(void)
@@ -220,6 +349,14 @@ int main(void)
                             {3, 513, 2}, {17, 1500, 6}, {4, 4111, 8}};
     for (size_t i = 0; i < sizeof edims / sizeof edims[0]; i++)
         check_act_extremes(edims[i][0], edims[i][1], edims[i][2], 99 + i);
+    /* odd sizes around the SIMD width (16) and block sizes (64, 256) */
+    const int sizes[] = {1, 3, 7, 15, 16, 17, 31, 33, 63, 65, 129, 255, 257, 513, 1500};
+    const int bdims[][3] = {{1, 1, 1}, {3, 3, 3}, {7, 7, 7}, {1, 17, 6}, {3, 2, 1}};
+    for (size_t i = 0; i < sizeof sizes / sizeof sizes[0]; i++)
+        for (size_t b = 0; b < sizeof bdims / sizeof bdims[0]; b++)
+            check_simd_equals_ref(bdims[b][0], bdims[b][1], sizes[i], bdims[b][2], 1000 + 16 * i + b);
+    printf("  SIMD level %d: every batch kernel == its portable twin\n", hdpg_q15_simd_level());
+    test_critic_update_order();
     test_rounding_and_quantize();
     test_status_codes();
     if (failures) {

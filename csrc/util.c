@@ -7,9 +7,10 @@ const char *hdpg_status_str(hdpg_status status)
     case HDPG_OK: return "ok";
     case HDPG_ERR_NULL: return "a required buffer is NULL";
     case HDPG_ERR_SIZE: return "a size is not positive or too large";
-    case HDPG_ERR_VALUE: return "a value is out of its domain (non-finite input, sigma <= 0, ...)";
+    case HDPG_ERR_VALUE: return "a value is out of its domain (sigma <= 0, an exponent, ...)";
     case HDPG_ERR_FORMAT: return "bad model format (magic, version or size)";
     case HDPG_ERR_CHECKSUM: return "model checksum mismatch";
+    case HDPG_ERR_NONFINITE: return "observation holds NaN or inf";
     }
     return "unknown status";
 }

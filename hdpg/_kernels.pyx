@@ -242,8 +242,8 @@ def critic_update(cos_P, sin_P, M_re, M_im, targets, double beta, rows=None):
     cdef const int64_t *rp = _rows(rows, &count)
     cdef hdpg_status st
     with nogil:
-        st = hdpg_critic_update_f32(_p(mr), _p(mi), _p(c), _p(s), _p(t), rp, count,
-                                    <float>beta, N, D)
+        st = hdpg_critic_update_f32(_p(mr), _p(mi), _p(c), _p(s), _p(t), rp, <float>beta,
+                                    N, D, count)
     if st == HDPG_ERR_VALUE:
         raise ValueError(f"critic_update: rows must be in [0, {N})")
     _raise_status(st, "critic_update")

@@ -9,6 +9,7 @@ cdef extern from "hdpg.h" nogil:
         HDPG_ERR_VALUE
         HDPG_ERR_FORMAT
         HDPG_ERR_CHECKSUM
+        HDPG_ERR_NONFINITE
     int HDPG_MAX_ACT
 
     const char *hdpg_status_str(hdpg_status status)
@@ -27,8 +28,8 @@ cdef extern from "hdpg.h" nogil:
                                       const float *M_re, const float *M_im, int N, int D)
     hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im, const float *cos_P,
                                        const float *sin_P, const float *targets,
-                                       const int64_t *rows, int count,
-                                       float beta, int N, int D)
+                                       const int64_t *rows, float beta, int N, int D,
+                                       int count)
     int hdpg_actor_grad_scratch_f32(int N, int m)
     hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
                                     float *grad_log_sigma, float *scratch,

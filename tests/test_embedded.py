@@ -1,5 +1,5 @@
 """The C runtime of an exported model against `hdpg predict`: the host runner
-hdpg_run (int16 bit-identical, float32 to 1e-5), the linked-in C array, the
+hdpg_run (int16 and float32 bit-identical), the linked-in C array, the
 runner's errors; cross builds for aarch64 and armhf run under qemu-user
 (bit-identical int16), and the bare-metal Cortex-M4 image of a D = 1000 int16
 HalfCheetah-sized policy links into 64 KB of flash and 4 KB of RAM. The
@@ -89,6 +89,16 @@ def test_host_runner_matches_predict(work, name):
     assert out == e["predict_int16"]                      # bit for bit, line for line
     assert_float32_close(run_c(work["runner"], e["float32"], e["obs"]).stdout,
                          e["predict_float32"])
+
+
+@pytest.mark.parametrize("name", ["pendulum", "cheetah"])
+def test_host_runner_float32_is_bit_identical(work, name):
+    """The float32 runtime streams the act kernel's own helpers over D (csrc/model.c),
+    so its actions are `hdpg predict --precision float32`'s, line for line."""
+    e = work["models"][name]
+    out = run_c(work["runner"], e["float32"], e["obs"]).stdout
+    assert out.count("\n") == 300
+    assert out == e["predict_float32"]
 
 
 def test_clipping_is_exercised(work):

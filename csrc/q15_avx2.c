@@ -1,0 +1,262 @@
+/*
+ * q15_avx2.c -- the hand-vectorised AVX2 path of the int16 kernels (x86-64;
+ * see q15_internal.h for when it is compiled and q15.c for the dispatch).
+ *
+ * Every function here gives the bits of the portable C of q15.c: the
+ * arithmetic is exact integer, so only the order of exact additions differs.
+ * Two identities make the 16-bit multiplies exact:
+ *   - phase: pmaddwd of (H[k,d], H[k+1,d]) with (s[k], s[k+1]) is the sum of
+ *     two products mod 2^32 (its one overflow, 2 (-2^15)^2 = 2^31, wraps to
+ *     the right residue), and every addition is mod 2^32;
+ *   - actor / critic: with |cos_q|, |sin_q| <= 32767 (or a row checked to hold
+ *     no -32768) a pair sum p of two products satisfies |p| < 2^31 (pmaddwd is
+ *     exact). Pair sums are accumulated as hi = sum (p >> 16) (arithmetic) and
+ *     sum p (mod 2^32) per lane; then sum (p & 0xFFFF) = sum p - 2^16 hi
+ *     (mod 2^32), which is exact while a lane adds fewer than 2^16 terms
+ *     (<= 2 Q15_VBLOCK / 8 here), and the total is 2^16 hi + lo in int64.
+ * The functions are compiled for AVX2 by attribute, so the rest of the
+ * library needs no -mavx2; callers check hdpg_q15_simd_level() first.
+ */
+#include <string.h>
+#include "q15_internal.h"
+
+#if Q15_AVX2
+#include <immintrin.h>
+#define Q15_TARGET __attribute__((target("avx2")))
+
+/* cos_q of 8 phases from packed entries e (T | dt << 16) and fractions f:
+ * floor((T 2^16 + dt f + 2^15) / 2^16) = T + rsr(dt f, 16). T 2^16 + dt f lies
+ * between T[i] 2^16 and T[i+1] 2^16, so with the 2^15 it stays below 2^31. */
+Q15_TARGET
+static inline __m256i q15_interp8_avx2(__m256i e, __m256i f)
+{
+    const __m256i x = _mm256_add_epi32(_mm256_slli_epi32(e, 16),
+                                       _mm256_mullo_epi32(_mm256_srai_epi32(e, 16), f));
+    return _mm256_srai_epi32(_mm256_add_epi32(x, _mm256_set1_epi32(1 << 15)), 16);
+}
+
+/* Sum of the 8 int32 lanes (|lanes| small: see the fold bounds). */
+Q15_TARGET
+static inline int32_t q15_hsum8_avx2(__m256i v)
+{
+    __m128i x = _mm_add_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+    x = _mm_add_epi32(x, _mm_shuffle_epi32(x, 0x4E));
+    x = _mm_add_epi32(x, _mm_shuffle_epi32(x, 0xB1));
+    return _mm_cvtsi128_si32(x);
+}
+
+/* 2^16 sum(hi) + sum(lo) with lo = sum - (hi << 16) per lane (see above). */
+Q15_TARGET
+static inline int64_t q15_fold_avx2(__m256i hi, __m256i sum)
+{
+    const __m256i lo = _mm256_sub_epi32(sum, _mm256_slli_epi32(hi, 16));
+    return (int64_t)q15_hsum8_avx2(hi) * 65536 + (int64_t)q15_hsum8_avx2(lo);
+}
+
+/* Phases of the 16 columns [d, d + 16) as two vectors of 8: lo holds columns
+ * d + {0..3, 8..11}, hi d + {4..7, 12..15} (the lane order of unpack; the
+ * packs in the caller restores the natural order). */
+Q15_TARGET
+static inline void q15_phase16_avx2(__m256i *lo, __m256i *hi, const int16_t *s,
+                                    const int16_t *H, const uint16_t *B, __m128i sh,
+                                    int n, size_t D, size_t d)
+{
+    __m256i a0 = _mm256_setzero_si256(), a1 = _mm256_setzero_si256();
+    const int16_t *h = H + d;
+    int k = 0;
+    for (; k + 1 < n; k += 2, h += 2 * D) {
+        int32_t pair;                           /* s[k] | s[k+1] << 16 (little-endian) */
+        memcpy(&pair, s + k, sizeof pair);
+        const __m256i sp = _mm256_set1_epi32(pair);
+        const __m256i h0 = _mm256_loadu_si256((const __m256i *)h);
+        const __m256i h1 = _mm256_loadu_si256((const __m256i *)(h + D));
+        a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(_mm256_unpacklo_epi16(h0, h1), sp));
+        a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(_mm256_unpackhi_epi16(h0, h1), sp));
+    }
+    if (k < n) {
+        const __m256i sp = _mm256_set1_epi32((int32_t)(uint16_t)s[k]);
+        const __m256i h0 = _mm256_loadu_si256((const __m256i *)h);
+        const __m256i z = _mm256_setzero_si256();
+        a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(_mm256_unpacklo_epi16(h0, z), sp));
+        a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(_mm256_unpackhi_epi16(h0, z), sp));
+    }
+    const __m256i b = _mm256_loadu_si256((const __m256i *)(B + d));
+    const __m256i z = _mm256_setzero_si256();
+    *lo = _mm256_add_epi32(_mm256_sll_epi32(a0, sh), _mm256_unpacklo_epi16(z, b));
+    *hi = _mm256_add_epi32(_mm256_sll_epi32(a1, sh), _mm256_unpackhi_epi16(z, b));
+}
+
+/* cos_q (and sin_q) of the 16 phases (lo, hi), as 16 int16 in column order. */
+Q15_TARGET
+static inline void q15_table16_avx2(__m256i *c, __m256i *s, __m256i lo, __m256i hi, int want_sin)
+{
+    const __m256i m16 = _mm256_set1_epi32(0xFFFF), m9 = _mm256_set1_epi32(HDPG_Q15_LUT_SIZE - 1);
+    const __m256i quarter = _mm256_set1_epi32(3 * HDPG_Q15_LUT_SIZE / 4);   /* -1/4 turn */
+    const __m256i ilo = _mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS);
+    const __m256i ihi = _mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS);
+    const __m256i flo = _mm256_and_si256(_mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
+    const __m256i fhi = _mm256_and_si256(_mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
+    const int *tab = (const int *)hdpg_q15_packed_table;
+    *c = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, ilo, 4), flo),
+                            q15_interp8_avx2(_mm256_i32gather_epi32(tab, ihi, 4), fhi));
+    if (want_sin) {
+        const __m256i jlo = _mm256_and_si256(_mm256_add_epi32(ilo, quarter), m9);
+        const __m256i jhi = _mm256_and_si256(_mm256_add_epi32(ihi, quarter), m9);
+        *s = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, jlo, 4), flo),
+                                q15_interp8_avx2(_mm256_i32gather_epi32(tab, jhi, 4), fhi));
+    }
+}
+
+/* sum_d x[d] w[d] over len (a multiple of 16, <= Q15_VBLOCK) columns, exact,
+ * for |x[d]| <= 32767. */
+Q15_TARGET
+static inline int64_t q15_dot_cos_avx2(const int16_t *x, const int16_t *w, int len)
+{
+    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
+    for (int d = 0; d < len; d += 16) {
+        const __m256i pr = _mm256_madd_epi16(_mm256_load_si256((const __m256i *)(x + d)),
+                                             _mm256_loadu_si256((const __m256i *)(w + d)));
+        hi = _mm256_add_epi32(hi, _mm256_srai_epi32(pr, 16));
+        sum = _mm256_add_epi32(sum, pr);
+    }
+    return q15_fold_avx2(hi, sum);
+}
+
+/* sum_d c[d] u[d] + s[d] v[d], the same way (two pair sums per lane and step);
+ * len a multiple of 16, <= Q15_VBLOCK. Unaligned loads: the act path's aligned
+ * stack blocks and the batch kernels' rows share it (an unaligned load of
+ * aligned data costs the same). */
+Q15_TARGET
+static inline int64_t q15_dot2u_avx2(const int16_t *c, const int16_t *u, const int16_t *s,
+                              const int16_t *v, int len)
+{
+    __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
+    for (int d = 0; d < len; d += 16) {
+        const __m256i p0 = _mm256_madd_epi16(_mm256_loadu_si256((const __m256i *)(c + d)),
+                                             _mm256_loadu_si256((const __m256i *)(u + d)));
+        const __m256i p1 = _mm256_madd_epi16(_mm256_loadu_si256((const __m256i *)(s + d)),
+                                             _mm256_loadu_si256((const __m256i *)(v + d)));
+        hi = _mm256_add_epi32(hi, _mm256_add_epi32(_mm256_srai_epi32(p0, 16),
+                                                    _mm256_srai_epi32(p1, 16)));
+        sum = _mm256_add_epi32(sum, _mm256_add_epi32(p0, p1));
+    }
+    return q15_fold_avx2(hi, sum);
+}
+
+/* Columns [0, D & ~15) of the act path into acc; the caller does the tail. */
+Q15_TARGET
+void hdpg_q15_avx2_forward(int64_t *restrict acc, const hdpg_q15_model *p,
+                           const int16_t *restrict s_q, int critic)
+{
+    const int n = p->n, D = p->D, m = p->m, D16 = D & ~15;
+    const __m128i sh = _mm_cvtsi32_si128(32 - p->s_frac - p->h_frac);
+    int16_t cb[Q15_VBLOCK] __attribute__((aligned(32))), sb[Q15_VBLOCK] __attribute__((aligned(32)));
+    for (int d0 = 0; d0 < D16; d0 += Q15_VBLOCK) {
+        const int len = D16 - d0 < Q15_VBLOCK ? D16 - d0 : Q15_VBLOCK;
+        for (int g = 0; g < len; g += 16) {
+            __m256i lo, hi, c, s = _mm256_setzero_si256();
+            q15_phase16_avx2(&lo, &hi, s_q, p->H, p->B, sh, n, (size_t)D, (size_t)(d0 + g));
+            q15_table16_avx2(&c, &s, lo, hi, critic);
+            _mm256_store_si256((__m256i *)(cb + g), c);
+            _mm256_store_si256((__m256i *)(sb + g), s);
+        }
+        for (int j = 0; j < m; j++)
+            acc[j] += q15_dot_cos_avx2(cb, p->Ct + (size_t)j * D + d0, len);
+        if (critic)
+            acc[m] += q15_dot2u_avx2(cb, p->M_re + d0, sb, p->M_im + d0, len);
+    }
+}
+
+/* ---- batch helpers: columns [0, len & ~15) of one row ------------------------- */
+
+Q15_TARGET
+void hdpg_q15_avx2_project_row(uint32_t *th, const int16_t *s, const int16_t *H,
+                               const uint16_t *B, int sh, int n, int D)
+{
+    const __m128i shv = _mm_cvtsi32_si128(sh);
+    for (int d = 0; d + 16 <= D; d += 16) {
+        __m256i lo, hi;
+        q15_phase16_avx2(&lo, &hi, s, H, B, shv, n, (size_t)D, (size_t)d);
+        _mm256_storeu_si256((__m256i *)(th + d), _mm256_permute2x128_si256(lo, hi, 0x20));
+        _mm256_storeu_si256((__m256i *)(th + d + 8), _mm256_permute2x128_si256(lo, hi, 0x31));
+    }
+}
+
+Q15_TARGET
+void hdpg_q15_avx2_encode_row(int16_t *c, int16_t *sn, const int16_t *s, const int16_t *H,
+                              const uint16_t *B, int sh, int n, int D)
+{
+    const __m128i shv = _mm_cvtsi32_si128(sh);
+    for (int d = 0; d + 16 <= D; d += 16) {
+        __m256i lo, hi, cv, sv;
+        q15_phase16_avx2(&lo, &hi, s, H, B, shv, n, (size_t)D, (size_t)d);
+        q15_table16_avx2(&cv, &sv, lo, hi, 1);
+        _mm256_storeu_si256((__m256i *)(c + d), cv);
+        _mm256_storeu_si256((__m256i *)(sn + d), sv);
+    }
+}
+
+/* The packs interleaves 128-bit halves, which the 64-bit permute puts back. */
+Q15_TARGET
+void hdpg_q15_avx2_sincos(int16_t *c, int16_t *s, const uint32_t *th, int len)
+{
+    for (int d = 0; d + 16 <= len; d += 16) {
+        __m256i cv, sv;
+        q15_table16_avx2(&cv, &sv, _mm256_loadu_si256((const __m256i *)(th + d)),
+                         _mm256_loadu_si256((const __m256i *)(th + d + 8)), 1);
+        _mm256_storeu_si256((__m256i *)(c + d), _mm256_permute4x64_epi64(cv, 0xD8));
+        _mm256_storeu_si256((__m256i *)(s + d), _mm256_permute4x64_epi64(sv, 0xD8));
+    }
+}
+
+Q15_TARGET
+int hdpg_q15_avx2_has_min16(const int16_t *x, int len)
+{
+    const __m256i mn = _mm256_set1_epi16(INT16_MIN);
+    __m256i any = _mm256_setzero_si256();
+    int d = 0;
+    for (; d + 16 <= len; d += 16)
+        any = _mm256_or_si256(any, _mm256_cmpeq_epi16(_mm256_loadu_si256((const __m256i *)(x + d)), mn));
+    int r = !_mm256_testz_si256(any, any);
+    for (; d < len; d++)
+        r |= x[d] == INT16_MIN;
+    return r;
+}
+
+/* Pair sums as in the act path, folded every Q15_VBLOCK columns. */
+Q15_TARGET
+int64_t hdpg_q15_avx2_dot(const int16_t *x, const int16_t *w, int len)
+{
+    int64_t acc = 0;
+    for (int d0 = 0; d0 + 16 <= len; d0 += Q15_VBLOCK) {
+        const int end = (len & ~15) - d0 < Q15_VBLOCK ? (len & ~15) : d0 + Q15_VBLOCK;
+        __m256i hi = _mm256_setzero_si256(), sum = _mm256_setzero_si256();
+        for (int d = d0; d < end; d += 16) {
+            const __m256i pr = _mm256_madd_epi16(_mm256_loadu_si256((const __m256i *)(x + d)),
+                                                 _mm256_loadu_si256((const __m256i *)(w + d)));
+            hi = _mm256_add_epi32(hi, _mm256_srai_epi32(pr, 16));
+            sum = _mm256_add_epi32(sum, pr);
+        }
+        acc += q15_fold_avx2(hi, sum);
+    }
+    return acc;
+}
+
+Q15_TARGET
+int64_t hdpg_q15_avx2_dot2(const int16_t *c, const int16_t *u, const int16_t *s,
+                           const int16_t *v, int len)
+{
+    int64_t acc = 0;
+    const int d16 = len & ~15;
+    for (int d0 = 0; d0 < d16; d0 += Q15_VBLOCK) {
+        const int l = d16 - d0 < Q15_VBLOCK ? d16 - d0 : Q15_VBLOCK;
+        acc += q15_dot2u_avx2(c + d0, u + d0, s + d0, v + d0, l);
+    }
+    return acc;
+}
+
+#else
+/* Not an x86-64 AVX2 build: the portable C of q15.c is the only path (and ISO
+ * C wants at least one declaration per translation unit). */
+typedef int hdpg_q15_avx2_not_built;
+#endif /* Q15_AVX2 */
