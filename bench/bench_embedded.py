@@ -7,7 +7,7 @@ GCC's -fcallgraph-info=su).
 
     python bench/bench_embedded.py [--dims 1000 1500] [--latency-dim 1500] [--json]
 
-Models are synthetic (hdpg.quant.random_model magnitudes), n = 17, m = 6
+Models are synthetic (hdpg.q15.synthetic.random_model magnitudes), n = 17, m = 6
 (HalfCheetah / Walker2d sizes): the footprint and the latency depend on the
 sizes only. Goals (issue 5): int16 act <= 5 us at D = 1500; D = 1000 int16
 <= 64 KB flash and <= 4 KB RAM on Cortex-M4.

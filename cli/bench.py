@@ -31,7 +31,7 @@ def cost_model(n, D, m):
         # the float act kernel writes s, cos P, sin P, mu, V (the trainer keeps them)
         "work_bytes": 4 * (n + 2 * D + m + 1),
     }
-    from hdpg import quant as q
+    from hdpg.q15.formats import LUT_SIZE
     try:
         from hdpg import _q15
         work = _q15.act_work_bytes(n, m)
@@ -42,7 +42,7 @@ def cost_model(n, D, m):
         "table_reads": 4 * D,                           # 2 entries each for cos and sin
         "transcendentals": 0,
         "model_bytes": 2 * n * D + 2 * D + 2 * D * m + 4 * D + m + 16 * n + 8 + 12
-                       + 2 * (q.LUT_SIZE + 1),
+                       + 2 * (LUT_SIZE + 1),
         "work_bytes": work + 2 * n + 4 * (m + 1),       # acc + stack blocks + s_q + outputs
         "accumulators": {"phase": "uint32 (mod 2^32)", "actor": "int64", "critic": "int64"},
     }
@@ -51,9 +51,11 @@ def cost_model(n, D, m):
 
 def run_bench(precision, D, n, m, N, threads, seed=0):
     import numpy as np
-    from hdpg import quant as q
+    from hdpg.q15 import formats, golden as q
+    from hdpg.q15.policy import QuantizedPolicy
+    from hdpg.q15.synthetic import random_model
 
-    mdl = q.random_model(n=n, D=D, m=m, seed=seed)
+    mdl = random_model(n=n, D=D, m=m, seed=seed)
     rng = np.random.default_rng(seed + 1)
     obs = mdl["obs_mean"] + rng.standard_normal((N, n)) * np.sqrt(mdl["obs_var"]) * 2
     out = {"config": {"dim": D, "obs_dim": n, "act_dim": m, "batch": N, "threads": threads,
@@ -107,8 +109,8 @@ def run_bench(precision, D, n, m, N, threads, seed=0):
             impl = "NumPy (hdpg.kernels not built)"
         res_f = {"impl": impl, "kernels_ns_per_sample": ker, "act_us": act_ns / 1e3}
         out["float32"] = res_f
-    p = q.QuantizedPolicy.from_float(H, B, C, Mre, Mim, mdl["obs_mean"], mdl["obs_inv_std"],
-                                     10.0)
+    p = QuantizedPolicy.from_float(H, B, C, Mre, Mim, mdl["obs_mean"], mdl["obs_inv_std"],
+                                   10.0)
     S_q = q.quantize_obs(obs, p.obs_mean, p.obs_inv_std, p.obs_clip, p.s_frac)
     try:
         from hdpg import _q15 as Q
@@ -132,23 +134,23 @@ def run_bench(precision, D, n, m, N, threads, seed=0):
             ker["actor_mean"] = _best_ns(lambda: Q.actor_mean(c_q, p.Ct_q, p.c_frac)) / N
             ker["critic_value"] = _best_ns(
                 lambda: Q.critic_value(c_q, s_q, p.M_re_q, p.M_im_q, p.m_frac)) / N
-            model = Q.Q15Model(p)
+            model = Q.Q15Model(**p.fields())
             o1 = np.ascontiguousarray(obs[:1])
             bufs = (np.empty((1, m), np.int32), np.empty(1, np.int32), np.empty((1, n), np.int16))
             act_ns = _best_ns(lambda: model.act(o1, *bufs))
             impl = "C (hdpg._q15)"
         else:
             o1 = obs[:1]
-            act_ns = _best_ns(lambda: q.golden_act(p, o1))
+            act_ns = _best_ns(lambda: q.golden_act(o1, **p.fields()))
             impl = "NumPy golden model (hdpg._q15 not built)"
         out["int16"] = {"impl": impl, "kernels_ns_per_sample": ker, "act_us": act_ns / 1e3,
                         "formats": {"s_frac": p.s_frac, "h_frac": p.h_frac,
                                     "phase_shift": p.phase_shift, "c_frac": p.c_frac.tolist(),
-                                    "m_frac": p.m_frac, "lut_entries": q.LUT_SIZE,
-                                    "out_frac": q.OUT_FRAC}}
+                                    "m_frac": p.m_frac, "lut_entries": formats.LUT_SIZE,
+                                    "out_frac": formats.OUT_FRAC}}
     # accuracy: int16 (dequantised) against float32, and the table alone
     c16, s16 = c_q / 32768.0, s_q / 32768.0
-    mu16, V16 = q.dequantize_out(mu_q), q.dequantize_out(V_q)
+    mu16, V16 = formats.dequantize_out(mu_q), formats.dequantize_out(V_q)
 
     def err(a, b):
         e = np.asarray(a, np.float64) - np.asarray(b, np.float64)

@@ -4,8 +4,10 @@
 Every array argument is checked with NumPy's C API (type, dtype, shape,
 C-contiguity, and for outputs writability) before its data pointer is taken: a wrong input raises
 TypeError (not an ndarray, wrong dtype) or ValueError (shape, layout, value),
-never a crash. The C call itself runs with the GIL released. No algorithm
-logic lives here: it is all in csrc/.
+never a crash; a status other than HDPG_OK from a kernel raises KernelError
+(a ValueError carrying the C status code). The checks are shared with
+hdpg/_q15.pyx (hdpg/_checks.pxi). The C call itself runs with the GIL
+released. No algorithm logic lives here: it is all in csrc/.
 
 The actor model C is a D x m array. The kernels hold it as m model
 hypervectors (Ct, m x D), which is the memory of a Fortran-ordered D x m
@@ -23,71 +25,47 @@ cnp.import_array()
 __all__ = [
     "project", "encode", "sincos", "actor_mean", "critic_value", "critic_update",
     "actor_grad", "act", "has_openmp", "get_num_threads", "set_num_threads",
+    "KernelError", "STATUS_OK", "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
+    "STATUS_FORMAT", "STATUS_CHECKSUM", "STATUS_NONFINITE",
 ]
 
-cdef int INT_MAX = 2147483647
+# The hdpg_status codes (csrc/hdpg.h), as KernelError.status holds them.
+STATUS_OK = HDPG_OK
+STATUS_NULL = HDPG_ERR_NULL
+STATUS_SIZE = HDPG_ERR_SIZE
+STATUS_VALUE = HDPG_ERR_VALUE
+STATUS_FORMAT = HDPG_ERR_FORMAT
+STATUS_CHECKSUM = HDPG_ERR_CHECKSUM
+STATUS_NONFINITE = HDPG_ERR_NONFINITE
 
 
-cdef inline int _raise_status(hdpg_status st, str where) except -1:
-    if st != HDPG_OK:
-        raise ValueError(f"{where}: {hdpg_status_str(st).decode()}")
-    return 0
+class KernelError(ValueError):
+    """A C kernel (float32 or int16) returned a status other than HDPG_OK.
 
-
-cdef cnp.ndarray _check(str name, object a, int dtype, int ndim, bint writable=False):
-    """`a` as an ndarray after checking type, dtype, ndim, C layout and size.
-
-    Pure C-API checks: the per-step act() validates 14 arrays, and Python
-    attribute access (or typed-memoryview acquisition) per array would cost
-    microseconds of a ~5 us step (measured: 3.1 us of wrapper overhead before).
+    ``status`` is the hdpg_status code (one of the STATUS_* constants),
+    ``status_name`` its C name (e.g. "HDPG_ERR_NONFINITE"); the message is
+    "<function>: <what went wrong>". A ValueError, so ``except ValueError``
+    catches it as before.
     """
-    if not cnp.PyArray_Check(a):
-        raise TypeError(f"{name} must be a numpy.ndarray, got {type(a).__name__}")
-    cdef cnp.ndarray arr = <cnp.ndarray>a
-    if cnp.PyArray_TYPE(arr) != dtype:
-        want = {cnp.NPY_FLOAT32: "float32", cnp.NPY_FLOAT64: "float64"}.get(dtype, "int64")
-        raise TypeError(f"{name} must have dtype {want}, got {a.dtype}")
-    if cnp.PyArray_NDIM(arr) != ndim:
-        raise ValueError(f"{name} must be {ndim}-D, got shape {a.shape}")
-    if not cnp.PyArray_IS_C_CONTIGUOUS(arr):
-        raise ValueError(f"{name} must be C-contiguous")
-    if writable and not cnp.PyArray_ISWRITEABLE(arr):
-        raise ValueError(f"{name} must be writable")
-    cdef cnp.npy_intp *dims = cnp.PyArray_DIMS(arr)
-    cdef int k
-    for k in range(ndim):
-        if dims[k] == 0:
-            raise ValueError(f"{name} must not be empty, got shape {a.shape}")
-        if dims[k] > INT_MAX:
-            raise ValueError(f"{name} is too large, shape {a.shape}")
-    return arr
+
+    def __init__(self, status, message):
+        super().__init__(message)
+        self.status = int(status)
+        self.status_name = STATUS_NAMES.get(self.status, f"unknown status {self.status}")
+
+    def __reduce__(self):          # picklable (worker processes) despite two arguments
+        return (type(self), (self.status, str(self)))
+
+
+include "_checks.pxi"
 
 
 cdef inline cnp.ndarray _f32(str name, object a, int ndim):
     return _check(name, a, cnp.NPY_FLOAT32, ndim, False)
 
 
-cdef inline int _shape(str name, cnp.ndarray a, Py_ssize_t d0, Py_ssize_t d1=-1) except -1:
-    """Check a's shape is (d0,) or (d0, d1)."""
-    cdef cnp.npy_intp *dims = cnp.PyArray_DIMS(a)
-    if dims[0] != d0 or (d1 >= 0 and dims[1] != d1):
-        want = (d0,) if d1 < 0 else (<object>(d0, d1))
-        raise ValueError(f"{name} must have shape {want}, got {(<object>a).shape}")
-    return 0
-
-
-cdef cnp.ndarray _out(str name, object a, Py_ssize_t d0, Py_ssize_t d1=-1):
-    """A writable C-contiguous float32 output of shape (d0,) or (d0, d1):
-    `a`, checked, or a new array when a is None."""
-    cdef int ndim = 1 if d1 < 0 else 2
-    cdef cnp.npy_intp dims[2]
-    if a is None:
-        dims[0] = d0
-        dims[1] = d1
-        return cnp.PyArray_EMPTY(ndim, dims, cnp.NPY_FLOAT32, 0)
-    cdef cnp.ndarray arr = _check(name, a, cnp.NPY_FLOAT32, ndim, True)
-    _shape(name, arr, d0, d1)
-    return arr
+cdef inline cnp.ndarray _out32(str name, object a, Py_ssize_t d0, Py_ssize_t d1=-1):
+    return _out(name, a, cnp.NPY_FLOAT32, d0, d1)
 
 
 cdef inline float *_p(cnp.ndarray a) noexcept nogil:
@@ -111,17 +89,6 @@ cdef cnp.ndarray _model_t(object C, Py_ssize_t D):
     if not cnp.PyArray_IS_C_CONTIGUOUS(arr):
         raise ValueError("C must be contiguous (Fortran order avoids a copy)")
     return np.asfortranarray(C)
-
-
-cdef const int64_t *_rows(object rows, int *count) except? NULL:
-    """Data of the row indices `rows` (non-empty 1-D C-contiguous int64; the C
-    kernel checks their range) with their number in count, or NULL for None.
-    The caller's argument keeps the array alive during the call."""
-    if rows is None:
-        return NULL
-    cdef cnp.ndarray r = _check("rows", rows, cnp.NPY_INT64, 1)
-    count[0] = r.shape[0]
-    return <const int64_t *>cnp.PyArray_DATA(r)
 
 
 cdef inline int _m(cnp.ndarray Ct):
@@ -151,7 +118,7 @@ def project(S, H, B, out=None):
     cdef int N = s.shape[0], n = s.shape[1], D = h.shape[1]
     _shape("H", h, n, D)
     _shape("B", b, D)
-    cdef cnp.ndarray P = _out("out", out, N, D)
+    cdef cnp.ndarray P = _out32("out", out, N, D)
     cdef hdpg_status st
     with nogil:
         st = hdpg_project_f32(_p(P), _p(s), _p(h), _p(b), N, n, D)
@@ -165,8 +132,8 @@ def encode(S, H, B, cos_out=None, sin_out=None):
     cdef int N = s.shape[0], n = s.shape[1], D = h.shape[1]
     _shape("H", h, n, D)
     _shape("B", b, D)
-    cdef cnp.ndarray co = _out("cos_out", cos_out, N, D)
-    cdef cnp.ndarray so = _out("sin_out", sin_out, N, D)
+    cdef cnp.ndarray co = _out32("cos_out", cos_out, N, D)
+    cdef cnp.ndarray so = _out32("sin_out", sin_out, N, D)
     cdef hdpg_status st
     with nogil:
         st = hdpg_encode_f32(_p(co), _p(so), _p(s), _p(h), _p(b), N, n, D)
@@ -178,7 +145,7 @@ def sincos(x):
     """(cos x, sin x) of a 1-D float32 array, by the kernels' own vectorised routine."""
     cdef cnp.ndarray xa = _f32("x", x, 1)
     cdef int L = xa.shape[0]
-    cdef cnp.ndarray c = _out("c", None, L), s = _out("s", None, L)
+    cdef cnp.ndarray c = _out32("c", None, L), s = _out32("s", None, L)
     cdef hdpg_status st
     with nogil:
         st = hdpg_sincos_f32(_p(c), _p(s), _p(xa), L)
@@ -192,7 +159,7 @@ def actor_mean(X, C, out=None):
     cdef int N = x.shape[0], D = x.shape[1]
     cdef cnp.ndarray ct = _model_t(C, D)
     cdef int m = _m(ct)
-    cdef cnp.ndarray mu = _out("out", out, N, m)
+    cdef cnp.ndarray mu = _out32("out", out, N, m)
     cdef hdpg_status st
     with nogil:
         st = hdpg_actor_mean_f32(_p(mu), _p(x), _p(ct), N, D, m)
@@ -208,7 +175,7 @@ def critic_value(cos_P, sin_P, M_re, M_im, out=None):
     cdef cnp.ndarray mr = _f32("M_re", M_re, 1), mi = _f32("M_im", M_im, 1)
     _shape("M_re", mr, D)
     _shape("M_im", mi, D)
-    cdef cnp.ndarray V = _out("out", out, N)
+    cdef cnp.ndarray V = _out32("out", out, N)
     cdef hdpg_status st
     with nogil:
         st = hdpg_critic_value_f32(_p(V), _p(c), _p(s), _p(mr), _p(mi), N, D)
@@ -244,9 +211,8 @@ def critic_update(cos_P, sin_P, M_re, M_im, targets, double beta, rows=None):
     with nogil:
         st = hdpg_critic_update_f32(_p(mr), _p(mi), _p(c), _p(s), _p(t), rp, <float>beta,
                                     N, D, count)
-    if st == HDPG_ERR_VALUE:
-        raise ValueError(f"critic_update: rows must be in [0, {N})")
-    _raise_status(st, "critic_update")
+    _raise_status(st, "critic_update",
+                  f"rows must be in [0, {N})" if st == HDPG_ERR_VALUE else None)
 
 
 def actor_grad(X, actions, logp_old, adv, C, sigma, double clip_eps,
@@ -279,29 +245,28 @@ def actor_grad(X, actions, logp_old, adv, C, sigma, double clip_eps,
         raise ValueError(f"clip_eps must be finite and >= 0, got {clip_eps}")
     cdef cnp.ndarray gT
     if grad_out is None:
-        gT = _out("grad", None, m, D)
+        gT = _out32("grad", None, m, D)
     else:
         if not cnp.PyArray_Check(grad_out) or grad_out.shape != (D, m):
             raise ValueError(f"grad_out must be a ({D}, {m}) array")
-        gT = _out("grad_out.T (grad_out in Fortran order)", grad_out.T, m, D)
+        gT = _out32("grad_out.T (grad_out in Fortran order)", grad_out.T, m, D)
     cdef int T = N
     cdef const int64_t *rp = _rows(rows, &T)
     cdef float *lp_ptr = NULL
     cdef float *gl_ptr = NULL
     if logp_out is not None:
-        lp_ptr = _p(_out("logp_out", logp_out, T))
+        lp_ptr = _p(_out32("logp_out", logp_out, T))
     if grad_log_sigma_out is not None:
-        gl_ptr = _p(_out("grad_log_sigma_out", grad_log_sigma_out, m))
-    cdef cnp.ndarray scratch = _out("scratch", None, hdpg_actor_grad_scratch_f32(T, m))
+        gl_ptr = _p(_out32("grad_log_sigma_out", grad_log_sigma_out, m))
+    cdef cnp.ndarray scratch = _out32("scratch", None, hdpg_actor_grad_scratch_f32(T, m))
     cdef double loss = 0.0
     cdef hdpg_status st
     with nogil:
         st = hdpg_actor_grad_f32(_p(gT), &loss, lp_ptr, gl_ptr, _p(scratch), _p(x), _p(a),
                                  _p(lo), _p(ad), _p(ct), _p(sg), rp, T, <float>clip_eps,
                                  N, D, m)
-    if st == HDPG_ERR_VALUE and rp != NULL:
-        raise ValueError(f"actor_grad: rows must be in [0, {N})")
-    _raise_status(st, "actor_grad")
+    _raise_status(st, "actor_grad",
+                  f"rows must be in [0, {N})" if st == HDPG_ERR_VALUE and rp != NULL else None)
     return gT.T, loss
 
 
@@ -313,7 +278,7 @@ def act(obs, obs_mean, obs_inv_std, double obs_clip, H, B, C, M_re, M_im,
     C (D, m), M_re, M_im (D,) float32. Writes s_out (K, n) = clip((obs - mean)
     * inv_std, +-obs_clip), cos_out, sin_out (K, D) = cos, sin of s.H + B,
     mu_out (K, m) = cos.C and v_out (K,) = (cos.M_re + sin.M_im) / D.
-    Raises ValueError if obs holds NaN or inf.
+    Raises KernelError (status STATUS_NONFINITE) if obs holds NaN or inf.
     """
     cdef cnp.ndarray o = _check("obs", obs, cnp.NPY_FLOAT64, 2)
     cdef int K = o.shape[0], n = o.shape[1]
@@ -330,11 +295,11 @@ def act(obs, obs_mean, obs_inv_std, double obs_clip, H, B, C, M_re, M_im,
     cdef cnp.ndarray mr = _f32("M_re", M_re, 1), mi = _f32("M_im", M_im, 1)
     _shape("M_re", mr, D)
     _shape("M_im", mi, D)
-    cdef cnp.ndarray so = _out("s_out", s_out, K, n)
-    cdef cnp.ndarray co = _out("cos_out", cos_out, K, D)
-    cdef cnp.ndarray sno = _out("sin_out", sin_out, K, D)
-    cdef cnp.ndarray muo = _out("mu_out", mu_out, K, m)
-    cdef cnp.ndarray vo = _out("v_out", v_out, K)
+    cdef cnp.ndarray so = _out32("s_out", s_out, K, n)
+    cdef cnp.ndarray co = _out32("cos_out", cos_out, K, D)
+    cdef cnp.ndarray sno = _out32("sin_out", sin_out, K, D)
+    cdef cnp.ndarray muo = _out32("mu_out", mu_out, K, m)
+    cdef cnp.ndarray vo = _out32("v_out", v_out, K)
     if not (obs_clip > 0.0):
         raise ValueError(f"obs_clip must be > 0, got {obs_clip}")
     cdef hdpg_status st
@@ -342,6 +307,4 @@ def act(obs, obs_mean, obs_inv_std, double obs_clip, H, B, C, M_re, M_im,
         st = hdpg_act_f32(_p(muo), _p(vo), _p(so), _p(co), _p(sno),
                           <const double *>cnp.PyArray_DATA(o), _p(mean), _p(istd),
                           <float>obs_clip, _p(h), _p(b), _p(ct), _p(mr), _p(mi), K, n, D, m)
-    if st == HDPG_ERR_VALUE:
-        raise ValueError("act: observation holds NaN or inf")
     _raise_status(st, "act")

@@ -597,11 +597,11 @@ class HDPG:
             if not self.config.normalize_obs:
                 raise ValueError("int16 needs a model trained with observation normalisation")
             try:
-                from .quant import QuantizedPolicy
+                from .q15.policy import QuantizedPolicy
             except ImportError as e:
                 raise ValueError(f"precision int16 is not available ({e})") from None
             arrays, _ = self._arrays_and_meta()
-            qp = QuantizedPolicy.from_model(arrays, obs_clip=self.config.obs_clip)
+            qp = QuantizedPolicy.from_arrays(arrays, self.config.obs_clip)
 
             def int16_policy(rows):
                 rows = np.asarray(rows, np.float64)

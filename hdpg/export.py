@@ -6,7 +6,7 @@
 uint64_t`` array for firmware without a file system; ``export_model`` writes
 either, atomically. ``parse_blob`` reads a blob back (for tests and tools).
 
-The int16 arrays are exactly those of ``hdpg.quant.QuantizedPolicy.from_model``
+The int16 arrays are exactly those of ``hdpg.q15.policy.QuantizedPolicy.from_arrays``
 with the model's ``obs_clip`` -- what ``hdpg predict --precision int16`` runs --
 so the C runtime gives the same bits. The float32 arrays are those the act
 kernel reads: ``float32(obs_mean)``, ``float32(1 / sqrt(obs_var + 1e-8))``,
@@ -25,13 +25,13 @@ import zlib
 import numpy as np
 
 from .fileio import write_bytes
+from .q15.formats import LUT_BITS, OUT_FRAC     # hdpg_q15.h; checked by the C loader
 
 MAGIC = b"HDPGMODL"
 VERSION = 1
 HEADER_SIZE = 64
 PRECISION_CODES = {"int16": 1, "float32": 2}
 FLAG_CRITIC, FLAG_BOUNDS = 1, 2
-LUT_BITS, OUT_FRAC = 9, 16          # hdpg_q15.h; checked by the C loader
 MAX_OBS, MAX_DIM, MAX_ACT = 4096, 1 << 20, 256
 NORMALIZER_EPS = 1e-8               # hdpg.normalizer.RunningNormalizer's eps
 _HEADER = struct.Struct("<8sHHBBBBIIIbbbxdII12x")   # 60 bytes, then the header CRC
@@ -152,9 +152,9 @@ def build_blob(arrays, meta, precision="int16", critic=True):
     if precision == "int16":
         if not cfg.normalize_obs:
             raise ExportError("int16 needs a model trained with observation normalisation")
-        from hdpg.quant import QuantizedPolicy
+        from hdpg.q15.policy import QuantizedPolicy
         # Exactly what HDPG.policy("int16") builds, so the bits match `hdpg predict`.
-        qp = QuantizedPolicy.from_model(arrays, obs_clip=cfg.obs_clip, backend="numpy")
+        qp = QuantizedPolicy.from_arrays(arrays, cfg.obs_clip, backend="numpy")
         payload = dict(obs_mean=qp.obs_mean, obs_inv_std=qp.obs_inv_std, c_frac=qp.c_frac,
                        H=qp.H_q, B=qp.B_q, Ct=qp.Ct_q, **bounds)
         if critic:

@@ -5,8 +5,21 @@ Cython in hdpg/_kernels.pyx). Every function takes float32 C-contiguous
 NumPy arrays (the actor model C may also be Fortran-ordered, which avoids a
 copy), checks every shape and dtype, and raises ValueError/TypeError on a
 wrong input. See csrc/hdpg.h for the math of each kernel.
+
+A status other than HDPG_OK from a C kernel -- float32 here, or int16 in
+``hdpg._q15`` -- raises ``KernelError``, a ValueError with ``.status`` (one of
+the ``STATUS_*`` codes of csrc/hdpg.h) and ``.status_name``; e.g. an
+observation holding NaN or inf gives ``STATUS_NONFINITE``.
 """
 from hdpg._kernels import (  # noqa: F401
+    STATUS_CHECKSUM,
+    STATUS_FORMAT,
+    STATUS_NONFINITE,
+    STATUS_NULL,
+    STATUS_OK,
+    STATUS_SIZE,
+    STATUS_VALUE,
+    KernelError,
     act,
     actor_grad,
     actor_mean,
@@ -23,4 +36,6 @@ from hdpg._kernels import (  # noqa: F401
 __all__ = [
     "project", "encode", "sincos", "actor_mean", "critic_value", "critic_update",
     "actor_grad", "act", "has_openmp", "get_num_threads", "set_num_threads",
+    "KernelError", "STATUS_OK", "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
+    "STATUS_FORMAT", "STATUS_CHECKSUM", "STATUS_NONFINITE",
 ]

@@ -1,6 +1,6 @@
 """Training in int16 (issue 4, item 4): what is integer and what is not.
 
-Integer (the arithmetic of hdpg/quant.py, bit-exact C kernels in csrc/q15.c and
+Integer (the arithmetic of hdpg/q15/golden.py, bit-exact C kernels in csrc/q15.c and
 csrc/q15_train.c):
 
 - **Every forward pass** while collecting: the observation quantiser, the phase
@@ -14,14 +14,14 @@ csrc/q15_train.c):
   ``W = M / D`` in Q(``W_FRAC``) = Q20 (range +-2048, step 9.5e-7), targets
   ``R_q`` in Q15.16, ``beta / D`` in Q30, int64 accumulators, rounding shifts
   and saturation as stated in csrc/q15_train.c (golden model:
-  :func:`critic_update`). The critic's V for the advantages comes from V_q.
+  ``hdpg.q15.golden.critic_update``). The critic's V for the advantages comes from V_q.
 
 Not integer:
 
 - **The actor update** keeps the float32 master copy of C (Adam on the
   analytic gradient ``X^T G`` with X = the dequantised int16 ``cos_q``), as an
   FPGA design would keep a wider master copy. After each update C is
-  re-quantised to int16 (per-column exponents, as ``QuantizedPolicy.from_float``)
+  re-quantised to int16 (per-column exponents, as ``hdpg.q15.quantize.quantize_model``)
   for the next collection.
 - Returns, advantages (float64), the running normaliser statistics, the
   exploration noise and log-probabilities (float64), as in the float trainer.
@@ -30,60 +30,11 @@ Not integer:
 uses its ``act`` (same signature as ``kernels.act``) and its ``critic`` (the
 ``Critic`` interface).
 """
-import math
-
 import numpy as np
 
-from . import quant as q
-
-W_FRAC = 20          # master critic copy: int32, M / D in Q20
-STEP_FRAC = 30       # beta / D in Q30
-R_FRAC = q.OUT_FRAC  # targets and values: Q15.16
-
-
-def quantize_targets(R):
-    """Float returns -> int32 Q15.16, rounded to nearest (half to even) and saturated."""
-    x = np.clip(np.rint(np.asarray(R, np.float64) * 2.0 ** R_FRAC), q.INT32_MIN, q.INT32_MAX)
-    return x.astype(np.int32)
-
-
-def step_q(beta, D):
-    """beta / D in Q30 (int32), rounded to nearest."""
-    v = int(round(float(beta) / int(D) * 2.0 ** STEP_FRAC))
-    if not 0 <= v <= q.INT32_MAX:
-        raise ValueError("beta / D out of range for Q30")
-    return v
-
-
-def critic_update(W_re, W_im, cos_q, sin_q, R_q, step, w_frac=W_FRAC, rows=None):
-    """The golden model of ``hdpg_critic_update_q15`` (in place on int64 copies; returns
-    the new int32 W_re, W_im). Slow (a Python loop over rows): for tests."""
-    Wr = np.asarray(W_re, np.int64).copy()
-    Wi = np.asarray(W_im, np.int64).copy()
-    C = np.asarray(cos_q, np.int64)
-    S = np.asarray(sin_q, np.int64)
-    R = np.asarray(R_q, np.int64)
-    order = range(C.shape[0]) if rows is None else np.asarray(rows, np.int64)
-    for t in order:
-        acc = int(C[t] @ Wr + S[t] @ Wi)
-        V = int(q.saturate(q.rshift_round(acc, w_frac - 1), q.INT32_MIN, q.INT32_MAX))
-        delta = int(q.saturate(R[t] - V, q.INT32_MIN, q.INT32_MAX))
-        g = int(q.saturate(q.rshift_round(delta * int(step), 16), q.INT32_MIN, q.INT32_MAX))
-        Wr = q.saturate(Wr + q.rshift_round(g * C[t], 45 - w_frac), q.INT32_MIN, q.INT32_MAX)
-        Wi = q.saturate(Wi + q.rshift_round(g * S[t], 45 - w_frac), q.INT32_MIN, q.INT32_MAX)
-    return Wr.astype(np.int32), Wi.astype(np.int32)
-
-
-def weights_to_q15(W_re, W_im, w_frac=W_FRAC):
-    """int32 master W_re, W_im (Q(w_frac)) -> (int16 M_re_q, M_im_q, F_m) for the forward
-    pass: the largest F_m in [1, 40] with max(|W_re|, |W_im|) 2^(F_m - w_frac) <= 32767
-    (as ``QuantizedPolicy.from_float`` chooses it), then a rounding shift (or an exact
-    left shift when F_m > w_frac); saturation can only clip the rounding of the largest
-    value to +-32767."""
-    big = max(int(np.abs(np.asarray(W_re, np.int64)).max()),
-              int(np.abs(np.asarray(W_im, np.int64)).max()))
-    f = q.frac_bits_for(big * 2.0 ** -w_frac, q.WEIGHT_FRAC_MIN, q.WEIGHT_FRAC_MAX)
-    return weights_to_q15_with(W_re, f, w_frac), weights_to_q15_with(W_im, f, w_frac), f
+from .q15.formats import INT32_MAX, INT32_MIN, OUT_FRAC, W_FRAC
+from .q15.policy import QuantizedPolicy
+from .q15.quantize import quantize_model, quantize_targets, step_q, weights_to_q15
 
 
 class Q15Critic:
@@ -113,7 +64,7 @@ class Q15Critic:
         """Set W from float M (a saved model): W = rint(M / D 2^w_frac), saturated."""
         for W, M in ((self.W_re, M_re), (self.W_im, M_im)):
             x = np.rint(np.asarray(M, np.float64) / self.D * 2.0 ** W_FRAC)
-            W[:] = np.clip(x, q.INT32_MIN, q.INT32_MAX).astype(np.int32)
+            W[:] = np.clip(x, INT32_MIN, INT32_MAX).astype(np.int32)
         self._owner.dirty = True
 
     plan = staticmethod(lambda *a, **k: __import__("hdpg.critic", fromlist=["Critic"])
@@ -128,7 +79,7 @@ class Q15Critic:
         R = quantize_targets(targets)
         st = step_q(beta, self.D)
         for order in plan:
-            self._q15.critic_update(self.W_re, self.W_im, cq, sq, R, st, W_FRAC, rows=order)
+            self._q15.critic_update(cq, sq, self.W_re, self.W_im, R, st, W_FRAC, rows=order)
         self._owner.dirty = True
 
 
@@ -156,11 +107,11 @@ class Q15Training:
         inv = np.asarray(norm.inv_std32, np.float64)
         clip = float(norm.clip)
         C = np.asarray(a.actor.C, np.float64)
-        p = q.QuantizedPolicy.from_float(a.encoder.H, a.encoder.B, C, np.zeros(a.dim),
-                                         np.zeros(a.dim), mean, inv, clip, backend="c")
-        p.M_re_q, p.M_im_q, p.m_frac = weights_to_q15(self.critic.W_re, self.critic.W_im)
-        self.policy = p
-        self._model = self._q15.Q15Model(p)
+        f = quantize_model(a.encoder.H, a.encoder.B, C, np.zeros(a.dim), np.zeros(a.dim),
+                           mean, inv, clip)
+        f["M_re_q"], f["M_im_q"], f["m_frac"] = weights_to_q15(self.critic.W_re, self.critic.W_im)
+        self.policy = QuantizedPolicy(**f, backend="numpy")
+        self._model = self._q15.Q15Model(**self.policy.fields())
         self.dirty = False
 
     def act(self, o, mean, inv, clip, H, B, C, Mre, Mim, s, c, si, mu, v):
@@ -181,12 +132,6 @@ class Q15Training:
         np.multiply(cq, np.float32(2.0 ** -15), out=c, casting="unsafe")
         np.multiply(sq, np.float32(2.0 ** -15), out=si, casting="unsafe")
         np.multiply(self._s, np.float32(2.0 ** -p.s_frac), out=s, casting="unsafe")
-        np.multiply(self._mu, np.float32(2.0 ** -q.OUT_FRAC), out=mu, casting="unsafe")
-        np.multiply(self._V, np.float32(2.0 ** -q.OUT_FRAC), out=v, casting="unsafe")
+        np.multiply(self._mu, np.float32(2.0 ** -OUT_FRAC), out=mu, casting="unsafe")
+        np.multiply(self._V, np.float32(2.0 ** -OUT_FRAC), out=v, casting="unsafe")
 
-
-def weights_to_q15_with(W, f, w_frac=W_FRAC):
-    """int32 master W -> int16 in Q(f) (a given exponent, shared by M_re and M_im)."""
-    W = np.asarray(W, np.int64)
-    Wq = q.rshift_round(W, w_frac - f) if f <= w_frac else W << (f - w_frac)
-    return q.saturate(Wq, -q.INT16_MAX, q.INT16_MAX).astype(np.int16)

@@ -1,7 +1,7 @@
 """Model files for the export / embedded tests: a briefly trained one and synthetic ones.
 
 ``synthetic_model`` writes a valid model.npz (hdpg.modelio format) from the
-random arrays of ``hdpg.quant.random_model`` (trained-like magnitudes) without
+random arrays of ``hdpg.q15.synthetic.random_model`` (trained-like magnitudes) without
 training, so tests can use HalfCheetah-sized models (n=17, m=6, D=1000) in
 milliseconds; ``trained_model`` trains InvertedPendulum-v4 briefly through the
 Python API (a real model, as a user would export it).
@@ -18,7 +18,7 @@ def synthetic_model(path, n=17, D=1000, m=6, seed=0, act_bound=1.0, mu_scale=1.0
     from hdpg import __version__
     from hdpg.config import HDPGConfig
     from hdpg.modelio import FORMAT_NAME, FORMAT_VERSION, save_model
-    from hdpg.quant import random_model
+    from hdpg.q15.synthetic import random_model
     r = random_model(n=n, D=D, m=m, seed=seed)
     rng = np.random.default_rng(seed + 1)
     cfg = HDPGConfig.preset("default", **config)

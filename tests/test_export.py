@@ -14,7 +14,7 @@ from embedded_models import synthetic_model
 from hdpg.cli.main import main
 from hdpg.export import (ExportError, build_blob, c_source, pack, parse_blob)
 from hdpg.modelio import load_model
-from hdpg.quant import QuantizedPolicy
+from hdpg.q15.policy import QuantizedPolicy
 
 
 def run(*args, input=None):
@@ -30,7 +30,7 @@ def test_int16_blob_holds_the_quantised_policy(model):
     arrays, meta = load_model(model)
     blob = build_blob(arrays, meta, "int16")
     header, got = parse_blob(blob)
-    qp = QuantizedPolicy.from_model(arrays, obs_clip=meta["config"]["obs_clip"], backend="numpy")
+    qp = QuantizedPolicy.from_arrays(arrays, meta["config"]["obs_clip"], backend="numpy")
     assert header["precision"] == "int16" and (header["n"], header["D"], header["m"]) == (5, 70, 3)
     assert header["critic"] and header["bounds"]
     assert (header["s_frac"], header["h_frac"], header["m_frac"]) == (qp.s_frac, qp.h_frac,
@@ -44,6 +44,27 @@ def test_int16_blob_holds_the_quantised_policy(model):
         assert got[name].dtype == want.dtype, name
         np.testing.assert_array_equal(got[name], want, err_msg=name)
     assert len(blob) % 8 == 0
+
+
+def test_int16_policy_round_trips_through_the_blob(model):
+    """The persistence of an int16 policy is its model.npz (quantised on load, as
+    `hdpg predict` does) and the exported blob: the policy rebuilt from the blob's
+    arrays and header gives the same exponents and the same bits."""
+    arrays, meta = load_model(model)
+    qp = QuantizedPolicy.from_arrays(arrays, meta["config"]["obs_clip"], backend="numpy")
+    header, got = parse_blob(build_blob(arrays, meta, "int16"))
+    back = QuantizedPolicy(H_q=got["H"], B_q=got["B"], Ct_q=got["Ct"], M_re_q=got["M_re"],
+                           M_im_q=got["M_im"], c_frac=got["c_frac"], s_frac=header["s_frac"],
+                           h_frac=header["h_frac"], m_frac=header["m_frac"],
+                           obs_mean=got["obs_mean"], obs_inv_std=got["obs_inv_std"],
+                           obs_clip=header["obs_clip"], act_low=got["act_low"],
+                           act_high=got["act_high"], backend="numpy")
+    obs = np.random.default_rng(0).standard_normal((4, 5)) * 3
+    for a, b in zip(qp.forward_q(obs), back.forward_q(obs)):
+        np.testing.assert_array_equal(a, b)
+    for k in ("s_frac", "h_frac", "m_frac", "obs_clip"):
+        assert getattr(qp, k) == getattr(back, k)
+    np.testing.assert_array_equal(qp.predict(obs, clip=True), back.predict(obs, clip=True))
 
 
 def test_float32_blob_holds_the_act_kernel_arrays(model):

@@ -1,19 +1,25 @@
-"""The golden model (hdpg.quant) against float math, its own definitions and the bounds
-of docs/fixed-point.md; the quantiser; QuantizedPolicy save/load/predict."""
+"""The golden model (hdpg.q15.golden) against float math, its own definitions and the
+bounds of docs/fixed-point.md; the quantiser (hdpg.q15.quantize); QuantizedPolicy's
+construction and predict (its persistence is the model.npz and the export blob:
+tests/test_export.py)."""
 import math
 
 import numpy as np
 import pytest
 
-from hdpg import quant as q
+import kernel_reference as ref
+from hdpg.q15 import formats, golden as q
+from hdpg.q15.policy import QuantizedPolicy
+from hdpg.q15.quantize import frac_bits_for
+from hdpg.q15.synthetic import random_model
 
 TWO32 = 2.0 ** 32
 
 
 def make_policy(n=17, D=301, m=6, seed=0, backend="numpy"):
-    mdl = q.random_model(n=n, D=D, m=m, seed=seed)
-    p = q.QuantizedPolicy.from_float(mdl["H"], mdl["B"], mdl["C"], mdl["M_re"], mdl["M_im"],
-                                     mdl["obs_mean"], mdl["obs_inv_std"], 10.0, backend=backend)
+    mdl = random_model(n=n, D=D, m=m, seed=seed)
+    p = QuantizedPolicy.from_float(mdl["H"], mdl["B"], mdl["C"], mdl["M_re"], mdl["M_im"],
+                                   mdl["obs_mean"], mdl["obs_inv_std"], 10.0, backend=backend)
     return mdl, p
 
 
@@ -30,7 +36,7 @@ def test_rshift_round_is_round_half_up():
 
 
 def test_table_shape_range_and_symmetry():
-    t = q.cos_table().astype(np.int64)
+    t = formats.cos_table().astype(np.int64)
     assert t.shape == (513,) and t[0] == t[512] == 32767
     assert t.max() == 32767 and t.min() == -32767
     np.testing.assert_array_equal(t[1:256], t[511:256:-1])        # cos(x) = cos(2pi - x)
@@ -82,14 +88,14 @@ def test_quantize_obs_rounding_clip_and_errors():
 
 
 def test_frac_bits_for_choice():
-    assert q.frac_bits_for(10.0, 0, 15) == 11                   # 10 * 2^11 = 20480
-    assert q.frac_bits_for(32767.0, 0, 15) == 0
-    assert q.frac_bits_for(0.0, 1, 40) == 40
-    assert q.frac_bits_for(1.0, 1, 40) == 14
+    assert frac_bits_for(10.0, 0, 15) == 11                     # 10 * 2^11 = 20480
+    assert frac_bits_for(32767.0, 0, 15) == 0
+    assert frac_bits_for(0.0, 1, 40) == 40
+    assert frac_bits_for(1.0, 1, 40) == 14
     with pytest.raises(ValueError):
-        q.frac_bits_for(40000.0, 1, 40)
+        frac_bits_for(40000.0, 1, 40)
     with pytest.raises(ValueError):
-        q.frac_bits_for(np.inf, 1, 40)
+        frac_bits_for(np.inf, 1, 40)
 
 
 def test_quantiser_scales_and_no_weight_saturation():
@@ -117,8 +123,8 @@ def test_int16_act_close_to_float():
     rng = np.random.default_rng(3)
     obs = mdl["obs_mean"] + rng.standard_normal((300, 17)) * np.sqrt(mdl["obs_var"]) * 3
     mu, V = p.forward(obs)
-    _, _, _, mu_f, V_f = q.float_forward(mdl["H"], mdl["B"], mdl["C"], mdl["M_re"], mdl["M_im"],
-                                         mdl["obs_mean"], mdl["obs_inv_std"], 10.0, obs)
+    _, _, _, mu_f, V_f = ref.act(obs, mdl["obs_mean"], mdl["obs_inv_std"], 10.0, mdl["H"],
+                                 mdl["B"], mdl["C"], mdl["M_re"], mdl["M_im"])   # float64
     # |mu| ~ 0.35, |V| ~ 100: errors are set by the phase quantisation (docs/fixed-point.md)
     assert np.abs(mu - mu_f).max() < 2e-3 and np.sqrt(np.mean((mu - mu_f) ** 2)) < 3e-4
     assert np.abs(V - V_f).max() < 0.5 and np.sqrt(np.mean((V - V_f) ** 2)) < 0.1
@@ -130,21 +136,10 @@ def test_saturation_of_outputs():
     p.c_frac[:] = 1
     c = np.full((1, 64), 32767, np.int16)
     mu = q.actor_mean(c, p.Ct_q, p.c_frac)
-    assert 64 * 32767 * 32767 > q.INT32_MAX            # the shift by F_c - 1 = 0 overflows
-    assert (mu == q.INT32_MAX).all()
+    assert 64 * 32767 * 32767 > formats.INT32_MAX      # the shift by F_c - 1 = 0 overflows
+    assert (mu == formats.INT32_MAX).all()
     mu = q.actor_mean(-c, p.Ct_q, p.c_frac)
-    assert (mu == q.INT32_MIN).all()
-
-
-def test_save_load_roundtrip(tmp_path):
-    mdl, p = make_policy(D=33, m=3)
-    path = tmp_path / "m.npz"
-    p.save(path)
-    p2 = q.QuantizedPolicy.load(path, backend="numpy")
-    obs = np.random.default_rng(0).standard_normal((4, 17))
-    np.testing.assert_array_equal(p.forward_q(obs)[0], p2.forward_q(obs)[0])
-    for k in ("s_frac", "h_frac", "m_frac", "obs_clip"):
-        assert getattr(p, k) == getattr(p2, k)
+    assert (mu == formats.INT32_MIN).all()
 
 
 def test_predict_single_and_batch_and_bounds():
@@ -161,26 +156,27 @@ def test_predict_single_and_batch_and_bounds():
         p.predict(obs, deterministic=False)
 
 
-def test_from_model_dict_uses_var_and_eps():
-    mdl = q.random_model(n=5, D=20, m=2)
+def test_from_arrays_uses_var_and_eps():
+    mdl = random_model(n=5, D=20, m=2)
     arrays = {k: mdl[k] for k in ("H", "B", "C", "M_re", "M_im", "obs_mean", "obs_var")}
-    p = q.QuantizedPolicy.from_model(arrays, backend="numpy")
+    p = QuantizedPolicy.from_arrays(arrays, 10.0, backend="numpy")
     np.testing.assert_array_equal(p.obs_inv_std, 1.0 / np.sqrt(mdl["obs_var"] + 1e-8))
     assert p.obs_clip == 10.0
+    assert p.act_low is None
 
 
 def test_quantiser_rejects_bad_models():
-    mdl = q.random_model(n=3, D=8, m=2)
+    mdl = random_model(n=3, D=8, m=2)
     args = [mdl[k] for k in ("H", "B", "C", "M_re", "M_im", "obs_mean", "obs_inv_std")]
     bad = [a.copy() for a in args]
     bad[2][0, 0] = np.nan
     with pytest.raises(ValueError):
-        q.QuantizedPolicy.from_float(*bad, 10.0)
+        QuantizedPolicy.from_float(*bad, 10.0)
     with pytest.raises(ValueError):
-        q.QuantizedPolicy.from_float(*args, math.inf)
+        QuantizedPolicy.from_float(*args, math.inf)
     with pytest.raises(ValueError):
-        q.QuantizedPolicy.from_float(args[0], args[1][:5], *args[2:], 10.0)
+        QuantizedPolicy.from_float(args[0], args[1][:5], *args[2:], 10.0)
     big = [a.copy() for a in args]
     big[2][0, 0] = 1e5                      # |C| > 2^14: no int16 format with F_c >= 1
     with pytest.raises(ValueError):
-        q.QuantizedPolicy.from_float(*big, 10.0)
+        QuantizedPolicy.from_float(*big, 10.0)

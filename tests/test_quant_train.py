@@ -4,10 +4,12 @@ collecting (== the int16 policy of the same master copies)."""
 import numpy as np
 import pytest
 
-from hdpg import quant as q
-from hdpg import quant_train as qt
+from hdpg.q15 import formats, golden as q
+from hdpg.q15.formats import W_FRAC
+from hdpg.q15.quantize import frac_bits_for, quantize_targets, step_q, weights_to_q15
 
 q15 = pytest.importorskip("hdpg._q15")
+kernels = pytest.importorskip("hdpg.kernels")
 
 
 def encodings(rng, N, D):
@@ -19,14 +21,14 @@ def encodings(rng, N, D):
 def test_critic_update_bit_exact(N, D):
     rng = np.random.default_rng(N * 1000 + D)
     c, s = encodings(rng, N, D)
-    R = qt.quantize_targets(rng.standard_normal(N) * 50)
+    R = quantize_targets(rng.standard_normal(N) * 50)
     Wr = rng.integers(-2 ** 24, 2 ** 24, D).astype(np.int32)
     Wi = rng.integers(-2 ** 24, 2 ** 24, D).astype(np.int32)
-    st = qt.step_q(0.05, D)
+    st = step_q(0.05, D)
     for rows in (None, rng.permutation(N), rng.integers(0, N, 2 * N)):
-        gr, gi = qt.critic_update(Wr, Wi, c, s, R, st, rows=rows)
+        gr, gi = q.critic_update(c, s, Wr, Wi, R, st, rows=rows)
         cr, ci = Wr.copy(), Wi.copy()
-        q15.critic_update(cr, ci, c, s, R, st, qt.W_FRAC, rows=rows)
+        q15.critic_update(c, s, cr, ci, R, st, W_FRAC, rows=rows)
         np.testing.assert_array_equal(cr, gr)
         np.testing.assert_array_equal(ci, gi)
 
@@ -35,12 +37,12 @@ def test_critic_update_saturates_like_golden():
     rng = np.random.default_rng(3)
     N, D = 6, 16
     c, s = encodings(rng, N, D)
-    R = np.array([q.INT32_MAX, q.INT32_MIN] * 3, np.int32)       # huge targets
-    Wr = np.full(D, q.INT32_MAX - 5, np.int32)
-    Wi = np.full(D, q.INT32_MIN + 5, np.int32)
-    st = qt.step_q(1.0, D)
-    gr, gi = qt.critic_update(Wr, Wi, c, s, R, st)
-    q15.critic_update(Wr, Wi, c, s, R, st, qt.W_FRAC)
+    R = np.array([formats.INT32_MAX, formats.INT32_MIN] * 3, np.int32)       # huge targets
+    Wr = np.full(D, formats.INT32_MAX - 5, np.int32)
+    Wi = np.full(D, formats.INT32_MIN + 5, np.int32)
+    st = step_q(1.0, D)
+    gr, gi = q.critic_update(c, s, Wr, Wi, R, st)
+    q15.critic_update(c, s, Wr, Wi, R, st, W_FRAC)
     np.testing.assert_array_equal(Wr, gr)
     np.testing.assert_array_equal(Wi, gi)
 
@@ -53,9 +55,9 @@ def test_critic_update_moves_value_by_beta_delta():
     c, s = encodings(rng, 1, D)
     Wr = np.zeros(D, np.int32)
     Wi = np.zeros(D, np.int32)
-    R = qt.quantize_targets([100.0])
-    q15.critic_update(Wr, Wi, c, s, R, qt.step_q(0.05, D), qt.W_FRAC)
-    V = q.critic_value(c, s, *qt.weights_to_q15(Wr, Wi)) / 2.0 ** 16
+    R = quantize_targets([100.0])
+    q15.critic_update(c, s, Wr, Wi, R, step_q(0.05, D), W_FRAC)
+    V = q.critic_value(c, s, *weights_to_q15(Wr, Wi)) / 2.0 ** 16
     assert V[0] == pytest.approx(5.0, rel=2e-3)
 
 
@@ -64,23 +66,34 @@ def test_critic_update_rejects_bad_arguments():
     W = np.zeros(4, np.int32)
     R = np.zeros(2, np.int32)
     with pytest.raises(ValueError):
-        q15.critic_update(W, W.copy(), c, c, R, 10, qt.W_FRAC, rows=np.array([0, 2]))
+        q15.critic_update(c, c, W, W.copy(), R, 10, W_FRAC, rows=np.array([0, 2]))
     with pytest.raises(ValueError):
-        q15.critic_update(W, W.copy(), c, c, R, 10, 0)
+        q15.critic_update(c, c, W, W.copy(), R, 10, 0)
     with pytest.raises(TypeError):
-        q15.critic_update(W.astype(np.int64), W, c, c, R, 10, qt.W_FRAC)
+        q15.critic_update(c, c, W.astype(np.int64), W, R, 10, W_FRAC)
     with pytest.raises(ValueError):
-        q15.critic_update(W, W.copy(), c, c, R[:1], 10, qt.W_FRAC)
+        q15.critic_update(c, c, W, W.copy(), R[:1], 10, W_FRAC)
+    # the C statuses, as the float kernel's: rows out of range, a bad exponent
+    with pytest.raises(kernels.KernelError, match=r"rows must be in \[0, 2\)") as e:
+        q15.critic_update(c, c, W, W.copy(), R, 10, W_FRAC, rows=np.array([0, 2]))
+    assert e.value.status == kernels.STATUS_VALUE
+    with pytest.raises(kernels.KernelError) as e:
+        q15.critic_update(c, c, W, W.copy(), R, 10, 0)
+    assert e.value.status == kernels.STATUS_VALUE and "rows" not in str(e.value)
+    with pytest.raises(ValueError, match="overlap"):
+        q15.critic_update(c, c, W, W, R, 10, W_FRAC)
+    with pytest.raises(TypeError, match="rows must have dtype int64"):
+        q15.critic_update(c, c, W, W.copy(), R, 10, W_FRAC, rows=np.array([0, 1], np.int32))
 
 
 def test_weights_to_q15_matches_from_float():
     rng = np.random.default_rng(2)
     Wr = rng.integers(-2 ** 26, 2 ** 26, 50).astype(np.int32)
     Wi = rng.integers(-2 ** 20, 2 ** 20, 50).astype(np.int32)
-    mr, mi, f = qt.weights_to_q15(Wr, Wi)
-    M = max(np.abs(Wr).max(), np.abs(Wi).max()) * 2.0 ** -qt.W_FRAC
-    assert f == q.frac_bits_for(M, q.WEIGHT_FRAC_MIN, q.WEIGHT_FRAC_MAX)
-    np.testing.assert_array_equal(mr, q.rshift_round(Wr.astype(np.int64), qt.W_FRAC - f))
+    mr, mi, f = weights_to_q15(Wr, Wi)
+    M = max(np.abs(Wr).max(), np.abs(Wi).max()) * 2.0 ** -W_FRAC
+    assert f == frac_bits_for(M, formats.WEIGHT_FRAC_MIN, formats.WEIGHT_FRAC_MAX)
+    np.testing.assert_array_equal(mr, q.rshift_round(Wr.astype(np.int64), W_FRAC - f))
     assert np.abs(mr).max() <= 32767 and np.abs(mr).max() > 16383
 
 
@@ -105,7 +118,7 @@ def test_int16_training_end_to_end():
                 np.zeros((K, D), np.float32))
     mu, v = np.zeros((K, mm), np.float32), np.zeros(K, np.float32)
     qs.act(obs, None, None, None, None, None, None, None, None, s, c, si, mu, v)
-    gmu, gV = q.golden_act(qs.policy, obs)
+    gmu, gV = q.golden_act(obs, **qs.policy.fields())
     np.testing.assert_array_equal(mu, (gmu * 2.0 ** -16).astype(np.float32))
     np.testing.assert_array_equal(v, (gV * 2.0 ** -16).astype(np.float32))
     S_q = q.quantize_obs(obs, qs.policy.obs_mean, qs.policy.obs_inv_std, qs.policy.obs_clip,
