@@ -6,6 +6,8 @@
 #   make SANITIZE=1 test      AddressSanitizer + UndefinedBehaviorSanitizer
 #   make run                  the example runner hdpg_run (from run_hdpg.c)
 #   make STATIC=1 CC=aarch64-linux-gnu-gcc run    static runner for qemu-user
+#   make table                regenerate q15_table.c (the cosine table) from
+#                             hdpg/q15/formats.py (needs Python and NumPy)
 #   make m4 MODEL_C=policy.c  bare-metal Cortex-M4 image of an exported model
 #                             (hdpg export --format c), sized by arm-none-eabi-size;
 #                             M4_FLASH / M4_RAM / M4_STACK: the memory map
@@ -29,6 +31,11 @@ ifeq ($(SANITIZE),1)
   LDFLAGS += -fsanitize=address,undefined
 endif
 
+# The library: every .c here but the tests and programs -- the float32 kernels
+# (act, actor, critic, encode, util), the model runtime (model) and the int16
+# kernels (q15: portable C and dispatch, q15_avx2: the AVX2 path, empty off
+# x86-64, q15_table: the generated table, q15_train: the critic update).
+# setup.py compiles the same list into the Python extensions.
 LIB_SRC := $(filter-out test_%.c run_%.c main_%.c,$(wildcard *.c))
 LIB_OBJ := $(LIB_SRC:%.c=$(BUILD)/%.o)
 TEST_SRC := $(wildcard test_*.c)
@@ -105,7 +112,11 @@ $(M4)/hdpg_m4.elf: embed/main_m4.c $(M4)/libhdpg_m4.a $(M4)/cortex_m4.ld $(MODEL
 
 m4: $(M4)/hdpg_m4.elf
 
+PYTHON ?= python3
+table:
+	cd .. && $(PYTHON) -m hdpg.q15.formats > csrc/q15_table.c.tmp && mv csrc/q15_table.c.tmp csrc/q15_table.c
+
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all run test clean m4
+.PHONY: all run test clean m4 table

@@ -36,8 +36,8 @@
  * on every CPU, with the same argument checks. The twins give identical bits
  * (tests: csrc/test_q15.c, tests/test_q15.py): the _ref entry points are the
  * reference the SIMD paths are tested against, and what a board without
- * SIMD runs. hdpg_quantize_obs_q15 and hdpg_critic_update_q15 have no SIMD
- * path (portable C only), so no twin.
+ * SIMD runs (from Python: portable=True in hdpg._q15). hdpg_quantize_obs_q15
+ * and hdpg_critic_update_q15 have no SIMD path (portable C only), so no twin.
  */
 #ifndef HDPG_Q15_H
 #define HDPG_Q15_H

@@ -397,3 +397,29 @@ def test_rows_out_of_range_or_wrong_type_are_refused():
     with pytest.raises(ValueError, match="logp_out must have shape"):
         K.actor_grad(c, a, z, z, p["C"], p["sigma"], 0.2, rows=np.array([1, 2]),
                      logp_out=np.empty(4, F32))
+
+
+def test_kernel_statuses_are_kernel_errors():
+    """A non-OK C status is a KernelError (a ValueError) carrying the code; the int16
+    wrapper raises the same class."""
+    p, c, s = _args()
+    outs = [np.empty(x, F32) for x in ((1, 3), (1, 8), (1, 8), (1, 2), (1,))]
+    with pytest.raises(K.KernelError) as e:
+        K.act(np.array([[0.0, np.nan, 1.0]]), np.zeros(3, F32), np.ones(3, F32), 10.0, p["H"],
+              p["B"], p["C"], p["M_re"], p["M_im"], *outs)
+    assert e.value.status == K.STATUS_NONFINITE and e.value.status_name == "HDPG_ERR_NONFINITE"
+    assert isinstance(e.value, ValueError)
+    with pytest.raises(K.KernelError) as e:
+        K.critic_update(c, s, p["M_re"].copy(), p["M_im"].copy(), np.zeros(4, F32), 0.1,
+                        rows=np.array([0, 4]))
+    assert e.value.status == K.STATUS_VALUE
+    codes = [K.STATUS_OK, K.STATUS_NULL, K.STATUS_SIZE, K.STATUS_VALUE, K.STATUS_FORMAT,
+             K.STATUS_CHECKSUM, K.STATUS_NONFINITE]
+    assert codes == list(range(7))
+    import pickle
+    back = pickle.loads(pickle.dumps(e.value))
+    assert type(back) is K.KernelError and back.status == K.STATUS_VALUE
+    assert str(back) == str(e.value)
+    q15 = pytest.importorskip("hdpg._q15")
+    with pytest.raises(K.KernelError):
+        q15.quantize_obs(np.full((1, 2), np.inf), np.zeros(2), np.ones(2), 10.0, 11)
