@@ -299,7 +299,7 @@ class HDPG:
         if precision == "float32":
             return lambda rows: np.clip(self.action_mean(rows), self.act_low, self.act_high)
         if precision == "int16":
-            from .q15_backend import int16_policy
+            from .q15.backend import int16_policy
             return int16_policy(modelio.state_of(self)[0], self.config, self.act_low,
                                 self.act_high)
         raise ValueError(f"unknown precision {precision!r} (float32 or int16)")

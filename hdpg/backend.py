@@ -10,7 +10,7 @@ forward pass the collectors call once per step:
 Everything it reads is passed in explicitly (no reference back to the agent).
 The float32 backend reads the arrays in place, so in-batch normaliser merges
 and the updates are seen at once; the int16 backend quantises them when bound
-(after each update), see hdpg/q15_backend.py. ``model.arrays`` are the float
+(after each update), see hdpg/q15/backend.py. ``model.arrays`` are the float
 arrays (mean, inv_std, C, M_re, M_im) that worker processes copy.
 """
 from typing import Callable, NamedTuple, Tuple
@@ -53,6 +53,6 @@ def make_backend(precision, H, B):
     if precision == "float32":
         return Float32Backend(H, B)
     if precision == "int16":
-        from .q15_backend import Int16Backend
+        from .q15.backend import Int16Backend
         return Int16Backend(H, B)
     raise ValueError(f"unknown precision {precision!r} (float32 or int16)")

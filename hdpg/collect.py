@@ -21,13 +21,9 @@ order the steps happened (:func:`episode_returns`).
 import numpy as np
 
 from .env import is_vector_env, num_envs_of
+from .kernels import STATUS_NONFINITE
 from .rollout import RolloutBuffer
 from .workers import WorkerPool, shared_zeros
-
-try:
-    from .kernels import KernelError, STATUS_NONFINITE
-except ImportError:  # kernels built before the status-carrying exception existed
-    KernelError, STATUS_NONFINITE = None, None
 
 
 class ObservationError(ValueError):
@@ -125,10 +121,9 @@ class ValueOf:
 
 
 def nonfinite_error(e, steps):
-    """An ObservationError when the kernel error ``e`` says an observation was NaN/inf."""
-    nonfinite = (getattr(e, "status", None) == STATUS_NONFINITE if KernelError is not None
-                 else "nan" in str(e).lower() or "inf" in str(e).lower())
-    if nonfinite:
+    """An ObservationError when the kernel error ``e`` (hdpg.kernels.KernelError) says
+    an observation held NaN or inf, else None."""
+    if getattr(e, "status", None) == STATUS_NONFINITE:
         return ObservationError(f"the env returned an observation holding NaN or inf "
                                 f"(in the batch from step {steps})")
     return None

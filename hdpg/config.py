@@ -214,7 +214,7 @@ class HDPGConfig:
         "float32", "Arithmetic of training: 'float32', or 'int16' (every forward pass and the "
                    "critic update in fixed point with int64 accumulators and an int32 critic "
                    "master copy; the actor's master copy of C stays float32; "
-                   "hdpg/quant_train.py).",
+                   "hdpg/q15/backend.py).",
         check=one_of("float32", "int16"))
 
     # ------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """Training in int16 (``precision='int16'``): the int16 backend of hdpg/backend.py.
 
-Integer (the arithmetic of the golden model, bit-exact C kernels in csrc/):
+Integer (the arithmetic of hdpg/q15/golden.py, bit-exact C kernels in csrc/q15*.c):
 
 - **Every forward pass** while collecting: the observation quantiser, the phase
   accumulator, the cos/sin table, the actor mean ``mu_q`` and the critic value
@@ -22,10 +22,11 @@ statistics, the noise and log-probabilities stay float64, as in float training.
 """
 import numpy as np
 
-from . import quant as q
-from .backend import BoundModel
-from .critic import Critic
-from .quant_train import W_FRAC, quantize_targets, step_q, weights_to_q15
+from ..backend import BoundModel
+from ..critic import Critic
+from .formats import INT32_MAX, INT32_MIN, OUT_FRAC, W_FRAC
+from .policy import QuantizedPolicy
+from .quantize import quantize_model, quantize_targets, step_q, weights_to_q15
 
 
 class Q15Critic:
@@ -53,7 +54,7 @@ class Q15Critic:
 
     def _from_float(self, W, M):
         x = np.rint(np.asarray(M, np.float64) / self.D * 2.0 ** W_FRAC)
-        W[:] = np.clip(x, q.INT32_MIN, q.INT32_MAX).astype(np.int32)
+        W[:] = np.clip(x, INT32_MIN, INT32_MAX).astype(np.int32)
 
     def set_M_re(self, values):
         """W_re from float M_re (a float model, or a file without W): rint(M / D 2^W_FRAC)."""
@@ -70,7 +71,7 @@ class Q15Critic:
         R = quantize_targets(targets)
         st = step_q(beta, self.D)
         for order in plan:
-            self._q15.critic_update(self.W_re, self.W_im, cq, sq, R, st, W_FRAC, rows=order)
+            self._q15.critic_update(cq, sq, self.W_re, self.W_im, R, st, W_FRAC, rows=order)
 
 
 class Int16Backend:
@@ -96,19 +97,15 @@ class Int16Backend:
         return self._bound
 
     def _quantise(self, mean32, inv_std32, obs_clip, C):
-        if obs_clip is None or not np.isfinite(obs_clip):
-            raise ValueError("int16 training needs observation normalisation (its clip "
-                             "bounds |s|)")
         D = self.H.shape[1]
-        p = q.QuantizedPolicy.from_float(self.H, self.B, np.asarray(C, np.float64), np.zeros(D),
-                                         np.zeros(D), np.asarray(mean32, np.float64),
-                                         np.asarray(inv_std32, np.float64), float(obs_clip),
-                                         backend="c")
-        p.M_re_q, p.M_im_q, p.m_frac = weights_to_q15(self.critic.W_re, self.critic.W_im)
-        self.policy = p
-        model = self._q15.Q15Model(p)
+        f = quantize_model(self.H, self.B, np.asarray(C, np.float64), np.zeros(D), np.zeros(D),
+                           np.asarray(mean32, np.float64), np.asarray(inv_std32, np.float64),
+                           float(obs_clip))
+        f["M_re_q"], f["M_im_q"], f["m_frac"] = weights_to_q15(self.critic.W_re, self.critic.W_im)
+        p = self.policy = QuantizedPolicy(**f, backend="numpy")
+        model = self._q15.Q15Model(**p.fields())
         encode, scratch = self._q15.encode, {}
-        s_scale, out_scale = np.float32(2.0 ** -p.s_frac), np.float32(2.0 ** -q.OUT_FRAC)
+        s_scale, out_scale = np.float32(2.0 ** -p.s_frac), np.float32(2.0 ** -OUT_FRAC)
         cos_scale = np.float32(2.0 ** -15)
 
         def forward(o, s, c, si, mu, v):
@@ -129,9 +126,9 @@ class Int16Backend:
 
 def int16_policy(arrays, cfg, act_low, act_high):
     """A deterministic int16 policy f(obs_rows) -> clipped actions for a model's arrays."""
-    from .collect import ObservationError
+    from ..collect import ObservationError
     cfg.check_int16()
-    qp = q.QuantizedPolicy.from_model(arrays, obs_clip=cfg.obs_clip)
+    qp = QuantizedPolicy.from_arrays(arrays, cfg.obs_clip)
 
     def policy(rows):
         rows = np.asarray(rows, np.float64)
