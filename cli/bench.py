@@ -31,12 +31,9 @@ def cost_model(n, D, m):
         # the float act kernel writes s, cos P, sin P, mu, V (the trainer keeps them)
         "work_bytes": 4 * (n + 2 * D + m + 1),
     }
+    from hdpg import _q15
     from hdpg.q15.formats import LUT_SIZE
-    try:
-        from hdpg import _q15
-        work = _q15.act_work_bytes(n, m)
-    except ImportError:
-        work = 8 * (m + 1) + 64 * 8
+    work = _q15.act_work_bytes(n, m)
     i16 = {
         "macs": n * D + D * m + 2 * D,
         "table_reads": 4 * D,                           # 2 entries each for cos and sin
@@ -49,108 +46,55 @@ def cost_model(n, D, m):
     return {"float32": f32, "int16": i16}
 
 
-def run_bench(precision, D, n, m, N, threads, seed=0):
+def _time_float32(model, S32, obs, out_ref):
+    """ns per sample of each float32 kernel, and µs of one act call (K = 1)."""
+    import numpy as np
+    from hdpg import kernels as K
+    H, B, Cf, Mre, Mim, mean32, inv32 = model
+    cos_f, sin_f = out_ref[:2]
+    N, n, D, m = S32.shape[0], S32.shape[1], H.shape[1], Cf.shape[1]
+    P32 = K.project(S32, H, B).reshape(-1)
+    ker = {"project": _best_ns(lambda: K.project(S32, H, B)) / N,
+           "sincos": _best_ns(lambda: K.sincos(P32)) / N,
+           "encode": _best_ns(lambda: K.encode(S32, H, B)) / N,
+           "actor_mean": _best_ns(lambda: K.actor_mean(cos_f, Cf)) / N,
+           "critic_value": _best_ns(lambda: K.critic_value(cos_f, sin_f, Mre, Mim)) / N}
+    o1 = np.ascontiguousarray(obs[:1])
+    bufs = (np.empty((1, n), np.float32), np.empty((1, D), np.float32),
+            np.empty((1, D), np.float32), np.empty((1, m), np.float32), np.empty(1, np.float32))
+    act_ns = _best_ns(lambda: K.act(o1, mean32, inv32, 10.0, H, B, Cf, Mre, Mim, *bufs))
+    return {"impl": "C (hdpg.kernels)", "kernels_ns_per_sample": ker, "act_us": act_ns / 1e3}
+
+
+def _time_int16(p, S_q, obs, c_q, s_q):
+    """ns per sample of each int16 kernel, µs of one act call, and the formats."""
+    import numpy as np
+    from hdpg import _q15 as Q
+    from hdpg.q15 import formats
+    N, n, m = S_q.shape[0], S_q.shape[1], p.Ct_q.shape[0]
+    th = Q.project(S_q, p.H_q, p.B_q, p.phase_shift)
+    ker = {"project": _best_ns(lambda: Q.project(S_q, p.H_q, p.B_q, p.phase_shift)) / N,
+           "sincos": _best_ns(lambda: Q.sincos(th)) / N,
+           "encode": _best_ns(lambda: Q.encode(S_q, p.H_q, p.B_q, p.phase_shift)) / N,
+           "actor_mean": _best_ns(lambda: Q.actor_mean(c_q, p.Ct_q, p.c_frac)) / N,
+           "critic_value": _best_ns(
+               lambda: Q.critic_value(c_q, s_q, p.M_re_q, p.M_im_q, p.m_frac)) / N}
+    model = Q.Q15Model(**p.fields())
+    o1 = np.ascontiguousarray(obs[:1])
+    bufs = (np.empty((1, m), np.int32), np.empty(1, np.int32), np.empty((1, n), np.int16))
+    act_ns = _best_ns(lambda: model.act(o1, *bufs))
+    return {"impl": "C (hdpg._q15)", "kernels_ns_per_sample": ker, "act_us": act_ns / 1e3,
+            "formats": {"s_frac": p.s_frac, "h_frac": p.h_frac, "phase_shift": p.phase_shift,
+                        "c_frac": p.c_frac.tolist(), "m_frac": p.m_frac,
+                        "lut_entries": formats.LUT_SIZE, "out_frac": formats.OUT_FRAC}}
+
+
+def _accuracy(p, S_q, out_q, out_f):
+    """int16 (dequantised) against float32 on the same batch, and the table alone."""
     import numpy as np
     from hdpg.q15 import formats, golden as q
-    from hdpg.q15.policy import QuantizedPolicy
-    from hdpg.q15.synthetic import random_model
-
-    mdl = random_model(n=n, D=D, m=m, seed=seed)
-    rng = np.random.default_rng(seed + 1)
-    obs = mdl["obs_mean"] + rng.standard_normal((N, n)) * np.sqrt(mdl["obs_var"]) * 2
-    out = {"config": {"dim": D, "obs_dim": n, "act_dim": m, "batch": N, "threads": threads,
-                      "seed": seed}}
-    H, B, C = mdl["H"], mdl["B"], mdl["C"]
-    Mre, Mim = mdl["M_re"], mdl["M_im"]
-    mean32 = mdl["obs_mean"].astype(np.float32)
-    inv32 = mdl["obs_inv_std"].astype(np.float32)
-    S32 = np.clip((obs.astype(np.float32) - mean32) * inv32, -10, 10).astype(np.float32)
-    try:
-        from hdpg import kernels as K
-        K.set_num_threads(threads)
-        out["config"]["openmp"] = bool(K.has_openmp())
-    except ImportError:
-        K = None
-    Cf = np.asfortranarray(C)
-    res_f = {}
-    if K is not None:
-        cos_f, sin_f = K.encode(S32, H, B)
-        mu_f = K.actor_mean(cos_f, Cf)
-        V_f = K.critic_value(cos_f, sin_f, Mre, Mim)
-    else:
-        P = S32 @ H + B
-        cos_f, sin_f = np.cos(P), np.sin(P)
-        mu_f, V_f = cos_f @ C, (cos_f @ Mre + sin_f @ Mim) / D
-    if precision in ("float32", "both"):
-        ker = {}
-        if K is not None:
-            P32 = K.project(S32, H, B).reshape(-1)
-            ker["project"] = _best_ns(lambda: K.project(S32, H, B)) / N
-            ker["sincos"] = _best_ns(lambda: K.sincos(P32)) / N
-            ker["encode"] = _best_ns(lambda: K.encode(S32, H, B)) / N
-            ker["actor_mean"] = _best_ns(lambda: K.actor_mean(cos_f, Cf)) / N
-            ker["critic_value"] = _best_ns(lambda: K.critic_value(cos_f, sin_f, Mre, Mim)) / N
-            o1 = np.ascontiguousarray(obs[:1])
-            bufs = (np.empty((1, n), np.float32), np.empty((1, D), np.float32),
-                    np.empty((1, D), np.float32), np.empty((1, m), np.float32),
-                    np.empty(1, np.float32))
-            act_ns = _best_ns(lambda: K.act(o1, mean32, inv32, 10.0, H, B, Cf, Mre, Mim, *bufs))
-            impl = "C (hdpg.kernels)"
-        else:
-            ker["encode"] = _best_ns(lambda: (np.cos(S32 @ H + B), np.sin(S32 @ H + B))) / N
-            o1 = obs[:1]
-
-            def act_np():
-                s = np.clip((o1.astype(np.float32) - mean32) * inv32, -10, 10)
-                p = s @ H + B
-                c, si = np.cos(p), np.sin(p)
-                return c @ C, (c @ Mre + si @ Mim) / D
-            act_ns = _best_ns(act_np)
-            impl = "NumPy (hdpg.kernels not built)"
-        res_f = {"impl": impl, "kernels_ns_per_sample": ker, "act_us": act_ns / 1e3}
-        out["float32"] = res_f
-    p = QuantizedPolicy.from_float(H, B, C, Mre, Mim, mdl["obs_mean"], mdl["obs_inv_std"],
-                                   10.0)
-    S_q = q.quantize_obs(obs, p.obs_mean, p.obs_inv_std, p.obs_clip, p.s_frac)
-    try:
-        from hdpg import _q15 as Q
-    except ImportError:
-        Q = None
-    if Q is not None:
-        c_q, s_q = Q.encode(S_q, p.H_q, p.B_q, p.phase_shift)
-        mu_q = Q.actor_mean(c_q, p.Ct_q, p.c_frac)
-        V_q = Q.critic_value(c_q, s_q, p.M_re_q, p.M_im_q, p.m_frac)
-    else:
-        c_q, s_q = q.encode(S_q, p.H_q, p.B_q, p.phase_shift)
-        mu_q = q.actor_mean(c_q, p.Ct_q, p.c_frac)
-        V_q = q.critic_value(c_q, s_q, p.M_re_q, p.M_im_q, p.m_frac)
-    if precision in ("int16", "both"):
-        ker = {}
-        if Q is not None:
-            th = Q.project(S_q, p.H_q, p.B_q, p.phase_shift)
-            ker["project"] = _best_ns(lambda: Q.project(S_q, p.H_q, p.B_q, p.phase_shift)) / N
-            ker["sincos"] = _best_ns(lambda: Q.sincos(th)) / N
-            ker["encode"] = _best_ns(lambda: Q.encode(S_q, p.H_q, p.B_q, p.phase_shift)) / N
-            ker["actor_mean"] = _best_ns(lambda: Q.actor_mean(c_q, p.Ct_q, p.c_frac)) / N
-            ker["critic_value"] = _best_ns(
-                lambda: Q.critic_value(c_q, s_q, p.M_re_q, p.M_im_q, p.m_frac)) / N
-            model = Q.Q15Model(**p.fields())
-            o1 = np.ascontiguousarray(obs[:1])
-            bufs = (np.empty((1, m), np.int32), np.empty(1, np.int32), np.empty((1, n), np.int16))
-            act_ns = _best_ns(lambda: model.act(o1, *bufs))
-            impl = "C (hdpg._q15)"
-        else:
-            o1 = obs[:1]
-            act_ns = _best_ns(lambda: q.golden_act(o1, **p.fields()))
-            impl = "NumPy golden model (hdpg._q15 not built)"
-        out["int16"] = {"impl": impl, "kernels_ns_per_sample": ker, "act_us": act_ns / 1e3,
-                        "formats": {"s_frac": p.s_frac, "h_frac": p.h_frac,
-                                    "phase_shift": p.phase_shift, "c_frac": p.c_frac.tolist(),
-                                    "m_frac": p.m_frac, "lut_entries": formats.LUT_SIZE,
-                                    "out_frac": formats.OUT_FRAC}}
-    # accuracy: int16 (dequantised) against float32, and the table alone
-    c16, s16 = c_q / 32768.0, s_q / 32768.0
-    mu16, V16 = formats.dequantize_out(mu_q), formats.dequantize_out(V_q)
+    c_q, s_q, mu_q, V_q = out_q
+    cos_f, sin_f, mu_f, V_f = out_f
 
     def err(a, b):
         e = np.asarray(a, np.float64) - np.asarray(b, np.float64)
@@ -159,11 +103,45 @@ def run_bench(precision, D, n, m, N, threads, seed=0):
     ct, st = q.sincos(th)
     ang = 2 * np.pi * th.astype(np.float64) / 2.0 ** 32
     lsb = max(np.abs(ct - 32768 * np.cos(ang)).max(), np.abs(st - 32768 * np.sin(ang)).max())
-    out["accuracy"] = {"cos": err(c16, cos_f), "sin": err(s16, sin_f),
-                       "action_mean": err(mu16, mu_f), "value": err(V16, V_f),
-                       "action_mean_scale_rms": float(np.sqrt(np.mean(np.square(mu_f)))),
-                       "value_scale_rms": float(np.sqrt(np.mean(np.square(V_f)))),
-                       "table_max_error_lsb": float(lsb)}
+    return {"cos": err(c_q / 32768.0, cos_f), "sin": err(s_q / 32768.0, sin_f),
+            "action_mean": err(formats.dequantize_out(mu_q), mu_f),
+            "value": err(formats.dequantize_out(V_q), V_f),
+            "action_mean_scale_rms": float(np.sqrt(np.mean(np.square(mu_f)))),
+            "value_scale_rms": float(np.sqrt(np.mean(np.square(V_f)))),
+            "table_max_error_lsb": float(lsb)}
+
+
+def run_bench(precision, D, n, m, N, threads, seed=0):
+    """Kernel timings, act latency, int16 accuracy and the cost model, as one dict."""
+    import numpy as np
+    from hdpg import _q15 as Q, kernels as K
+    from hdpg.q15 import golden as q
+    from hdpg.q15.policy import QuantizedPolicy
+    from hdpg.q15.synthetic import random_model
+
+    K.set_num_threads(threads)
+    mdl = random_model(n=n, D=D, m=m, seed=seed)
+    rng = np.random.default_rng(seed + 1)
+    obs = mdl["obs_mean"] + rng.standard_normal((N, n)) * np.sqrt(mdl["obs_var"]) * 2
+    out = {"config": {"dim": D, "obs_dim": n, "act_dim": m, "batch": N, "threads": threads,
+                      "seed": seed, "openmp": bool(K.has_openmp())}}
+    H, B, Cf, Mre, Mim = mdl["H"], mdl["B"], np.asfortranarray(mdl["C"]), mdl["M_re"], mdl["M_im"]
+    mean32 = mdl["obs_mean"].astype(np.float32)
+    inv32 = mdl["obs_inv_std"].astype(np.float32)
+    S32 = np.clip((obs.astype(np.float32) - mean32) * inv32, -10, 10).astype(np.float32)
+    cos_f, sin_f = K.encode(S32, H, B)
+    out_f = (cos_f, sin_f, K.actor_mean(cos_f, Cf), K.critic_value(cos_f, sin_f, Mre, Mim))
+    if precision in ("float32", "both"):
+        out["float32"] = _time_float32((H, B, Cf, Mre, Mim, mean32, inv32), S32, obs, out_f)
+    p = QuantizedPolicy.from_float(H, B, mdl["C"], Mre, Mim, mdl["obs_mean"],
+                                   mdl["obs_inv_std"], 10.0)
+    S_q = q.quantize_obs(obs, p.obs_mean, p.obs_inv_std, p.obs_clip, p.s_frac)
+    c_q, s_q = Q.encode(S_q, p.H_q, p.B_q, p.phase_shift)
+    out_q = (c_q, s_q, Q.actor_mean(c_q, p.Ct_q, p.c_frac),
+             Q.critic_value(c_q, s_q, p.M_re_q, p.M_im_q, p.m_frac))
+    if precision in ("int16", "both"):
+        out["int16"] = _time_int16(p, S_q, obs, c_q, s_q)
+    out["accuracy"] = _accuracy(p, S_q, out_q, out_f)
     out["cost_model"] = cost_model(n, D, m)
     if "float32" in out and "int16" in out:
         out["speedup_int16_vs_float32"] = out["float32"]["act_us"] / out["int16"]["act_us"]
