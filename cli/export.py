@@ -36,8 +36,8 @@ def export(model, precision, fmt, out, force, no_critic, name):
     from hdpg.export import ExportError, export_model
     from hdpg.modelio import ModelFormatError
     if fmt == "c":
-        from hdpg.export import _C_NAME
-        if not _C_NAME.match(name):
+        from hdpg.export import is_c_identifier
+        if not is_c_identifier(name):
             raise click.BadParameter(f"{name!r} is not a C identifier", param_hint="--name")
     if os.path.lexists(out) and not force:
         raise click.ClickException(f"{out} exists (use --force to overwrite)")

@@ -179,6 +179,11 @@ def build_blob(arrays, meta, precision="int16", critic=True):
 _C_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
+def is_c_identifier(name):
+    """True when ``name`` can name the blob's C array."""
+    return bool(_C_NAME.match(name))
+
+
 def c_source(blob, name="hdpg_model_data", header=False, comment=""):
     """C99 text defining the blob as ``const uint64_t name[]`` and ``name_size`` (bytes).
 
@@ -187,7 +192,7 @@ def c_source(blob, name="hdpg_model_data", header=False, comment=""):
     aligned as ``hdpg_model_load`` requires. ``header=True`` gives a
     header-only variant (``static const``, include guard) to #include once.
     """
-    if not _C_NAME.match(name):
+    if not is_c_identifier(name):
         raise ExportError(f"{name!r} is not a C identifier")
     if len(blob) % 8:
         raise ExportError("blob size is not a multiple of 8")
