@@ -85,7 +85,7 @@ def extensions():
 
 
 setup(
-    packages=["hdpg", "hdpg.cli"],
+    packages=["hdpg", "hdpg.q15", "hdpg.cli"],
     package_dir={"hdpg": "hdpg", "hdpg.cli": "cli"},
     ext_modules=extensions(),
     cmdclass={"build_ext": BuildExt},

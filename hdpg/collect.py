@@ -169,9 +169,6 @@ class Collector:
         buf.last_values[:] = self.value_of(model.forward, self.obs)
         return episode_returns(buf.rewards, buf.terminated | buf.truncated, self.carry)
 
-    def close(self):
-        self.env.close()
-
 
 class SingleEnvCollector(Collector):
     """One gymnasium env in this process."""
