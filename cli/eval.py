@@ -1,32 +1,11 @@
-"""``hdpg eval``: mean and std of the return of a model's deterministic policy."""
+"""``hdpg eval``: returns, episode lengths and falls of a model's deterministic policy
+(thin over :func:`hdpg.evaluate.evaluate`)."""
 import json
-import math
 
 import click
 
 from ._options import (json_option, load_model_or_fail, make_env_or_fail, model_argument,
                        precision_option, seed_option)
-
-
-def evaluate(policy, env, episodes, seed):
-    """Returns of ``episodes`` episodes of ``policy`` (rows -> actions) on ``env``."""
-    import numpy as np
-    from hdpg.agent import ObservationError
-    returns = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed + i)
-        total, done = 0.0, False
-        while not done:
-            obs = np.asarray(obs, np.float64)
-            if not np.all(np.isfinite(obs)):
-                raise ObservationError(f"episode {i}: the env returned an observation "
-                                       f"holding NaN or inf")
-            action = policy(obs.reshape(1, -1))[0]
-            obs, r, term, trunc, _ = env.step(action)
-            total += float(r)
-            done = term or trunc
-        returns.append(total)
-    return returns
 
 
 @click.command("eval")
@@ -41,7 +20,9 @@ def eval_cmd(model, env_id, episodes, seed, precision, as_json):
     """Evaluate MODEL's deterministic policy (the mean action, clipped).
 
     Episode i is reset with seed SEED+i, so a given seed always plays the same
-    episodes.
+    episodes. An episode "ended early" (a fall) when the env terminated it before
+    its time limit. With --json: the returns and lengths of every episode, the
+    number of falls and the mean length.
 
     \b
     Examples:
@@ -49,8 +30,8 @@ def eval_cmd(model, env_id, episodes, seed, precision, as_json):
       hdpg eval model.npz --episodes 100 --json
       hdpg eval model.npz --env Walker2d-v5 --seed 7
     """
-    import numpy as np
     from hdpg.agent import EnvError, ObservationError
+    from hdpg.evaluate import evaluate
     m = load_model_or_fail(model)
     env_id = env_id or m.env_id
     if not env_id:
@@ -66,18 +47,18 @@ def eval_cmd(model, env_id, episodes, seed, precision, as_json):
         except ValueError as e:
             raise click.BadParameter(str(e), param_hint="--precision") from None
         try:
-            returns = evaluate(policy, env, episodes, seed)
+            res = evaluate(policy, env, episodes, seed)
         except ObservationError as e:
             raise click.ClickException(str(e)) from None
     finally:
         env.close()
-    mean = float(np.mean(returns))
-    std = float(np.std(returns))
     if as_json:
         click.echo(json.dumps({
-            "env": env_id, "episodes": episodes, "mean_return": mean, "std_return": std,
-            "precision": precision, "seed": seed, "model": model,
-            "steps_trained": m.num_timesteps, "returns": returns}))
+            "env": env_id, "episodes": episodes, "mean_return": res.mean,
+            "std_return": res.std, "precision": precision, "seed": seed, "model": model,
+            "steps_trained": m.num_timesteps, "returns": list(res.returns),
+            "lengths": list(res.lengths), "falls": res.falls, "mean_length": res.mean_length}))
     else:
-        click.echo(f"{env_id}: mean return {mean:.2f} ± {std:.2f} over {episodes} episodes "
-                   f"({precision}, model trained {m.num_timesteps} steps)")
+        click.echo(f"{env_id}: mean return {res.mean:.2f} ± {res.std:.2f} over {episodes} "
+                   f"episodes, {res.falls} ended early (mean length {res.mean_length:.0f} "
+                   f"steps; {precision}, model trained {m.num_timesteps} steps)")

@@ -9,6 +9,8 @@ import sys
 
 import click
 
+from hdpg.callbacks import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_EVERY
+
 from ._options import build_config, config_options, config_overrides, make_env_or_fail, seed_option
 
 
@@ -36,14 +38,25 @@ def _write_curve(run):
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True,
               help="Threads of the C kernels (OpenMP). 1 is fastest here: the per-step "
                    "kernels are too small to split, and use --num-envs for more cores.")
+@click.option("--eval-every", type=click.IntRange(min=0), default=DEFAULT_EVAL_EVERY,
+              show_default=True,
+              help="Evaluate the deterministic policy after the first update at or past every "
+                   "multiple of this many env steps, and at the end; 0: never. Results go to "
+                   "progress.csv (eval_return, eval_std, eval_falls, eval_length), the best "
+                   "model to best_model.npz.")
+@click.option("--eval-episodes", type=click.IntRange(min=1), default=DEFAULT_EVAL_EPISODES,
+              show_default=True,
+              help="Episodes per evaluation, reset with seeds 0..K-1 (the episodes `hdpg eval "
+                   "--episodes K` plays).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @config_options
-def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads, quiet, preset,
-          **kwargs):
+def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads, eval_every,
+          eval_episodes, quiet, preset, **kwargs):
     """Train HDPG on ENV and write a run folder.
 
     The folder gets model.npz (atomically, every --checkpoint-every updates and at
-    the end), progress.csv (one row per update), config.json and curve.png.
+    the end), progress.csv (one row per update), config.json, curve.png and, with
+    evaluation on (--eval-every, by default every 100000 steps), best_model.npz.
     Ctrl-C writes a checkpoint and prints how to resume.
 
     \b
@@ -52,6 +65,8 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
       hdpg train --env HalfCheetah-v4 --steps 300000 --seed 1 --out runs/hc1
       hdpg train --env HalfCheetah-v4 --steps 1000000 --out runs/hc1 --resume
       hdpg train --env Walker2d-v4 --preset paper --num-envs 2
+      hdpg train --env Hopper-v4 --eval-every 50000 --eval-episodes 10
+      hdpg train --env HalfCheetah-v4 --eval-every 0     # no evaluation
     """
     overrides = config_overrides(kwargs)
     cfg = build_config(preset, overrides, env_id)
@@ -83,11 +98,13 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
                 return
         else:
             model = _start(run, env, env_id, cfg, dim, seed, preset, overrides)
-        run.write_config(model, steps, preset=preset, num_envs=num_envs, command=sys.argv)
+        run.write_config(model, steps, preset=preset, num_envs=num_envs, command=sys.argv,
+                         eval={"every": eval_every, "episodes": eval_episodes, "seed": 0})
         resume_cmd = (f"hdpg train --env {env_id} --steps {steps} --out {out} --resume"
                       + (f" --num-envs {num_envs}" if num_envs > 1 else ""))
         try:
-            run.train(model, steps, checkpoint_every=checkpoint_every, progress_bar=not quiet)
+            run.train(model, steps, checkpoint_every=checkpoint_every, progress_bar=not quiet,
+                      eval_every=eval_every, eval_episodes=eval_episodes)
         except ForcedStop:
             click.echo(f"\nstopped by a second interrupt, without a new checkpoint; the last "
                        f"one is {run.model_path} (if any)\nresume with: {resume_cmd}", err=True)
@@ -103,7 +120,8 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
             raise click.ClickException(f"{e}{last}") from None
         _write_curve(run)
         click.echo(f"trained {env_id} to {model.num_timesteps} steps: mean return (last 100 "
-                   f"episodes) {model.mean_return_100:.1f}; model in {run.model_path}", err=True)
+                   f"episodes) {model.mean_return_100:.1f}; model in {run.model_path}"
+                   + _best_text(run), err=True)
     except KeyboardInterrupt:  # before training started: nothing to save
         click.echo("\ninterrupted before training started; nothing written beyond config",
                    err=True)
@@ -113,6 +131,17 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
             env.close()  # the env this command made (the model does not own it)
         except Exception:  # vector env workers already gone (SIGINT reaches them too)
             pass
+
+
+def _best_text(run):
+    """'; best eval ...' for the final line, or '' when no evaluation ran."""
+    best = run.best_eval()
+    if best is None:
+        return ""
+    falls = best.get("eval_falls")
+    return (f"; best deterministic eval return {best['eval_return']:.1f} at "
+            f"{best['env_steps']} steps" + (f" ({falls} fell)" if falls else "")
+            + f", in {run.best_model_path}")
 
 
 def _resume(run, env, env_id, cfg, overrides):

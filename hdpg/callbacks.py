@@ -24,7 +24,14 @@ their rule: only ``False`` stops, ``None`` continues.
 Here: :class:`CallbackList`, :class:`FunctionCallback`,
 :class:`ProgressBarCallback` (click's progress bar), :class:`CSVLogger` (the one
 progress-CSV schema, :data:`PROGRESS_COLUMNS`, of ``hdpg train`` and
-``hdpg sweep``) and :class:`CheckpointCallback`.
+``hdpg sweep``), :class:`CheckpointCallback` and :class:`EvalCallback`
+(deterministic evaluation during training, best_model.npz).
+
+Callbacks share the update's ``stats`` dict: what one adds (EvalCallback's
+``eval_*`` entries), the ones after it see. So that the evaluation lands in the
+update's progress.csv row, :func:`make_callback` puts the EvalCallbacks of a
+list first (before the progress bar and CSVLogger); a :class:`CallbackList` you
+build yourself runs in your order.
 """
 import contextlib
 import csv
@@ -51,8 +58,15 @@ PROGRESS_COLUMNS = [
     "actor_s",             # seconds of the actor's update
     "critic_s",            # seconds of the critic's update (in its own thread)
     "update_s",            # seconds of the whole update
+    # EvalCallback's, empty in the rows of updates without an evaluation:
+    "eval_return",         # mean return of the deterministic evaluation episodes
+    "eval_std",            # their standard deviation (ddof 0)
+    "eval_falls",          # how many of them ended early (terminated, not the time limit)
+    "eval_length",         # their mean length in env steps
+    "eval_s",              # seconds the evaluation took (included in wall_s and steps_per_s)
 ]
-_INT_COLUMNS = {"env_steps", "episodes", "updates", "epochs", "batch_steps"}
+_INT_COLUMNS = {"env_steps", "episodes", "updates", "epochs", "batch_steps", "eval_falls"}
+EVAL_COLUMNS = [c for c in PROGRESS_COLUMNS if c.startswith("eval_")]
 
 
 class BaseCallback:
@@ -165,22 +179,26 @@ class FunctionCallback(BaseCallback):
 
 def make_callback(callback=None, progress_bar=False):
     """One BaseCallback from what ``learn(callback=...)`` accepts: None, a
-    BaseCallback, a function ``fn(model, stats)``, or a list of these; with
-    ``progress_bar`` a :class:`ProgressBarCallback` goes first."""
-    if isinstance(callback, BaseCallback):
-        out = callback
-    elif callback is None:
-        out = None
+    BaseCallback, a function ``fn(model, stats)``, or a list of these. In a list
+    the :class:`EvalCallback` s go first (their stats then reach the others, see
+    the module docstring); with ``progress_bar`` a :class:`ProgressBarCallback`
+    comes next, before the rest."""
+    if callback is None:
+        items = []
+    elif isinstance(callback, BaseCallback):
+        items = [callback]
     elif isinstance(callback, (list, tuple)):
-        out = CallbackList([make_callback(c) for c in callback])
+        items = [make_callback(c) for c in callback]
     elif callable(callback):
-        out = FunctionCallback(callback)
+        items = [FunctionCallback(callback)]
     else:
         raise TypeError(f"callback must be a BaseCallback, a function (model, stats) or a "
                         f"list of these, not {type(callback).__name__}")
-    if progress_bar:
-        return CallbackList([ProgressBarCallback()] + ([out] if out is not None else []))
-    return out if out is not None else CallbackList([])
+    if len(items) == 1 and not progress_bar and not isinstance(callback, (list, tuple)):
+        return items[0]
+    evals = [c for c in items if isinstance(c, EvalCallback)]
+    rest = [c for c in items if not isinstance(c, EvalCallback)]
+    return CallbackList(evals + ([ProgressBarCallback()] if progress_bar else []) + rest)
 
 
 # ------------------------------------------------------------- progress bar
@@ -194,7 +212,9 @@ def _hms(seconds):
 class ProgressBarCallback(BaseCallback):
     """Progress on ``stream`` (stderr by default), with absolute step counts (a run
     resumed at 321000 of 1000000 shows 321000/1000000), elapsed time and ETA of
-    this learn() call, steps/s, the mean return and σ.
+    this learn() call, steps/s, the mean return, σ and, once an
+    :class:`EvalCallback` before it has run, the last evaluation's mean return and
+    its falls.
 
     On a terminal it is click's progress bar, redrawn after every update. Elsewhere
     (a CI log, a file) it writes a plain line when another 10% of this call's steps
@@ -209,6 +229,7 @@ class ProgressBarCallback(BaseCallback):
         super().__init__()
         self.stream = stream
         self._bar = None
+        self._eval = None  # (mean return, falls) of the last evaluation seen
 
     def _on_training_start(self):
         self._out = self.stream if self.stream is not None else sys.stderr
@@ -238,8 +259,12 @@ class ProgressBarCallback(BaseCallback):
                    f"{s.get('mean_return_100', math.nan):.1f}")
         else:
             ret = "no episode finished yet"
-        return (f"elapsed {_hms(elapsed)}, ETA {_hms(eta)}  {rate:.0f} steps/s  {ret}  "
+        text = (f"elapsed {_hms(elapsed)}, ETA {_hms(eta)}  {rate:.0f} steps/s  {ret}  "
                 f"sigma {s.get('sigma', math.nan):.3f}")
+        if self._eval is not None:
+            text += f"  eval {self._eval[0]:.1f}" + (f", {self._eval[1]} fell" if self._eval[1]
+                                                     else "")
+        return text
 
     def line(self):
         """The plain line written where there is no terminal."""
@@ -247,6 +272,8 @@ class ProgressBarCallback(BaseCallback):
         return f"{self.num_timesteps}/{self.total_timesteps} ({pct}%)  {self.text()}"
 
     def _on_update(self):
+        if self.stats.get("eval_return") is not None:
+            self._eval = (self.stats["eval_return"], self.stats.get("eval_falls"))
         if self._bar is not None:
             self._bar.update(self.num_timesteps - self._last_steps, self.text())
             self._last_steps = self.num_timesteps
@@ -397,3 +424,137 @@ class CheckpointCallback(BaseCallback):
         if self.stats["updates"] % self.every_updates == 0:
             self.model.save(self.path)
         return True
+
+
+# --------------------------------------------------------------- evaluation
+# hdpg train's defaults (--eval-every, --eval-episodes): ten points on a 1M-step
+# curve and ~5% more env steps (at most 5 x 1000 steps per 100k); what that costs
+# in time is in the README ("Using it").
+DEFAULT_EVAL_EVERY = 100_000
+DEFAULT_EVAL_EPISODES = 5
+
+
+class EvalCallback(BaseCallback):
+    """Evaluate the model during training, as SB3's ``EvalCallback`` does.
+
+    After the first update at or past every multiple of ``eval_every`` env steps
+    (absolute counts, so a resumed run evaluates at the same points; an update
+    that passes two multiples evaluates once), and after the update that reaches
+    learn()'s target (``eval_at_end``; not after a stop or Ctrl-C), it plays
+    ``n_eval_episodes`` episodes on ``eval_env`` with :func:`hdpg.evaluate.evaluate`
+    (episode i reset with ``seed + i``, the same episodes every time, as
+    ``hdpg eval --seed SEED`` plays them) and adds ``eval_return``, ``eval_std``,
+    ``eval_falls``, ``eval_length`` and ``eval_s`` to the update's stats, which
+    CSVLogger writes when it runs after this callback (:func:`make_callback`
+    sees to that).
+
+    The policy is the deterministic one (the mean action, clipped) in
+    ``precision``, by default the model's own training precision
+    (``model.policy(model.config.precision)``): an int16 model is judged in int16,
+    as ``hdpg eval --precision int16`` would. ``deterministic=False`` plays
+    ``model.predict``'s stochastic actions instead (from predict's own generator).
+    Evaluating never touches the training env or ``model.rng``: a run with
+    evaluation gives the same model as one without, bit for bit.
+
+    When the mean return beats ``best_mean_reward`` (-inf at first; a resumed run
+    passes the best so far, :meth:`hdpg.runfolder.RunFolder.best_eval` reads it back
+    from progress.csv) the model is saved to ``best_model_path`` (atomically, if
+    given) and ``callback_on_new_best`` (a callback or function, told with this
+    update's stats) runs; it returning False stops training.
+
+    ``eval_env``: a gymnasium env (left open), an env id, or None for one env of
+    the model's env id; the latter two are made at training start and closed at
+    training end. Attributes: ``last_result`` (an EvalResult), ``evaluations``
+    (``(env_steps, EvalResult)`` of every evaluation of this callback),
+    ``best_mean_reward``, ``best_timesteps``.
+    """
+
+    def __init__(self, eval_env=None, eval_every=DEFAULT_EVAL_EVERY,
+                 n_eval_episodes=DEFAULT_EVAL_EPISODES, seed=0, best_model_path=None,
+                 callback_on_new_best=None, deterministic=True, precision=None,
+                 eval_at_end=True, best_mean_reward=-math.inf, verbose=0):
+        super().__init__(verbose)
+        for name, v in (("eval_every", eval_every), ("n_eval_episodes", n_eval_episodes)):
+            if isinstance(v, bool) or int(v) != v or v < 1:
+                raise ValueError(f"{name}={v!r}: must be a positive integer")
+        self.eval_env = eval_env
+        self.eval_every = int(eval_every)
+        self.n_eval_episodes = int(n_eval_episodes)
+        self.seed = int(seed)
+        self.best_model_path = os.fspath(best_model_path) if best_model_path is not None else None
+        self.callback_on_new_best = (make_callback(callback_on_new_best)
+                                     if callback_on_new_best is not None else None)
+        self.deterministic = bool(deterministic)
+        self.precision = precision
+        self.eval_at_end = bool(eval_at_end)
+        self.best_mean_reward = float(best_mean_reward)
+        self.best_timesteps = None
+        self.last_result = None
+        self.evaluations = []
+        self._env = None
+        self._owns_env = False
+
+    def _init_callback(self):
+        if self.callback_on_new_best is not None:
+            self.callback_on_new_best.parent = self
+            self.callback_on_new_best.init_callback(self.model)
+
+    def _on_training_start(self):
+        if self._env is None:
+            self._env, self._owns_env = self._make_env()
+        self._done = self.num_timesteps // self.eval_every  # multiples already behind us
+        if self.callback_on_new_best is not None:
+            self.callback_on_new_best.on_training_start(self.total_timesteps)
+
+    def _make_env(self):
+        from .env import make_env
+        if self.eval_env is not None and not isinstance(self.eval_env, str):
+            return self.eval_env, False
+        env_id = self.eval_env or self.model.env_id
+        if not env_id:
+            raise ValueError("EvalCallback: the model names no env id; pass eval_env")
+        return make_env(env_id, 1), True
+
+    def _on_update(self):
+        passed = self.num_timesteps // self.eval_every
+        at_end = self.eval_at_end and self.num_timesteps >= self.total_timesteps
+        if passed <= self._done and not at_end:
+            return True
+        self._done = passed
+        return self._evaluate()
+
+    def _policy(self):
+        model = self.model
+        if not self.deterministic:
+            return lambda rows: model.predict(rows, deterministic=False)[0]
+        return model.policy(self.precision or model.config.precision)
+
+    def _evaluate(self):
+        from .evaluate import evaluate
+        t0 = time.perf_counter()
+        res = evaluate(self._policy(), self._env, self.n_eval_episodes, self.seed)
+        self.stats.update(eval_return=res.mean, eval_std=res.std, eval_falls=res.falls,
+                          eval_length=res.mean_length, eval_s=time.perf_counter() - t0)
+        self.last_result = res
+        self.evaluations.append((self.num_timesteps, res))
+        if self.verbose:
+            print(f"eval at {self.num_timesteps} steps: {res.mean:.1f} ± {res.std:.1f}, "
+                  f"{res.falls} of {res.episodes} fell", file=sys.stderr)
+        if not res.mean > self.best_mean_reward:
+            return True
+        self.best_mean_reward, self.best_timesteps = res.mean, self.num_timesteps
+        if self.best_model_path is not None:
+            self.model.save(self.best_model_path)
+        if self.callback_on_new_best is not None:
+            return self.callback_on_new_best.on_update(self.stats)
+        return True
+
+    def _on_training_end(self):
+        try:
+            if self.callback_on_new_best is not None:
+                self.callback_on_new_best.on_training_end()
+        finally:
+            if self._owns_env and self._env is not None:
+                self._env.close()
+            if self._owns_env:
+                self._env = None

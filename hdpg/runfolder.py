@@ -3,7 +3,9 @@
 Layout::
 
     model.npz      the model: every ``checkpoint_every`` updates, at the end, on Ctrl-C
-    progress.csv   one row per update (hdpg.callbacks.PROGRESS_COLUMNS)
+    best_model.npz the model of the best deterministic evaluation so far (with eval_every)
+    progress.csv   one row per update (hdpg.callbacks.PROGRESS_COLUMNS; the eval_*
+                   columns filled in the rows of updates that evaluated)
     config.json    what was run: env, steps, seed, D, hyperparameters, command, version
     curve.png      the learning curve (when matplotlib is installed)
 
@@ -15,25 +17,32 @@ Layout::
     model = run.load(env) if run.has_checkpoint() else HDPG(env, seed=0)
     run.create(exist_ok=True)
     run.write_config(model, steps=1_000_000)
-    run.train(model, 1_000_000, checkpoint_every=5, progress_bar=True)
+    run.train(model, 1_000_000, checkpoint_every=5, progress_bar=True, eval_every=100_000)
     run.write_curve()
+    run.best_eval()   # the progress row of the best evaluation (best_model.npz), or None
 
 :meth:`RunFolder.train` resumes where the model is: progress.csv loses the rows
 written after the model's checkpoint (a kill between a row and the next
 checkpoint, or in the middle of a row), the temporary files of writes that a
 kill cut short are removed, and the wall clock continues from the last row.
+The best evaluation so far is read back from progress.csv (the highest
+``eval_return`` of the rows kept), so a resumed run replaces best_model.npz only
+with a better model; best_model.npz is the model of that row.
 Every file but the append-only progress.csv is written through
 :mod:`hdpg.fileio` (atomically).
 """
 import csv
 import io
+import math
 import os
 import sys
 
-from .callbacks import PROGRESS_COLUMNS, CheckpointCallback, CSVLogger, read_progress
+from .callbacks import (DEFAULT_EVAL_EPISODES, PROGRESS_COLUMNS, CheckpointCallback, CSVLogger,
+                        EvalCallback, read_progress)
 from .fileio import atomic_write, remove_stale_temporaries, write_json, write_text
 
 MODEL, PROGRESS, CONFIG, CURVE = "model.npz", "progress.csv", "config.json", "curve.png"
+BEST = "best_model.npz"
 
 
 def trim_progress(path, max_steps):
@@ -104,6 +113,7 @@ class RunFolder:
         self.progress_path = os.path.join(self.path, PROGRESS)
         self.config_path = os.path.join(self.path, CONFIG)
         self.curve_path = os.path.join(self.path, CURVE)
+        self.best_model_path = os.path.join(self.path, BEST)
 
     def __repr__(self):
         return f"RunFolder({self.path!r})"
@@ -124,11 +134,13 @@ class RunFolder:
         from .agent import HDPG
         return HDPG.load(self.model_path, env=env, num_envs=num_envs)
 
-    def write_config(self, model, steps, preset="default", num_envs=None, command=None):
+    def write_config(self, model, steps, preset="default", num_envs=None, command=None,
+                     **extra):
         """config.json: what this run trains (``num_envs`` defaults to the model's,
-        ``command`` to sys.argv)."""
+        ``command`` to sys.argv; ``extra`` entries are added, e.g. the evaluation's
+        settings)."""
         from . import __version__, kernels
-        write_json(self.config_path, {
+        write_json(self.config_path, {**extra,
             "env": model.env_id, "steps": int(steps), "seed": model.seed,
             "num_envs": int(model.num_envs if num_envs is None else num_envs),
             "preset": preset, "dim": model.dim,
@@ -142,16 +154,33 @@ class RunFolder:
         """Make the folder agree with a model at ``num_timesteps``: drop the progress
         rows past it and the temporaries of killed writes."""
         trim_progress(self.progress_path, num_timesteps)
-        for name in (MODEL, PROGRESS, CONFIG, CURVE):
+        for name in (MODEL, BEST, PROGRESS, CONFIG, CURVE):
             remove_stale_temporaries(self.path, name)
 
+    def best_eval(self):
+        """The progress.csv row of the best evaluation (the highest ``eval_return``,
+        the first of equals: the model best_model.npz holds); None when no row has
+        an evaluation."""
+        if not os.path.isfile(self.progress_path):
+            return None
+        best = None
+        for row in read_progress(self.progress_path):
+            r = row.get("eval_return")
+            if r is not None and r == r and (best is None or r > best["eval_return"]):
+                best = row
+        return best
+
     def train(self, model, total_timesteps, checkpoint_every=1, progress_bar=False,
-              callback=None):
+              callback=None, eval_every=0, eval_episodes=DEFAULT_EVAL_EPISODES, eval_seed=0):
         """Train ``model`` up to ``total_timesteps`` env steps in all (absolute, as
         ``hdpg train --steps``; nothing happens when it is there already).
 
         Appends to progress.csv, saves model.npz every ``checkpoint_every`` updates
-        (None: only at the end) and at the end; ``callback`` (anything
+        (None: only at the end) and at the end. With ``eval_every`` (env steps; 0
+        or None: no evaluation) an :class:`hdpg.callbacks.EvalCallback` plays
+        ``eval_episodes`` deterministic episodes (reset with ``eval_seed + i``) on
+        an env of the model's id at every multiple and at the end, logs them in
+        the same progress row and keeps best_model.npz. ``callback`` (anything
         ``HDPG.learn`` takes) runs after those. Ctrl-C saves a checkpoint and
         re-raises KeyboardInterrupt; a second Ctrl-C (hdpg.agent.ForcedStop)
         re-raises at once without one. Returns the model.
@@ -160,7 +189,14 @@ class RunFolder:
         if model.num_timesteps >= total_timesteps:
             return model
         self.prepare_resume(model.num_timesteps)
-        callbacks = [CSVLogger(self.progress_path, append=True)]
+        callbacks = []
+        if eval_every:
+            best = self.best_eval()
+            callbacks.append(EvalCallback(
+                None, eval_every, eval_episodes, seed=eval_seed,
+                best_model_path=self.best_model_path,
+                best_mean_reward=best["eval_return"] if best else -math.inf))
+        callbacks.append(CSVLogger(self.progress_path, append=True))
         if checkpoint_every:
             callbacks.append(CheckpointCallback(self.model_path, checkpoint_every))
         if callback is not None:

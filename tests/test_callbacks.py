@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import pytest
 
 from hdpg import HDPG, HDPGConfig, kernels
-from hdpg.callbacks import (PROGRESS_COLUMNS, BaseCallback, CallbackList, CheckpointCallback,
+from hdpg.callbacks import (EVAL_COLUMNS, PROGRESS_COLUMNS, BaseCallback, CallbackList, CheckpointCallback,
                             CSVLogger, FunctionCallback, ProgressBarCallback, make_callback,
                             read_progress)
 from hdpg.runfolder import RunFolder, trim_progress
@@ -158,8 +158,8 @@ def test_csv_logger_schema_append_and_wall_clock(tmp_path):
     assert [r["env_steps"] for r in rows] == [200, 400, 600]
     assert [r["batch_steps"] for r in rows] == [200, 200, 200]
     assert [r["updates"] for r in rows] == [1, 2, 3]
-    for col in PROGRESS_COLUMNS:
-        assert rows[-1][col] is not None, col  # every column is filled
+    for col in PROGRESS_COLUMNS:  # every column is filled, but the evaluation's (none ran)
+        assert (rows[-1][col] is None) == (col in EVAL_COLUMNS), col
     # append: the wall clock goes on from the last row; a short last batch is logged as such
     log = CSVLogger(path, append=True, keep_rows=True)
     model.learn(300, callback=log)

@@ -226,6 +226,47 @@ def test_model_that_does_not_fit_env(trained):
     assert_one_line_error(r, 2, "unknown env id")
 
 
+def test_eval_json_has_lengths_and_falls(trained):
+    r = run("eval", trained / "model.npz", "--episodes", 3, "--json")
+    d = json.loads(r.output)
+    assert len(d["lengths"]) == len(d["returns"]) == 3
+    assert all(isinstance(n, int) and 1 <= n <= 1000 for n in d["lengths"])
+    assert d["mean_length"] == pytest.approx(np.mean(d["lengths"]))
+    assert d["falls"] == sum(n < 1000 for n in d["lengths"])  # InvertedPendulum: 1000-step limit
+    r = run("eval", trained / "model.npz", "--episodes", 3)
+    assert f"{d['falls']} ended early" in r.output
+
+
+def test_train_eval_every_end_to_end(tmp_path):
+    out = tmp_path / "ev"
+    r = run("train", "--env", ENV, "--steps", 1500, "--out", out, "--eval-every", 1000,
+            "--eval-episodes", 2, *FAST)
+    assert r.exit_code == 0, r.output
+    with open(out / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == PROGRESS_COLUMNS
+    evaluated = [int(x["env_steps"]) for x in rows if x["eval_return"] != ""]
+    assert evaluated == [1000, 1500]  # the first multiple, and the end
+    assert rows[0]["eval_std"] == rows[0]["eval_falls"] == rows[0]["eval_length"] == ""
+    best = max((x for x in rows if x["eval_return"]), key=lambda x: float(x["eval_return"]))
+    assert (out / "best_model.npz").exists()
+    assert "best deterministic eval return" in r.output and "best_model.npz" in r.output
+    # the logged evaluation is what `hdpg eval` of best_model.npz plays (seeds 0, 1)
+    d = json.loads(run("eval", out / "best_model.npz", "--episodes", 2, "--json").output)
+    assert d["steps_trained"] == int(best["env_steps"])
+    assert d["mean_return"] == pytest.approx(float(best["eval_return"]), rel=1e-5)
+    assert d["falls"] == int(best["eval_falls"])
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["eval"] == {"every": 1000, "episodes": 2, "seed": 0}
+    # --eval-every 0: no evaluation, no best model, nothing said about one
+    out0 = tmp_path / "noev"
+    r = run("train", "--env", ENV, "--steps", 1000, "--out", out0, "--eval-every", 0, *FAST)
+    assert r.exit_code == 0, r.output
+    assert not (out0 / "best_model.npz").exists() and "best" not in r.output
+    with open(out0 / "progress.csv", newline="") as f:
+        assert all(x["eval_return"] == "" for x in csv.DictReader(f))
+
+
 def test_eval_int16(trained):
     r = run("eval", trained / "model.npz", "--episodes", 1, "--precision", "int16", "--json")
     assert r.exit_code == 0, r.output
