@@ -8,6 +8,12 @@ issue's goal (>= 0.85 single env). The two alternate in --rounds rounds and
 the medians are reported, so that a load that changes during the run (the
 machine is shared) biases neither side.
 
+The goal is judged with hdpg train's defaults, its periodic evaluation included
+(hdpg.callbacks.DEFAULT_EVAL_EVERY, DEFAULT_EVAL_EPISODES): the cost of one
+evaluation step is measured on the trained model, and ``ratio_with_eval`` charges
+the worst case (every episode runs to the time limit) to every
+DEFAULT_EVAL_EVERY training steps.
+
     python bench/train_throughput.py --env Walker2d-v4 --dim 1500 --steps 30000
     python bench/train_throughput.py --env HalfCheetah-v4 --dim 1000 --num-envs 2
 """
@@ -57,6 +63,28 @@ class TrainRunner:
         return done / dt, sum(upd) / done
 
 
+def eval_us_per_step(model, env_id, episodes):
+    """Microseconds per step of the deterministic evaluation of ``model``, and the
+    env's time limit."""
+    import gymnasium as gym
+    from hdpg.evaluate import evaluate
+    env = gym.make(env_id)
+    try:
+        t0 = time.perf_counter()
+        res = evaluate(model.policy(model.config.precision), env, episodes, seed=0)
+        dt = time.perf_counter() - t0
+        return 1e6 * dt / sum(res.lengths), env.spec.max_episode_steps
+    finally:
+        env.close()
+
+
+def with_eval(train_steps_per_s, eval_us, limit):
+    """Training steps/s with hdpg train's default evaluation, at worst (full episodes)."""
+    from hdpg.callbacks import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_EVERY
+    eval_s = eval_us * 1e-6 * DEFAULT_EVAL_EPISODES * (limit or 1000)
+    return 1.0 / (1.0 / train_steps_per_s + eval_s / DEFAULT_EVAL_EVERY)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--env", action="append", help="env id (repeatable)")
@@ -80,13 +108,17 @@ def main():
             t, u = tr.steps_per_s(args.steps)
             trns.append(t)
             upds.append(u)
+        eval_us, limit = eval_us_per_step(tr.model, env_id, 5)
         tr.model.close()
         rnd, trn, upd_per_step = (float(np.median(x)) for x in (rnds, trns, upds))
+        trn_eval = with_eval(trn, eval_us, limit)
         per_step_total = 1e6 / trn
         row = dict(env=env_id, dim=dim, num_envs=args.num_envs, steps=args.steps,
                    rounds=args.rounds, threads=args.threads,
                    random_steps_per_s=round(rnd, 1), train_steps_per_s=round(trn, 1),
-                   ratio=round(trn / rnd, 3),
+                   ratio=round(trn / rnd, 3), eval_us_per_step=round(eval_us, 2),
+                   train_steps_per_s_with_eval=round(trn_eval, 1),
+                   ratio_with_eval=round(trn_eval / rnd, 3),
                    agent_us_per_step=round(per_step_total - 1e6 / rnd, 2),
                    update_us_per_step=round(upd_per_step * 1e6, 2),
                    collect_overhead_us_per_step=round(per_step_total - 1e6 / rnd
@@ -97,7 +129,9 @@ def main():
                   f"train {trn:.0f} steps/s, ratio {trn / rnd:.3f}; agent "
                   f"{row['agent_us_per_step']:.1f} us/step = update "
                   f"{row['update_us_per_step']:.1f} + collection "
-                  f"{row['collect_overhead_us_per_step']:.1f}")
+                  f"{row['collect_overhead_us_per_step']:.1f}; with the default evaluation "
+                  f"({eval_us:.0f} us per evaluation step, full episodes) "
+                  f"{trn_eval:.0f} steps/s, ratio {trn_eval / rnd:.3f}")
     if args.json:
         print(json.dumps(rows))
 
