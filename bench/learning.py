@@ -341,7 +341,7 @@ def print_summary(results, file=None):
     for summary, _ in results:
         print(markdown_row(summary), file=file)
     for summary, seed_rows in results:
-        print(f"\n{notes(summary)}\n{summary['env']}, per seed:", file=file)
+        print(f"\n{notes(summary)}\n\n{summary['env']}, per seed:", file=file)
         for r in seed_rows:
             best_step = "-" if r["best_step"] is None else r["best_step"]
             print(f"  seed {r['seed']}: final {r['final_mean_100']:.1f}, best "

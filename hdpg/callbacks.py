@@ -530,9 +530,12 @@ class EvalCallback(BaseCallback):
         return model.policy(self.precision or model.config.precision)
 
     def _evaluate(self):
-        from .evaluate import evaluate
+        from .evaluate import ObservationError, evaluate
         t0 = time.perf_counter()
-        res = evaluate(self._policy(), self._env, self.n_eval_episodes, self.seed)
+        try:
+            res = evaluate(self._policy(), self._env, self.n_eval_episodes, self.seed)
+        except ObservationError as e:
+            raise ObservationError(f"evaluation at {self.num_timesteps} steps, {e}") from None
         self.stats.update(eval_return=res.mean, eval_std=res.std, eval_falls=res.falls,
                           eval_length=res.mean_length, eval_s=time.perf_counter() - t0)
         self.last_result = res

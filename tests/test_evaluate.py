@@ -156,22 +156,48 @@ def params(model):
     return {k: np.array(v) for k, v in arrays.items()}, meta
 
 
-@pytest.mark.parametrize("precision", ["float32", "int16"])
-def test_training_is_bit_identical_with_and_without_evaluation(tmp_path, precision):
+@pytest.mark.parametrize("precision, deterministic",
+                         [("float32", True), ("int16", True), ("float32", False)])
+def test_training_is_bit_identical_with_and_without_evaluation(tmp_path, precision,
+                                                               deterministic):
     runs = []
     for with_eval in (False, True):
         model = HDPG(ENV, seed=3, precision=precision, **TINY)
-        cb = [EvalCallback(eval_every=200, n_eval_episodes=2)] if with_eval else []
+        cb = [EvalCallback(eval_every=200, n_eval_episodes=2,
+                           deterministic=deterministic)] if with_eval else []
         model.learn(1000, callback=cb)
         if with_eval:
             assert len(cb[0].evaluations) == 5
-        path = tmp_path / f"{precision}-{with_eval}.npz"
+        path = tmp_path / f"{precision}-{deterministic}-{with_eval}.npz"
         model.save(path)
         runs.append(np.load(path))
     a, b = runs
     assert a.files == b.files
     for k in a.files:
         assert a[k].dtype == b[k].dtype and a[k].tobytes() == b[k].tobytes(), k
+
+
+def test_nan_in_the_eval_env_says_so():
+    model = HDPG(ENV, seed=0, **TINY)
+    with pytest.raises(ObservationError, match="evaluation at 200 steps, episode 0: .*NaN"):
+        model.learn(400, callback=EvalCallback(Toy(nan_at=1), eval_every=200, seed=1))
+    assert model.num_timesteps == 200
+
+
+def test_the_progress_line_shows_the_last_evaluation():
+    import io
+    from types import SimpleNamespace
+    out = io.StringIO()
+    bar = ProgressBarCallback(out)
+    model = SimpleNamespace(num_timesteps=0)
+    bar.init_callback(model)
+    bar.on_training_start(1000)
+    stats = dict(episodes=10, mean_return_100=5.0, sigma=0.5)
+    for steps, extra in ((500, dict(eval_return=12.25, eval_falls=2)), (1000, {})):
+        model.num_timesteps = steps
+        bar.on_update(dict(stats, env_steps=steps, **extra))
+    bar.on_training_end()
+    assert "eval 12.2, 2 fell" in out.getvalue().splitlines()[-1]  # remembered after it
 
 
 def test_eval_callback_refuses_a_model_without_env_id():
