@@ -57,6 +57,7 @@ class Actor:
         b = (cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps)
         self.opt = Adam(self.C.shape, np.float32, *b)
         self.opt_sigma = Adam(self.m, np.float64, *b)
+        self.lr_scale = 1.0  # lr_adapt_kl's multiplier of the rate (hdpg/update.py)
         self._grad = np.zeros_like(self.C)
         self._gls = np.zeros(self.m, np.float32)
 
@@ -99,10 +100,11 @@ class Actor:
         buf.noise[:] = eps
 
     # ---- update ------------------------------------------------------------
-    def update(self, X, actions, logp_old, adv, rng):
+    def update(self, X, actions, logp_old, adv, rng, lr_factor=1.0):
         """Epochs x minibatches of the clipped objective on one batch.
 
-        X (N x D), actions (N x m), logp_old (N), adv (N), all float32. Returns a
+        X (N x D), actions (N x m), logp_old (N), adv (N), all float32; the rate is
+        lr·(σ/σ₀)^lr_sigma_power·``lr_factor`` (annealing, adaptation). Returns a
         dict of diagnostics (last loss, mean approx KL and clip fraction of the
         last epoch, epochs run).
         """
@@ -112,7 +114,7 @@ class Actor:
         logp_new = np.empty(N, np.float32)
         logp_old64 = logp_old.astype(np.float64)
         sig_ratio = float(np.exp(self.log_sigma).mean()) / cfg.sigma_init
-        lr = cfg.lr * sig_ratio ** cfg.lr_sigma_power
+        lr = cfg.lr * sig_ratio ** cfg.lr_sigma_power * lr_factor
         learned = cfg.sigma_mode == "learned"
         log_floor = math.log(cfg.sigma_min)
         loss = 0.0

@@ -35,6 +35,7 @@ from .encoder import Encoder
 from .env import EnvError, check_fits, check_spaces, env_id_of, make_env, num_envs_of
 from .interrupt import ForcedStop, SigintGuard
 from .normalizer import RunningNormalizer
+from .rewardscale import RewardScaler
 from .update import update
 
 __all__ = ["HDPG", "EnvError", "ObservationError", "ForcedStop", "make_env"]
@@ -145,6 +146,7 @@ class HDPG:
                                    np.zeros(self.dim, np.float32))
         self.actor = Actor(self.dim, self.m, cfg)
         self.normalizer = RunningNormalizer(self.n, cfg.obs_clip, enabled=cfg.normalize_obs)
+        self.reward_scaler = RewardScaler()  # used with reward_scale='return_std'
         self.backend = make_backend(cfg.precision, self.encoder.H, self.encoder.B)
 
     @property
@@ -197,9 +199,10 @@ class HDPG:
             try:
                 if self.collector.obs is None:
                     self.collector.reset(int(self.rng.integers(2 ** 31 - 1)))
+                    self.reward_scaler.reset_returns(K)  # new episodes, as the carry
                 while self.num_timesteps < target and not stop[0]:
                     T = min(T_full, -(-(target - self.num_timesteps) // K))
-                    stats = self._batch(full.truncate(T), stop)
+                    stats = self._batch(full.truncate(T), stop, target)
                     if stats is None:  # interrupted mid-batch: nothing of it is kept
                         break
                     elapsed = max(time.perf_counter() - t0, 1e-9)
@@ -214,10 +217,12 @@ class HDPG:
             raise KeyboardInterrupt
         return self
 
-    def _batch(self, buf, stop):
-        """Collect ``buf`` and update from it; the update's stats, or None when
-        interrupted (the RNG and the normaliser are then as before the batch)."""
+    def _batch(self, buf, stop, target):
+        """Collect ``buf`` and update from it (``target``: the learn() call's absolute
+        step count, for lr_anneal); the update's stats, or None when interrupted (the
+        RNG and the normaliser are then as before the batch)."""
         cfg = self.config
+        progress = self.num_timesteps / target
         rng_state = self.rng.bit_generator.state
         norm_state = self.normalizer.state() if cfg.obs_norm_every else None
         self.actor.begin_batch(buf, self.rng, self.num_timesteps)
@@ -240,7 +245,8 @@ class HDPG:
         self.recent_returns.extend(finished)
         self.episodes += len(finished)
         self.num_timesteps += buf.T * buf.K
-        stats = update(buf, self.actor, self.critic, self.normalizer, cfg, self.rng)
+        stats = update(buf, self.actor, self.critic, self.normalizer, cfg, self.rng,
+                       reward_scaler=self.reward_scaler, progress=progress)
         self.backend.model_changed()
         self.num_updates += 1
         stats.update(env_steps=self.num_timesteps, updates=self.num_updates,

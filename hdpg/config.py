@@ -163,6 +163,16 @@ class HDPGConfig:
            "with --num-envs worker processes.", check=non_negative_int)
     obs_clip: float = _f(10.0, "Clip normalised observations to ±obs_clip.",
                          check=positive_finite)
+    reward_scale: str = _f(
+        "none", "Scale the rewards the update trains on: 'none', or 'return_std' (SB3 "
+                "VecNormalize's norm_reward: divide by the running std of the discounted "
+                "return per env, statistics merged per batch and saved with the model; "
+                "episode returns stay raw). docs/algorithm.md, 'Reward scaling'.",
+        check=one_of("none", "return_std"))
+    reward_clip: float = _f(
+        10.0, "Clip the scaled rewards to ±reward_clip (reward_scale='return_std'; SB3's "
+              "clip_reward).", check=positive_finite)
+
     sigma_mode: str = _f(
         "schedule", "How σ evolves: 'schedule' (σ = max(σ_min, σ₀·0.5^(steps/half_life)), "
                     "the paper's annealing) or 'learned' (a state-independent log σ trained "
@@ -186,6 +196,30 @@ class HDPGConfig:
     adam_beta1: float = _f(0.9, "Adam β₁.", check=unit_interval_open_above)
     adam_beta2: float = _f(0.999, "Adam β₂.", check=unit_interval_open_above)
     adam_eps: float = _f(1e-8, "Adam ε.", check=positive_finite)
+    policy_step: str = _f(
+        "adam", "How the actor's C moves each batch: 'adam' (epochs x minibatches of the "
+                "clipped loss by --optimizer) or 'natural' (one natural-gradient step of the "
+                "plain policy gradient, normalised so that the batch's exact mean KL between "
+                "the old and new policy is target_kl_step; epochs, minibatch_size, clip_eps, "
+                "optimizer and lr are then unused). docs/algorithm.md, 'Natural policy step'.",
+        check=one_of("adam", "natural"))
+    target_kl_step: float = _f(
+        0.01, "KL radius of each natural step: mean over the batch's states of "
+              "KL(π_old || π_new) (policy_step='natural').", check=positive_finite)
+    natural_damping: float = _f(
+        1e-3, "Damping of the natural step's Gram matrix G = XᵀX/N: G + λ·mean(diag G)·I, "
+              "λ relative to G's mean diagonal (policy_step='natural').", check=positive_finite)
+    lr_adapt_kl: float = _f(
+        0.0, "Adaptive actor rate: after each update, the rate's multiplier is divided by "
+             "1.5 when the batch's exact mean KL of the update exceeds 1.5·this target and "
+             "multiplied by 1.5 when it is below target/1.5 (kept in [0.01, 100], saved "
+             "with the model); 0 = off. docs/algorithm.md, 'Adaptive and annealed rate'.",
+        check=non_negative)
+    lr_anneal: bool = _f(
+        False, "Decay the actor rate linearly to 0 over the learn() call's target step count "
+               "(CleanRL's anneal_lr: factor 1 - steps_before_batch/target); with "
+               "policy_step='natural' it scales target_kl_step. docs/algorithm.md, "
+               "'Adaptive and annealed rate'.", check=boolean)
     epochs: int = _f(10, "Actor epochs over each batch.", check=positive_int)
     minibatch_size: int = _f(250, "Actor minibatch size (3000/250 = 12 minibatches).",
                              check=positive_int)
@@ -197,6 +231,16 @@ class HDPGConfig:
     critic_beta: float = _f(
         0.05, "Critic step β of paper eq. 6 (moves V(S_t) by β·δ, so 0 < β ≤ 1).",
         check=unit_interval_open_below)
+    critic_solver: str = _f(
+        "eq6", "How the critic is fitted to a batch: 'eq6' (critic_epochs passes of paper eq. 6, "
+               "sample by sample) or 'lstsq' (the ridge problem min ||Z w - R||² + "
+               "λ||w - w_current||² over z = [cos P, sin P]/D solved exactly, Cholesky in "
+               "float64; float32 only). docs/algorithm.md, 'A critic fitted by least squares'.",
+        check=one_of("eq6", "lstsq"))
+    critic_ridge: float = _f(
+        0.01, "λ of critic_solver='lstsq', relative to the mean diagonal of the batch's Gram "
+              "matrix ZᵀZ (= N/(2D²)): the pull toward the current critic.",
+        check=positive_finite)
     critic_epochs: int = _f(10, "Critic epochs over each batch.", check=positive_int)
     critic_shuffle: bool = _f(
         True, "Shuffle the critic's sample order every epoch (in trajectory order the "
@@ -228,6 +272,13 @@ class HDPGConfig:
             f.metadata["check"].check(f.name, value)
         if self.sigma_min > self.sigma_init:
             raise ValueError(f"sigma_min={self.sigma_min!r}: must not exceed sigma_init")
+        if self.precision == "int16" and self.critic_solver != "eq6":
+            raise ValueError(f"critic_solver={self.critic_solver!r}: int16 training has only "
+                             f"the eq6 critic (its int32 master copy is updated by the int16 "
+                             f"kernel); use precision='float32'")
+        if self.policy_step == "natural" and self.lr_adapt_kl > 0:
+            raise ValueError("lr_adapt_kl: not with policy_step='natural' (its step already "
+                             "has the KL target_kl_step); use 0")
         if self.precision == "int16":
             try:
                 self.check_int16()

@@ -1,7 +1,9 @@
-"""HDC regression critic: V(S) = (cos P·M_re + sin P·M_im)/D (paper eqs. 4-6)."""
+"""HDC regression critic: V(S) = (cos P·M_re + sin P·M_im)/D (paper eqs. 4-6), fitted to a
+batch by passes of eq. 6 (:meth:`Critic.update`) or as a ridge problem (:func:`ridge_fit`)."""
 import numpy as np
 
 from . import kernels
+from .linalg import cho_solve, damped_cholesky, gram_upper, mean_diag
 
 
 class Critic:
@@ -53,3 +55,37 @@ class Critic:
         targets = np.ascontiguousarray(targets, np.float32)
         for order in plan:
             kernels.critic_update(cos_P, sin_P, self.M_re, self.M_im, targets, beta, rows=order)
+
+    def fit(self, cos_P, sin_P, targets, ridge):
+        """critic_solver='lstsq': M from :func:`ridge_fit` (rounded to float32)."""
+        M_re, M_im = ridge_fit(cos_P, sin_P, targets, self.M_re, self.M_im, ridge)
+        self.M_re[:] = M_re
+        self.M_im[:] = M_im
+
+
+def ridge_fit(cos_P, sin_P, targets, M_re, M_im, ridge):
+    """(M_re, M_im), float64, minimising ``||Z w - R||² + λ||w - w0||²``.
+
+    V is linear in w = [M_re, M_im] with features z = [cos P, sin P]/D, so a batch's fit is
+    a ridge problem regularised toward the current model w0. λ = ``ridge`` times the mean
+    diagonal of ZᵀZ (which is N/(2D²): cos² + sin² = 1), so ``ridge`` is relative and does
+    not depend on N or D. Solved exactly in float64 by Cholesky, in whichever of the two
+    equivalent forms is smaller: the primal ``(ZᵀZ + λI)Δ = Zᵀ(R - Z w0)`` (2D x 2D) when
+    2D <= N, else the dual ``Δ = Zᵀ(ZZᵀ + λI)⁻¹(R - Z w0)`` (N x N); ``w = w0 + Δ``.
+    Internally in F = [cos P, sin P] = D·Z and u = w/D, for which λ and the relative
+    ridge are the same.
+    """
+    D = cos_P.shape[1]
+    F = np.empty((cos_P.shape[0], 2 * D), np.float64)
+    F[:, :D], F[:, D:] = cos_P, sin_P
+    u0 = np.concatenate([M_re, M_im]).astype(np.float64) / D
+    resid = np.asarray(targets, np.float64) - F @ u0
+    if 2 * D <= F.shape[0]:
+        upper = gram_upper(F)
+        du = cho_solve(damped_cholesky(upper, ridge * mean_diag(upper)), F.T @ resid)
+    else:  # the dual: the same λ (trace FFᵀ = trace FᵀF), the same solution
+        upper = gram_upper(F, rows=True)
+        lam = ridge * float(np.trace(upper)) / (2 * D)
+        du = F.T @ cho_solve(damped_cholesky(upper, lam), resid)
+    w = (u0 + du) * D
+    return w[:D], w[D:]

@@ -7,11 +7,14 @@ in it is :data:`ARRAYS` and :data:`META`, one row per entry: its name, its shape
 (in n = observation size, m = action size, D = dimension) and dtype, and how to
 get it from a model and set it back. The same rows drive :func:`state_of`
 (save), :func:`restore` (load) and :func:`validate`, so a new piece of state is
-one new row. Arrays marked ``int16`` exist only in models trained with
-``precision='int16'``: the critic's int32 master copy, so that such a run
-resumes exactly (``M_re``/``M_im`` then hold the float values it stands for,
-for the tools that read float models). A file without them (written before
-they existed) loads the master copy from ``M_re``/``M_im``.
+one new row. A row with ``when`` exists only in models whose config passes that
+test: the critic's int32 master copy of ``precision='int16'``
+models, so that such a run resumes exactly (``M_re``/``M_im`` then hold the
+float values it stands for, for the tools that read float models), and the
+state of options that are off by default (reward scaling, the adaptive rate).
+A file without such a row (written before it existed, or resumed with the
+option newly switched on) leaves that state as a new model has it; the int16
+master copy is then loaded from ``M_re``/``M_im``.
 """
 import json
 import os
@@ -20,6 +23,7 @@ from typing import Any, Callable, NamedTuple, Optional, Tuple
 
 import numpy as np
 
+from .config import HDPGConfig
 from .fileio import atomic_write
 
 FORMAT_NAME = "hdpg-model"
@@ -34,7 +38,7 @@ class Array(NamedTuple):
     get: Callable                      # model -> array
     set: Callable                      # (model, array) -> None
     finite: bool = False               # NaN or inf here means a broken model
-    precision: Optional[str] = None    # only in models of this precision
+    when: Optional[Callable] = None    # config dict -> bool: only in such models
 
 
 class Meta(NamedTuple):
@@ -62,8 +66,36 @@ def _getter(path):
     return get
 
 
-def _array(name, shape, dtype, path, finite=False, precision=None, set_=None):
-    return Array(name, shape, dtype, _getter(path), set_ or _copy_into(path), finite, precision)
+def _array(name, shape, dtype, path, finite=False, when=None, set_=None):
+    return Array(name, shape, dtype, _getter(path), set_ or _copy_into(path), finite, when)
+
+
+def _option(config, name):
+    """A field of a config dict (the file's meta); a field missing from an old file's
+    config has its default."""
+    config = config if isinstance(config, dict) else {}
+    return config.get(name, HDPGConfig.__dataclass_fields__[name].default)
+
+
+def _when(name, test):
+    return lambda config: bool(test(_option(config, name)))
+
+
+INT16 = _when("precision", lambda v: v == "int16")
+REWARD_SCALE = _when("reward_scale", lambda v: v == "return_std")
+LR_ADAPT = _when("lr_adapt_kl", lambda v: isinstance(v, (int, float)) and v > 0)
+
+
+def _scaler_stat(i):
+    """Row getter/setter of statistic i (mean, var, count) of the reward scaler."""
+    def get(md):
+        return np.array(md.reward_scaler.stats()[i], np.float64)
+
+    def set_(md, v):
+        st = list(md.reward_scaler.stats())
+        st[i] = float(v)
+        md.reward_scaler.set_stats(*st)
+    return get, set_
 
 
 ARRAYS = (
@@ -74,8 +106,8 @@ ARRAYS = (
           lambda md, v: md.critic.set_M_re(v), finite=True),
     Array("M_im", ("D",), np.float32, lambda md: md.critic.M_im,
           lambda md, v: md.critic.set_M_im(v), finite=True),
-    _array("W_re", ("D",), np.int32, "critic.W_re", precision="int16"),
-    _array("W_im", ("D",), np.int32, "critic.W_im", precision="int16"),
+    _array("W_re", ("D",), np.int32, "critic.W_re", when=INT16),
+    _array("W_im", ("D",), np.int32, "critic.W_im", when=INT16),
     Array("log_sigma", ("m",), np.float64, lambda md: md.actor.log_sigma.astype(np.float64),
           lambda md, v: md.actor.set_log_sigma(v), finite=True),
     Array("obs_mean", ("n",), np.float64, lambda md: md.normalizer.mean,
@@ -95,6 +127,17 @@ ARRAYS = (
     Array("recent_returns", (None,), np.float64,
           lambda md: np.array(md.recent_returns, np.float64),
           lambda md, v: md.recent_returns.extend(v.tolist())),
+    # reward_scale='return_std' (hdpg/rewardscale.py): the running discounted return of
+    # each env (one per env of the run that saved it) and the statistics of those returns.
+    Array("reward_returns", (None,), np.float64, lambda md: md.reward_scaler.returns,
+          lambda md, v: md.reward_scaler.set_returns(v), finite=True, when=REWARD_SCALE),
+    Array("reward_ret_mean", (), np.float64, *_scaler_stat(0), finite=True, when=REWARD_SCALE),
+    Array("reward_ret_var", (), np.float64, *_scaler_stat(1), finite=True, when=REWARD_SCALE),
+    Array("reward_ret_count", (), np.float64, *_scaler_stat(2), finite=True, when=REWARD_SCALE),
+    # lr_adapt_kl > 0: the actor rate's multiplier (hdpg/update.py, adapt_lr).
+    Array("lr_kl_scale", (), np.float64, lambda md: np.array(md.actor.lr_scale, np.float64),
+          lambda md, v: setattr(md.actor, "lr_scale", float(v)), finite=True,
+          when=LR_ADAPT),
 )
 
 
@@ -147,15 +190,15 @@ def _version():
     return __version__
 
 
-def _precision(meta):
-    cfg = meta.get("config")
-    return cfg.get("precision", "float32") if isinstance(cfg, dict) else "float32"
+def _present(spec, config):
+    """Whether a model of ``config`` (a dict, as in the file's meta) has row ``spec``."""
+    return spec.when is None or spec.when(config)
 
 
 def state_of(model):
     """(arrays, meta) of ``model``, as :func:`save_model` writes them."""
-    precision = model.config.precision
-    arrays = {a.name: a.get(model) for a in ARRAYS if a.precision in (None, precision)}
+    config = model.config.to_dict()
+    arrays = {a.name: a.get(model) for a in ARRAYS if _present(a, config)}
     return arrays, {k.name: k.get(model) for k in META}
 
 
@@ -172,9 +215,9 @@ def restore(model, arrays, meta):
     """Set ``model``'s state from validated ``arrays`` and ``meta``. The model must
     have been built with the file's sizes and config; rows without a setter were
     used to build it (or are derived)."""
-    precision = model.config.precision
+    config = model.config.to_dict()
     for a in ARRAYS:
-        if a.precision in (None, precision) and a.name in arrays:
+        if _present(a, config) and a.name in arrays:
             a.set(model, arrays[a.name])
     for k in META:
         if k.set is not None:
@@ -240,13 +283,12 @@ def validate(arrays, meta, where="model"):
     if min(n, m, D) <= 0:
         raise ModelFormatError(f"{where}: non-positive size (n={n}, m={m}, D={D})")
     sizes = {"n": n, "m": m, "D": D}
-    required = [a for a in ARRAYS if a.precision is None]
+    required = [a for a in ARRAYS if a.when is None]
     missing = [a.name for a in required if a.name not in arrays]
     if missing:
         raise ModelFormatError(f"{where}: missing array(s) {', '.join(missing)}")
-    precision = _precision(meta)
     for spec in ARRAYS:
-        if spec.name not in arrays or spec.precision not in (None, precision):
+        if spec.name not in arrays or not _present(spec, meta.get("config")):
             continue
         a = arrays[spec.name]
         want = tuple(sizes[s] if s else a.shape[i] if i < a.ndim else -1
@@ -261,3 +303,6 @@ def validate(arrays, meta, where="model"):
             raise ModelFormatError(f"{where}: array {spec.name} holds NaN or inf")
     if np.any(arrays["obs_var"] < 0):
         raise ModelFormatError(f"{where}: negative normaliser variance")
+    for name in ("reward_ret_var", "reward_ret_count"):
+        if name in arrays and arrays[name] < 0:
+            raise ModelFormatError(f"{where}: negative {name}")

@@ -43,7 +43,7 @@ def test_schema_names_every_saved_array(tmp_path):
     model = trained("float32", steps=500)
     model.save(tmp_path / "m.npz")
     arrays, meta = arrays_of(tmp_path / "m.npz")
-    assert set(arrays) == {a.name for a in modelio.ARRAYS if a.precision is None}
+    assert set(arrays) == {a.name for a in modelio.ARRAYS if a.when is None}
     assert set(meta) == {k.name for k in modelio.META}
     model.close()
 
