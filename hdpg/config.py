@@ -207,8 +207,10 @@ class HDPGConfig:
         0.01, "KL radius of each natural step: mean over the batch's states of "
               "KL(π_old || π_new) (policy_step='natural').", check=positive_finite)
     natural_damping: float = _f(
-        1e-3, "Damping of the natural step's Gram matrix G = XᵀX/N: G + λ·mean(diag G)·I, "
-              "λ relative to G's mean diagonal (policy_step='natural').", check=positive_finite)
+        0.1, "Damping of the natural step's Gram matrix G = XᵀX/N: G + λ·mean(diag G)·I, "
+             "λ relative to G's mean diagonal (policy_step='natural'; with D close to N a "
+             "small λ fits the batch's noise: 1e-3 did not learn Hopper, docs/algorithm.md).",
+        check=positive_finite)
     lr_adapt_kl: float = _f(
         0.0, "Adaptive actor rate: after each update, the rate's multiplier is divided by "
              "1.5 when the batch's exact mean KL of the update exceeds 1.5·this target and "
@@ -238,8 +240,9 @@ class HDPGConfig:
                "float64; float32 only). docs/algorithm.md, 'A critic fitted by least squares'.",
         check=one_of("eq6", "lstsq"))
     critic_ridge: float = _f(
-        0.01, "λ of critic_solver='lstsq', relative to the mean diagonal of the batch's Gram "
-              "matrix ZᵀZ (= N/(2D²)): the pull toward the current critic.",
+        1.0, "λ of critic_solver='lstsq', relative to the mean diagonal of the batch's Gram "
+             "matrix ZᵀZ (= N/(2D²)): the pull toward the current critic (smaller fits the "
+             "batch closer and the next batch worse, docs/algorithm.md).",
         check=positive_finite)
     critic_epochs: int = _f(10, "Critic epochs over each batch.", check=positive_int)
     critic_shuffle: bool = _f(

@@ -3,7 +3,7 @@ batch by passes of eq. 6 (:meth:`Critic.update`) or as a ridge problem (:func:`r
 import numpy as np
 
 from . import kernels
-from .linalg import cho_solve, damped_cholesky, gram_upper, mean_diag
+from .linalg import cho_solve, damped_cholesky, gram, mean_diag
 
 
 class Critic:
@@ -81,11 +81,11 @@ def ridge_fit(cos_P, sin_P, targets, M_re, M_im, ridge):
     u0 = np.concatenate([M_re, M_im]).astype(np.float64) / D
     resid = np.asarray(targets, np.float64) - F @ u0
     if 2 * D <= F.shape[0]:
-        upper = gram_upper(F)
-        du = cho_solve(damped_cholesky(upper, ridge * mean_diag(upper)), F.T @ resid)
+        A = gram(F)
+        du = cho_solve(damped_cholesky(A, ridge * mean_diag(A)), F.T @ resid)
     else:  # the dual: the same λ (trace FFᵀ = trace FᵀF), the same solution
-        upper = gram_upper(F, rows=True)
-        lam = ridge * float(np.trace(upper)) / (2 * D)
-        du = F.T @ cho_solve(damped_cholesky(upper, lam), resid)
+        K = gram(F, rows=True)
+        lam = ridge * float(np.trace(K)) / (2 * D)
+        du = F.T @ cho_solve(damped_cholesky(K, lam), resid)
     w = (u0 + du) * D
     return w[:D], w[D:]

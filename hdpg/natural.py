@@ -23,7 +23,7 @@ import numpy as np
 
 from . import kernels
 from .actor import LOG_2PI
-from .linalg import cho_solve, damped_cholesky, gram_upper, mean_diag, symmetric
+from .linalg import cho_solve, damped_cholesky, gram, mean_diag
 
 
 def mean_kl(X, C_old, C_new, log_sigma_old, log_sigma_new):
@@ -50,10 +50,10 @@ def natural_step(actor, X, actions, logp_old, adv, radius, damping):
                                  cfg.clip_eps, grad_out=actor._grad, logp_out=logp,
                                  grad_log_sigma_out=actor._gls if learned else None)
     g = actor._grad.astype(np.float64)
-    G = gram_upper(X) / N
+    G = gram(X) / N
     d = cho_solve(damped_cholesky(G, damping * mean_diag(G)), g)
     sig2 = np.exp(2.0 * actor.log_sigma)
-    q = float(np.sum(sig2 * np.einsum("ij,ij->j", d, symmetric(G) @ d)))
+    q = float(np.sum(sig2 * np.einsum("ij,ij->j", d, G @ d)))
     gls = actor._gls.astype(np.float64) if learned else np.zeros(actor.m)
     q += float(np.sum(gls ** 2)) / 2.0
     alpha = np.sqrt(2.0 * radius / q) if q > 0 else 0.0
@@ -62,7 +62,8 @@ def natural_step(actor, X, actions, logp_old, adv, radius, damping):
         actor.log_sigma -= alpha * gls / 2.0
         np.maximum(actor.log_sigma, np.log(cfg.sigma_min), out=actor.log_sigma)
         actor.sigma32[:] = np.exp(actor.log_sigma)
-    return dict(loss=float(loss), epochs=1, lr=float(alpha), kl_predicted=float(0.5 * alpha ** 2 * q),
+    return dict(loss=float(loss), epochs=1, lr=float(alpha),
+                kl_predicted=float(0.5 * alpha ** 2 * q),
                 kl=mean_kl(X, C_old, actor.C, log_sigma_old, actor.log_sigma),
                 **sample_kl(actor, X, actions, logp_old, cfg.clip_eps))
 

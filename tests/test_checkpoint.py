@@ -12,10 +12,19 @@ kernels.set_num_threads(1)
 SMALL = dict(dim=64, update_every=500, minibatch_size=100, epochs=2, critic_epochs=2)
 
 
-def trained(precision, steps=1000, seed=3):
+# Options with state of their own (rows of the schema that only their models have).
+STATEFUL = {"reward_scale": dict(reward_scale="return_std"), "lr_adapt_kl": dict(lr_adapt_kl=0.01)}
+CASES = [("float32", {}), ("int16", {}), ("float32", STATEFUL["reward_scale"]),
+         ("int16", STATEFUL["reward_scale"]), ("float32", STATEFUL["lr_adapt_kl"]),
+         ("float32", dict(critic_solver="lstsq", policy_step="natural", lr_anneal=True))]
+CASE_IDS = ["float32", "int16", "f32-reward-scale", "int16-reward-scale", "f32-lr-adapt",
+            "f32-lstsq-natural-anneal"]
+
+
+def trained(precision, steps=1000, seed=3, **options):
     if precision == "int16":
         pytest.importorskip("hdpg._q15")
-    model = HDPG("InvertedPendulum-v4", seed=seed, precision=precision, **SMALL)
+    model = HDPG("InvertedPendulum-v4", seed=seed, precision=precision, **SMALL, **options)
     model.learn(steps)
     return model
 
@@ -24,9 +33,9 @@ def arrays_of(path):
     return modelio.load_model(path)
 
 
-@pytest.mark.parametrize("precision", ["float32", "int16"])
-def test_save_load_save_is_identical(tmp_path, precision):
-    model = trained(precision)
+@pytest.mark.parametrize("precision, options", CASES, ids=CASE_IDS)
+def test_save_load_save_is_identical(tmp_path, precision, options):
+    model = trained(precision, **options)
     model.save(tmp_path / "a.npz")
     HDPG.load(tmp_path / "a.npz").save(tmp_path / "b.npz")
     (a, meta_a), (b, meta_b) = arrays_of(tmp_path / "a.npz"), arrays_of(tmp_path / "b.npz")
@@ -76,11 +85,12 @@ def test_int16_file_without_master_copy_loads_from_float(tmp_path):
     model.close()
 
 
-@pytest.mark.parametrize("precision", ["float32", "int16"])
-def test_loaded_model_updates_as_the_original(tmp_path, precision):
+@pytest.mark.parametrize("precision, options", CASES, ids=CASE_IDS)
+def test_loaded_model_updates_as_the_original(tmp_path, precision, options):
     """Collect one batch, then update the original and its saved-and-loaded copy from
-    that same batch: every array of the two models is then bit-identical."""
-    model = trained(precision)
+    that same batch: every array of the two models is then bit-identical (the reward
+    scaler's running returns and statistics and the rate's multiplier included)."""
+    model = trained(precision, **options)
     buf = model.collector.buffer
     model.actor.begin_batch(buf, model.rng, model.num_timesteps)
     buf.reset()
@@ -89,7 +99,8 @@ def test_loaded_model_updates_as_the_original(tmp_path, precision):
     loaded = HDPG.load(tmp_path / "before.npz")
     batch = copy.deepcopy(buf)
     for m, b in ((model, buf), (loaded, batch)):
-        update(b, m.actor, m.critic, m.normalizer, m.config, m.rng)
+        update(b, m.actor, m.critic, m.normalizer, m.config, m.rng,
+               reward_scaler=m.reward_scaler, progress=0.5)
         m.backend.model_changed()
     model.save(tmp_path / "a.npz")
     loaded.save(tmp_path / "b.npz")
@@ -98,4 +109,47 @@ def test_loaded_model_updates_as_the_original(tmp_path, precision):
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
     obs = np.random.default_rng(1).standard_normal((4, model.n))
     np.testing.assert_array_equal(model.action_mean(obs), loaded.action_mean(obs))
+    model.close()
+
+
+@pytest.mark.parametrize("name", sorted(STATEFUL))
+def test_option_state_rows_are_saved_only_with_the_option(tmp_path, name):
+    """The option's rows are in its models' files and nowhere else; a file without them
+    (an older file, or a run resumed with the option newly on) loads with the state a
+    new model has."""
+    model = trained("float32", steps=1000, **STATEFUL[name])
+    model.save(tmp_path / "m.npz")
+    arrays, meta = arrays_of(tmp_path / "m.npz")
+    rows = {a.name for a in modelio.ARRAYS if a.when is not None and a.when(meta["config"])}
+    assert rows and rows <= set(arrays)
+    assert rows.isdisjoint(arrays_of_default(tmp_path))
+    for r in rows:
+        del arrays[r]
+    modelio.save_model(tmp_path / "old.npz", arrays, meta)
+    loaded = HDPG.load(tmp_path / "old.npz")
+    assert loaded.actor.lr_scale == 1.0
+    assert loaded.reward_scaler.stats() == (0.0, 1.0, 0.0)
+    if name == "lr_adapt_kl":
+        assert model.actor.lr_scale != 1.0
+        assert HDPG.load(tmp_path / "m.npz").actor.lr_scale == model.actor.lr_scale
+    else:
+        assert model.reward_scaler.stats()[2] == 1000
+    model.close()
+
+
+def arrays_of_default(tmp_path):
+    model = trained("float32", steps=500)
+    model.save(tmp_path / "default.npz")
+    model.close()
+    return set(arrays_of(tmp_path / "default.npz")[0])
+
+
+def test_negative_reward_variance_is_rejected(tmp_path):
+    model = trained("float32", steps=500, **STATEFUL["reward_scale"])
+    model.save(tmp_path / "m.npz")
+    arrays, meta = arrays_of(tmp_path / "m.npz")
+    arrays["reward_ret_var"] = np.array(-1.0)
+    modelio.save_model(tmp_path / "bad.npz", arrays, meta)
+    with pytest.raises(modelio.ModelFormatError, match="negative reward_ret_var"):
+        HDPG.load(tmp_path / "bad.npz")
     model.close()
