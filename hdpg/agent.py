@@ -245,6 +245,8 @@ class HDPG:
         self.recent_returns.extend(finished)
         self.episodes += len(finished)
         self.num_timesteps += buf.T * buf.K
+        if cfg.sigma_mode == "progress":
+            self.actor.count_progress(buf.T * buf.K, self.mean_return_100)
         stats = update(buf, self.actor, self.critic, self.normalizer, cfg, self.rng,
                        reward_scaler=self.reward_scaler, progress=progress)
         self.backend.model_changed()

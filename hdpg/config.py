@@ -175,9 +175,12 @@ class HDPGConfig:
 
     sigma_mode: str = _f(
         "schedule", "How σ evolves: 'schedule' (σ = max(σ_min, σ₀·0.5^(steps/half_life)), "
-                    "the paper's annealing) or 'learned' (a state-independent log σ trained "
-                    "by Adam on the same clipped loss).",
-        check=one_of("schedule", "learned"))
+                    "the paper's annealing), 'learned' (a state-independent log σ trained "
+                    "by Adam on the same clipped loss) or 'progress' (the schedule on a "
+                    "clock that counts only the steps of batches after which the 100-episode "
+                    "mean return reached a new best: σ stays up on a plateau; "
+                    "docs/algorithm.md, 'σ on a progress clock').",
+        check=one_of("schedule", "learned", "progress"))
     sigma_init: float = _f(0.6, "Initial policy standard deviation σ₀.", check=positive_finite)
     sigma_min: float = _f(0.05, "Floor of σ (both modes).", check=positive_finite)
     sigma_half_life: float = _f(
@@ -280,8 +283,8 @@ class HDPGConfig:
                              f"the eq6 critic (its int32 master copy is updated by the int16 "
                              f"kernel); use precision='float32'")
         if self.policy_step == "natural" and self.lr_adapt_kl > 0:
-            raise ValueError("lr_adapt_kl: not with policy_step='natural' (its step already "
-                             "has the KL target_kl_step); use 0")
+            raise ValueError(f"lr_adapt_kl={self.lr_adapt_kl!r}: not with policy_step='natural' "
+                             f"(its step already has the KL target_kl_step); use 0")
         if self.precision == "int16":
             try:
                 self.check_int16()

@@ -84,6 +84,7 @@ def _when(name, test):
 INT16 = _when("precision", lambda v: v == "int16")
 REWARD_SCALE = _when("reward_scale", lambda v: v == "return_std")
 LR_ADAPT = _when("lr_adapt_kl", lambda v: isinstance(v, (int, float)) and v > 0)
+SIGMA_PROGRESS = _when("sigma_mode", lambda v: v == "progress")
 
 
 def _scaler_stat(i):
@@ -138,6 +139,13 @@ ARRAYS = (
     Array("lr_kl_scale", (), np.float64, lambda md: np.array(md.actor.lr_scale, np.float64),
           lambda md, v: setattr(md.actor, "lr_scale", float(v)), finite=True,
           when=LR_ADAPT),
+    # sigma_mode='progress': σ's clock and the best 100-episode mean so far (-inf at first).
+    Array("sigma_clock", (), np.float64, lambda md: np.array(md.actor.sigma_clock, np.float64),
+          lambda md, v: setattr(md.actor, "sigma_clock", float(v)), finite=True,
+          when=SIGMA_PROGRESS),
+    Array("sigma_best_return", (), np.float64,
+          lambda md: np.array(md.actor.best_return, np.float64),
+          lambda md, v: setattr(md.actor, "best_return", float(v)), when=SIGMA_PROGRESS),
 )
 
 

@@ -14,8 +14,8 @@ solver or policy step goes, and where the options choose among them
 
 The actor and critic updates are independent given the advantages (both read
 the batch, neither reads the other's model), so with ``parallel_update`` the
-critic runs in a second thread while the actor runs in this one (the kernels
-release the GIL). The critic's visiting order is drawn before either starts,
+critic runs in a second thread while the actor runs in this one (the kernels,
+and the dense solves of hdpg/linalg.py, release the GIL). The critic's visiting order is drawn before either starts,
 so the random stream, and the result, are the same as running them one after
 the other.
 """
@@ -45,7 +45,8 @@ def targets_and_advantages(buf, cfg, rewards=None):
     docs/algorithm.md, "Explained variance").
     """
     T, K = buf.T, buf.K
-    args = (buf.rewards if rewards is None else rewards, buf.values.reshape(T, K), buf.terminated, buf.truncated,
+    rewards = buf.rewards if rewards is None else rewards
+    args = (rewards, buf.values.reshape(T, K), buf.terminated, buf.truncated,
             buf.trunc_values, buf.last_values, cfg.gamma)
     returns, adv = compute_returns(*args, cfg.gae_lambda)
     if cfg.critic_target == "mc" and cfg.gae_lambda != 1.0:
@@ -112,11 +113,12 @@ def policy_step(actor, buf, adv, cfg, rng, progress):
     if cfg.policy_step == "natural":
         return natural_step(actor, buf.cos, buf.actions, buf.logp, adv,
                             cfg.target_kl_step * anneal, cfg.natural_damping)
-    if cfg.lr_adapt_kl > 0:
+    adapt = cfg.lr_adapt_kl > 0
+    if adapt:
         C_old, log_sigma_old = actor.C.copy(), actor.log_sigma.copy()
     stats = actor.update(buf.cos, buf.actions, buf.logp, adv, rng,
-                         lr_factor=anneal * actor.lr_scale)
-    if cfg.lr_adapt_kl > 0:
+                         lr_factor=anneal * (actor.lr_scale if adapt else 1.0))
+    if adapt:
         stats["kl"] = mean_kl(buf.cos, C_old, actor.C, log_sigma_old, actor.log_sigma)
         actor.lr_scale = adapt_lr_scale(actor.lr_scale, stats["kl"], cfg.lr_adapt_kl)
         stats["lr_scale"] = actor.lr_scale

@@ -21,6 +21,7 @@ OPTIONS = {
     "natural_learned_sigma": dict(policy_step="natural", sigma_mode="learned"),
     "lr_adapt_kl": dict(lr_adapt_kl=0.005),
     "lr_anneal": dict(lr_anneal=True),
+    "sigma_progress": dict(sigma_mode="progress", sigma_half_life=300.0),
 }
 
 
@@ -71,6 +72,7 @@ def test_defaults_are_todays_algorithm():
     (dict(natural_damping=float("inf")), "natural_damping"),
     (dict(lr_adapt_kl=-0.1), "lr_adapt_kl"),
     (dict(lr_anneal=1), "lr_anneal"),
+    (dict(sigma_mode="kl"), "sigma_mode"),
 ])
 def test_bad_option_values(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -268,3 +270,27 @@ def test_natural_step_with_lr_anneal_shrinks_the_radius():
     HDPG(env(), seed=0, policy_step="natural", lr_anneal=True, **SMALL).learn(
         800, callback=lambda m, s: seen.append(s["kl_predicted"]))
     np.testing.assert_allclose(seen, [0.01 * (1 - u / 4) for u in range(4)], rtol=1e-9)
+
+
+# ------------------------------------------------------------------ σ on a progress clock
+def test_progress_clock_counts_only_batches_that_set_a_new_best():
+    model = HDPG(env(), seed=0, sigma_mode="progress", sigma_half_life=1000.0, **SMALL)
+    a = model.actor
+    for mean_return, clock in [(float("nan"), 0), (5.0, 200), (4.0, 200), (5.0, 200),
+                               (7.5, 400), (-1.0, 400)]:
+        a.count_progress(200, mean_return)
+        assert a.sigma_clock == clock
+    assert a.best_return == 7.5
+    assert a.scheduled_sigma(a.sigma_clock) == pytest.approx(0.6 * 0.5 ** 0.4)
+
+
+def test_progress_sigma_follows_the_clock_not_the_steps():
+    """A policy that does not learn (lr 1e-9; seed 2: the mean return drifts down after
+    the first batch) keeps its σ, where the step schedule would have shrunk it 8-fold."""
+    seen = []
+    model = HDPG(env(), seed=2, sigma_mode="progress", sigma_half_life=400.0, lr=1e-9, **SMALL)
+    model.learn(2000, callback=lambda m, s: seen.append((m.actor.sigma_clock, s["sigma"])))
+    for (clock_before, _), (_, sigma) in zip([(0.0, None)] + seen[:-1], seen):
+        assert sigma == pytest.approx(max(0.05, 0.6 * 0.5 ** (clock_before / 400.0)))
+    assert 0 < model.actor.sigma_clock < model.num_timesteps / 2
+    assert seen[-1][1] > 4 * model.actor.scheduled_sigma(model.num_timesteps)

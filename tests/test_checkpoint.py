@@ -13,12 +13,14 @@ SMALL = dict(dim=64, update_every=500, minibatch_size=100, epochs=2, critic_epoc
 
 
 # Options with state of their own (rows of the schema that only their models have).
-STATEFUL = {"reward_scale": dict(reward_scale="return_std"), "lr_adapt_kl": dict(lr_adapt_kl=0.01)}
+STATEFUL = {"reward_scale": dict(reward_scale="return_std"), "lr_adapt_kl": dict(lr_adapt_kl=0.01),
+            "sigma_progress": dict(sigma_mode="progress", sigma_half_life=1000.0)}
 CASES = [("float32", {}), ("int16", {}), ("float32", STATEFUL["reward_scale"]),
          ("int16", STATEFUL["reward_scale"]), ("float32", STATEFUL["lr_adapt_kl"]),
-         ("float32", dict(critic_solver="lstsq", policy_step="natural", lr_anneal=True))]
+         ("float32", dict(critic_solver="lstsq", policy_step="natural", lr_anneal=True)),
+         ("float32", STATEFUL["sigma_progress"])]
 CASE_IDS = ["float32", "int16", "f32-reward-scale", "int16-reward-scale", "f32-lr-adapt",
-            "f32-lstsq-natural-anneal"]
+            "f32-lstsq-natural-anneal", "f32-sigma-progress"]
 
 
 def trained(precision, steps=1000, seed=3, **options):
@@ -129,9 +131,15 @@ def test_option_state_rows_are_saved_only_with_the_option(tmp_path, name):
     loaded = HDPG.load(tmp_path / "old.npz")
     assert loaded.actor.lr_scale == 1.0
     assert loaded.reward_scaler.stats() == (0.0, 1.0, 0.0)
+    assert (loaded.actor.sigma_clock, loaded.actor.best_return) == (0.0, -np.inf)
+    again = HDPG.load(tmp_path / "m.npz")
     if name == "lr_adapt_kl":
         assert model.actor.lr_scale != 1.0
-        assert HDPG.load(tmp_path / "m.npz").actor.lr_scale == model.actor.lr_scale
+        assert again.actor.lr_scale == model.actor.lr_scale
+    elif name == "sigma_progress":
+        assert model.actor.sigma_clock > 0
+        assert (again.actor.sigma_clock, again.actor.best_return) == \
+            (model.actor.sigma_clock, model.actor.best_return)
     else:
         assert model.reward_scaler.stats()[2] == 1000
     model.close()
