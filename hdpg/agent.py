@@ -27,7 +27,7 @@ import numpy as np
 
 from . import modelio
 from .actor import Actor
-from .backend import make_backend
+from .backend import float32_model, make_backend
 from .callbacks import make_callback
 from .collect import ObservationError, make_collector, merge_rows, nonfinite_error
 from .config import HDPGConfig
@@ -287,15 +287,22 @@ class HDPG:
         action = np.clip(mu, self.act_low, self.act_high).astype(self.action_space.dtype)
         return (action[0] if single else action), state
 
-    def action_mean(self, obs_rows):
-        """μ (K x m, float64) for raw observations (K x n), by the model's backend."""
+    def action_mean(self, obs_rows, precision=None):
+        """μ (K x m, float64) for raw observations (K x n), by the model's backend, or
+        with ``precision="float32"`` by the float kernels whatever the backend."""
+        bound = self._bound()
+        if precision == "float32" and self.backend.precision != "float32":
+            norm = self.normalizer
+            bound = float32_model(self.encoder.H, self.encoder.B, self.critic.M_re,
+                                  self.critic.M_im, norm.mean32, norm.inv_std32, norm.clip,
+                                  self.actor.C)
         rows = np.ascontiguousarray(obs_rows, np.float64)
         K = rows.shape[0]
         out = (np.empty((K, self.n), np.float32), np.empty((K, self.dim), np.float32),
                np.empty((K, self.dim), np.float32), np.empty((K, self.m), np.float32),
                np.empty(K, np.float32))
         try:
-            self._bound().forward(rows, *out)
+            bound.forward(rows, *out)
         except ValueError as e:
             raise ObservationError(f"observation rejected: {e}") from None
         return out[3].astype(np.float64)
@@ -305,7 +312,8 @@ class HDPG:
         "float32" runs the float kernels, "int16" quantises this model (the FPGA
         fixed-point model, docs/fixed-point.md). Actions are clipped to the bounds."""
         if precision == "float32":
-            return lambda rows: np.clip(self.action_mean(rows), self.act_low, self.act_high)
+            return lambda rows: np.clip(self.action_mean(rows, "float32"), self.act_low,
+                                        self.act_high)
         if precision == "int16":
             from .q15.backend import int16_policy
             return int16_policy(modelio.state_of(self)[0], self.config, self.act_low,

@@ -39,13 +39,18 @@ class Float32Backend:
         """Nothing to do: bind() reads the arrays in place."""
 
     def bind(self, mean32, inv_std32, obs_clip, C):
-        act, H, B = kernels.act, self.H, self.B
-        M_re, M_im = self.critic.M_re, self.critic.M_im
-        clip = np.float32(obs_clip)
+        return float32_model(self.H, self.B, self.critic.M_re, self.critic.M_im, mean32,
+                             inv_std32, obs_clip, C)
 
-        def forward(o, s, c, si, mu, v):
-            act(o, mean32, inv_std32, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
-        return BoundModel(forward, (mean32, inv_std32, C, M_re, M_im))
+
+def float32_model(H, B, M_re, M_im, mean32, inv_std32, obs_clip, C):
+    """The float32 forward pass (kernels.act) over these arrays, read in place; also the
+    float32 view of an int16-trained model (its critic's float M_re, M_im)."""
+    act, clip = kernels.act, np.float32(obs_clip)
+
+    def forward(o, s, c, si, mu, v):
+        act(o, mean32, inv_std32, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
+    return BoundModel(forward, (mean32, inv_std32, C, M_re, M_im))
 
 
 def make_backend(precision, H, B):

@@ -161,3 +161,21 @@ def test_negative_reward_variance_is_rejected(tmp_path):
     with pytest.raises(modelio.ModelFormatError, match="negative reward_ret_var"):
         HDPG.load(tmp_path / "bad.npz")
     model.close()
+
+
+def test_float32_policy_of_an_int16_model_runs_the_float_kernels(tmp_path):
+    """policy("float32") of an int16-trained model is the float model its master copies
+    stand for (kernels.act), not the int16 forward pass; policy("int16") is the latter."""
+    model = trained("int16", steps=500)
+    obs = np.random.default_rng(2).standard_normal((6, model.n))
+    norm = model.normalizer
+    mu = np.empty((6, model.m), np.float32)
+    scratch = [np.empty((6, model.n), np.float32), np.empty((6, model.dim), np.float32),
+               np.empty((6, model.dim), np.float32)]
+    kernels.act(obs, norm.mean32, norm.inv_std32, np.float32(norm.clip), model.encoder.H,
+                model.encoder.B, model.actor.C, model.critic.M_re, model.critic.M_im,
+                *scratch, mu, np.empty(6, np.float32))
+    want = np.clip(mu.astype(np.float64), model.act_low, model.act_high)
+    np.testing.assert_array_equal(model.policy("float32")(obs), want)
+    assert not np.array_equal(model.policy("int16")(obs), want)
+    model.close()
