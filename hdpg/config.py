@@ -33,13 +33,11 @@ DEFAULT_DIM = 1000
 # of the id before "-v"); explicit options override them. See docs/algorithm.md
 # for the measurements behind each entry.
 ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {
-    # Walker2d-v4, D = 1500, 1M steps, seeds 0-2: the critic on SPEC's Monte Carlo R_t
-    # gave 4212 / 3236 / 1933 (mean 3127) against 2719 / 2547 / 3060 (mean 2775) on the
-    # λ-return; on HalfCheetah the two were even (5414 against 5539), so only Walker2d
-    # switches. Actor epochs 20 (instead of 10) on top: 3647 / 4663 / 1640 (mean 3317)
-    # against 4212 / 3236 / 1933 (3127), within the seed spread; on HalfCheetah 20 epochs
-    # gave 5294 against 5539, so only Walker2d takes them.
-    "Walker2d": {"critic_target": "mc", "epochs": 20},
+    # Empty: one set of defaults for every env. Walker2d had {"critic_target": "mc",
+    # "epochs": 20}, chosen on three seeds; on five seeds at 1M (Walker2d-v4, D = 1500)
+    # it gave a training IQM of 2067 (worst seed 854, 82% of deterministic episodes
+    # falling) against 3432 (worst 2220, 28%) for the global defaults, so it was removed
+    # (docs/algorithm.md, "Five seeds").
 }
 
 

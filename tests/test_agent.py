@@ -401,12 +401,8 @@ def test_per_env_defaults(monkeypatch):
     assert HDPGConfig().dim_for("Walker2d-v4") == 1500
     assert HDPGConfig().dim_for("HalfCheetah-v5") == 1000
     assert HDPGConfig(dim=77).dim_for("Walker2d-v4") == 77
-    # the shipped per-env default (docs/algorithm.md)
-    assert HDPGConfig.preset("default", env_id="Walker2d-v4").critic_target == "mc"
-    assert HDPGConfig.preset("default", env_id="HalfCheetah-v4").critic_target == "gae"
-    assert HDPGConfig.preset("default", env_id="Walker2d-v4").epochs == 20
-    assert HDPGConfig.preset("default", env_id="HalfCheetah-v4").epochs == 10
-    assert HDPGConfig.preset("paper", env_id="Walker2d-v4").epochs == 10
+    # one set of defaults for every env (docs/algorithm.md, "Five seeds")
+    assert HDPGConfig.preset("default", env_id="Walker2d-v4") == HDPGConfig.preset("default")
 
 
 def test_obs_norm_every_merges_during_the_batch():
