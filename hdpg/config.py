@@ -219,10 +219,12 @@ class HDPGConfig:
              "with the model); 0 = off. docs/algorithm.md, 'Adaptive and annealed rate'.",
         check=non_negative)
     lr_anneal: bool = _f(
-        False, "Decay the actor rate linearly to 0 over the learn() call's target step count "
-               "(CleanRL's anneal_lr: factor 1 - steps_before_batch/target); with "
-               "policy_step='natural' it scales target_kl_step. docs/algorithm.md, "
-               "'Adaptive and annealed rate'.", check=boolean)
+        True, "Decay the actor rate linearly to 0 over the learn() call's target step count "
+              "(CleanRL's anneal_lr: factor 1 - steps_before_batch/target; with hdpg train "
+              "the target is --steps, so a resumed run continues the same decay); with "
+              "policy_step='natural' it scales target_kl_step. On by default: on five seeds "
+              "it ended no run below 92% of its best (docs/algorithm.md, 'Five seeds').",
+        check=boolean)
     epochs: int = _f(10, "Actor epochs over each batch.", check=positive_int)
     minibatch_size: int = _f(250, "Actor minibatch size (3000/250 = 12 minibatches).",
                              check=positive_int)
@@ -343,5 +345,6 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     # HalfCheetah once σ is small), σ halving every 30k steps from 0.6 to 0.05 and
     # 10 epochs are our choices, named here so that config.json shows them.
     "paper": dict(bandwidth=1.0, gae_lambda=1.0, norm_adv=False, optimizer="sgd", lr=1e-5,
+                  lr_anneal=False,
                   lr_sigma_power=0.0, sigma_half_life=30_000.0, critic_shuffle=False),
 }

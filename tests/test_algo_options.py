@@ -20,7 +20,7 @@ OPTIONS = {
     "natural": dict(policy_step="natural"),
     "natural_learned_sigma": dict(policy_step="natural", sigma_mode="learned"),
     "lr_adapt_kl": dict(lr_adapt_kl=0.005),
-    "lr_anneal": dict(lr_anneal=True),
+    "no_lr_anneal": dict(lr_anneal=False),
     "sigma_progress": dict(sigma_mode="progress", sigma_half_life=300.0),
 }
 
@@ -56,9 +56,12 @@ def train(steps=600, seed=0, **kw):
 
 # ------------------------------------------------------------------ defaults and config
 def test_defaults_are_todays_algorithm():
+    """Every option is off by default but lr_anneal (on since the five-seed runs;
+    the paper preset keeps it off)."""
     cfg = HDPGConfig()
     assert (cfg.reward_scale, cfg.critic_solver, cfg.policy_step, cfg.lr_adapt_kl,
-            cfg.lr_anneal) == ("none", "eq6", "adam", 0.0, False)
+            cfg.lr_anneal) == ("none", "eq6", "adam", 0.0, True)
+    assert HDPGConfig.preset("paper").lr_anneal is False
 
 
 @pytest.mark.parametrize("kw, match", [
