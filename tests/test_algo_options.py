@@ -188,7 +188,10 @@ def test_lstsq_critic_fits_its_batch_better_than_eq6():
 
 # ---------------------------------------------------------------------- the natural step
 def batch_for_natural_step(learned=False, seed=0):
-    model = train(400, seed=seed, sigma_mode="learned" if learned else "schedule")
+    # lr_anneal=False: the fixture model these checks were written on (the rate's
+    # schedule before this batch is beside the point of the natural step)
+    model = train(400, seed=seed, sigma_mode="learned" if learned else "schedule",
+                  lr_anneal=False)
     buf = model.collector.buffer
     model.actor.begin_batch(buf, model.rng, model.num_timesteps)
     buf.reset()
