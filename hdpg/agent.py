@@ -228,9 +228,9 @@ class HDPG:
         self.actor.begin_batch(buf, self.rng, self.num_timesteps)
         buf.reset()
         every = cfg.obs_norm_every if self.normalizer.enabled else 0
+        merge = merge_rows(self.normalizer, buf)
         try:
-            finished = self.collector.collect(buf, self._bound(), stop, merge_rows(self.normalizer, buf),
-                                              every)
+            finished = self.collector.collect(buf, self._bound(), stop, merge, every)
         except ValueError as e:
             err = nonfinite_error(e, self.num_timesteps)
             if err is not None:
