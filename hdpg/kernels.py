@@ -11,6 +11,8 @@ A status other than HDPG_OK from a C kernel -- float32 here, or int16 in
 the ``STATUS_*`` codes of csrc/hdpg.h) and ``.status_name``; e.g. an
 observation holding NaN or inf gives ``STATUS_NONFINITE``.
 """
+import os
+
 from hdpg._kernels import (  # noqa: F401
     STATUS_CHECKSUM,
     STATUS_FORMAT,
@@ -32,6 +34,14 @@ from hdpg._kernels import (  # noqa: F401
     set_num_threads,
     sincos,
 )
+
+# One kernel thread unless OMP_NUM_THREADS asks for more. The per-step kernels are too
+# small to split, and libgomp's waiting threads make two slower than one when another
+# process holds a core: HDPG("HalfCheetah-v4").learn() ran at 6810-8105 steps/s with two
+# threads against 11709-11884 with one, a busy loop on the other core (issue 11).
+# set_num_threads(k) still chooses k.
+if "OMP_NUM_THREADS" not in os.environ:
+    set_num_threads(1)
 
 __all__ = [
     "project", "encode", "sincos", "actor_mean", "critic_value", "critic_update",

@@ -423,3 +423,21 @@ def test_kernel_statuses_are_kernel_errors():
     q15 = pytest.importorskip("hdpg._q15")
     with pytest.raises(K.KernelError):
         q15.quantize_obs(np.full((1, 2), np.inf), np.zeros(2), np.ones(2), 10.0, 11)
+
+
+def test_one_kernel_thread_by_default_unless_omp_num_threads_says():
+    """A fresh process runs the kernels on one thread (two were slower on a busy
+    machine); OMP_NUM_THREADS still chooses."""
+    import os
+    import subprocess
+    import sys
+    code = "from hdpg import kernels; print(kernels.get_num_threads())"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True, cwd=os.path.dirname(__file__))
+    assert out.stdout.strip() == "1"
+    if K.has_openmp():
+        out = subprocess.run([sys.executable, "-c", code], env=dict(env, OMP_NUM_THREADS="2"),
+                             capture_output=True, text=True, check=True,
+                             cwd=os.path.dirname(__file__))
+        assert out.stdout.strip() == "2"
