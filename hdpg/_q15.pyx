@@ -95,15 +95,22 @@ def quantize_obs(obs, obs_mean, obs_inv_std, double obs_clip, int s_frac, out=No
     return s
 
 
-def project(S_q, H_q, B_q, int phase_shift, out=None, bint portable=False):
-    """theta (N, D) uint32 = phase of S_q (N, n) int16 through H_q (n, D) int16 and
-    B_q (D,) uint16, phase_shift = 32 - F_s - F_h in [0, 31]."""
+cdef tuple _projection_inputs(S_q, H_q, B_q):
+    """S_q (N, n) int16, H_q (n, D) int16 and B_q (D,) uint16, checked."""
     cdef cnp.ndarray S = _check("S_q", S_q, cnp.NPY_INT16, 2)
     cdef cnp.ndarray H = _check("H_q", H_q, cnp.NPY_INT16, 2)
     cdef cnp.ndarray B = _check("B_q", B_q, cnp.NPY_UINT16, 1)
+    _shape("H_q", H, S.shape[1], H.shape[1])
+    _shape("B_q", B, H.shape[1])
+    return S, H, B
+
+
+def project(S_q, H_q, B_q, int phase_shift, out=None, bint portable=False):
+    """theta (N, D) uint32 = phase of S_q (N, n) int16 through H_q (n, D) int16 and
+    B_q (D,) uint16, phase_shift = 32 - F_s - F_h in [0, 31]."""
+    cdef cnp.ndarray S, H, B
+    S, H, B = _projection_inputs(S_q, H_q, B_q)
     cdef int N = S.shape[0], n = S.shape[1], D = H.shape[1]
-    _shape("H_q", H, n, D)
-    _shape("B_q", B, D)
     cdef cnp.ndarray th = _out("out", out, cnp.NPY_UINT32, N, D)
     cdef uint32_t *tp = <uint32_t *>cnp.PyArray_DATA(th)
     cdef uint16_t *bp = <uint16_t *>cnp.PyArray_DATA(B)
@@ -148,12 +155,9 @@ def sincos(theta, bint portable=False):
 
 def encode(S_q, H_q, B_q, int phase_shift, cos_out=None, sin_out=None, bint portable=False):
     """(cos_q, sin_q), each (N, D) int16 Q15: the projection and the table, fused."""
-    cdef cnp.ndarray S = _check("S_q", S_q, cnp.NPY_INT16, 2)
-    cdef cnp.ndarray H = _check("H_q", H_q, cnp.NPY_INT16, 2)
-    cdef cnp.ndarray B = _check("B_q", B_q, cnp.NPY_UINT16, 1)
+    cdef cnp.ndarray S, H, B
+    S, H, B = _projection_inputs(S_q, H_q, B_q)
     cdef int N = S.shape[0], n = S.shape[1], D = H.shape[1]
-    _shape("H_q", H, n, D)
-    _shape("B_q", B, D)
     cdef cnp.ndarray c = _out("cos_out", cos_out, cnp.NPY_INT16, N, D)
     cdef cnp.ndarray s = _out("sin_out", sin_out, cnp.NPY_INT16, N, D)
     cdef uint16_t *bp = <uint16_t *>cnp.PyArray_DATA(B)

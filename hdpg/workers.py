@@ -72,10 +72,6 @@ class WorkerPool:
             self.procs.append(p)
             self.conns.append(parent)
 
-    @property
-    def started(self):
-        return bool(self.procs)
-
     def sync(self, mean, inv_std, C, M_re, M_im):
         """Copy the current model into the shared arrays (before a batch)."""
         sh = self.shared
