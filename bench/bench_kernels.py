@@ -1,18 +1,32 @@
-"""Kernel speed: ns per sample of each float32 kernel beside the same math in NumPy.
+"""Kernel speed: ns per sample of each float32 kernel beside the same math in NumPy,
+and how far each is from this machine's own limits.
 
-    python bench/bench_kernels.py                    # D=1500 n=17 m=6, batch 1 and 3000, 1 and 2 threads
+    python bench/bench_kernels.py                    # D=1500 n=17 m=6, batch 250 and 3000, 1 and 2 threads
     python bench/bench_kernels.py --markdown         # the README table
 
 Each timing is the median of repeated calls (after a warm-up); each C result
 is checked against the NumPy one before it is timed. Each thread count runs in
 its own process, with the kernels' OpenMP and NumPy's BLAS both set to it;
-NumPy works in float32 throughout.
+NumPy works in float32 throughout. ``actor_grad (2 products)`` is NumPy+BLAS
+doing only the kernel's two matrix products, X @ C and X.T @ G, on contiguous
+rows: the baseline of issue 11's goal for actor_grad.
+
+GFLOP/s counts the multiply-adds of each kernel's products (2 flops each; cos,
+sin and exp are not counted) and GB/s the least traffic a kernel can have (its
+per-sample inputs read once and outputs written once, the shared arrays once
+per call). Beside them, measured in the same run on one core by bench/peak.c
+(compiled with the system's cc): a STREAM-style copy from cache and from
+memory, the FMA peak, and the multiply-then-add peak, which is the kernels'
+own limit: they are built without contraction so that every build rounds
+alike.
 """
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import timeit
 
 import numpy as np
@@ -104,6 +118,46 @@ def np_act(p, i=0):
     return c @ p["C"], (c @ p["M_re"] + sn @ p["M_im"]) / np.float32(P.shape[1])
 
 
+def np_two_products(p):
+    """Only actor_grad's two products, X @ C and X.T @ G, by BLAS on contiguous rows."""
+    X = p["cos_P"]
+    mu = X @ p["C"]
+    return X.T @ (p["actions"] - mu)
+
+
+def work(name, N, n, D, m):
+    """(flops, bytes) per sample of kernel `name` at batch N; see the module docstring."""
+    f = 4  # bytes per float32
+    table = {
+        "project": (2 * n * D, f * (n + D) + f * (n * D + D) / N),
+        "encode": (2 * n * D, f * (n + 2 * D) + f * (n * D + D) / N),
+        "actor_mean": (2 * D * m, f * (D + m) + f * D * m / N),
+        "critic_value": (4 * D, f * (2 * D + 1) + f * 2 * D / N),
+        "critic_update": (8 * D, f * (2 * D + 1) + f * 4 * D / N),
+        "actor_grad": (4 * D * m, f * (D + m + 2) + f * 2 * D * m / N),
+        "act (1 obs)": (2 * n * D + 2 * D * m + 4 * D,
+                        f * (2 * n + 2 * D + m + 1) + f * (n * D + D + D * m + 2 * D)),
+    }
+    return table.get(name, (float("nan"), float("nan")))
+
+
+def machine_peak():
+    """bench/peak.c's figures (dict), compiled and run here; {} without a C compiler."""
+    cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
+    src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "peak.c")
+    if cc is None:
+        return {}
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = os.path.join(tmp, "peak")
+        flags = ["-O3", "-ffp-contract=off"]
+        native = subprocess.run([cc, *flags, "-march=native", src, "-o", exe],
+                                capture_output=True)
+        if native.returncode != 0:
+            subprocess.run([cc, *flags, src, "-o", exe], check=True, capture_output=True)
+        out = subprocess.run([exe], check=True, capture_output=True, text=True).stdout
+    return {k: float(v) for k, v in (line.split() for line in out.splitlines())}
+
+
 def c_kernels(p, N):
     """name -> (C call, NumPy call, samples per call)."""
     one = {k: (v[:1] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == N and k not in
@@ -125,6 +179,9 @@ def c_kernels(p, N):
         "actor_grad": (lambda: K.actor_grad(p["cos_P"], p["actions"], p["logp_old"], p["adv"],
                                             p["C"], p["sigma"], 0.2),
                        lambda: np_actor_grad(p), N),
+        "actor_grad (2 products)": (lambda: K.actor_grad(p["cos_P"], p["actions"], p["logp_old"],
+                                                         p["adv"], p["C"], p["sigma"], 0.2),
+                                    lambda: np_two_products(p), N),
         "act (1 obs)": (lambda: K.act(one["obs"], p["mean"], p["inv_std"], 10.0, p["H"], p["B"],
                                       p["C"], p["M_re"], p["M_im"], out["s"], out["c"], out["sn"],
                                       out["mu"], out["v"]),
@@ -171,7 +228,7 @@ def main(argv=None):
     ap.add_argument("--dim", type=int, default=1500)
     ap.add_argument("--obs-dim", type=int, default=17)
     ap.add_argument("--act-dim", type=int, default=6)
-    ap.add_argument("--batches", type=int, nargs="+", default=[1, 3000])
+    ap.add_argument("--batches", type=int, nargs="+", default=[250, 3000])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--markdown", action="store_true")
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
@@ -192,7 +249,8 @@ def main(argv=None):
     hdr = ["kernel", "batch"]
     for t in args.threads:
         hdr += [f"C {t} thr", f"NumPy {t} thr"]
-    hdr.append("NumPy / C (1 thr)")
+    hdr += ["NumPy / C (1 thr)", "GFLOP/s (1 thr)", "GB/s (1 thr)"]
+    peak = machine_peak()
     lines = []
     if args.markdown:
         lines.append("| " + " | ".join(hdr) + " |")
@@ -206,11 +264,21 @@ def main(argv=None):
             _, _, c_ns, np_ns = results[t][i]
             cells += [f"{c_ns:,.0f}", f"{np_ns:,.0f}"]
         cells.append(f"{first[i][3] / first[i][2]:.1f}x")
+        flops, nbytes = work(name.replace(" (2 products)", ""), N, args.obs_dim, args.dim,
+                             args.act_dim)
+        cells += [f"{flops / first[i][2]:.1f}", f"{nbytes / first[i][2]:.1f}"]
         lines.append(("| " + " | ".join(cells) + " |") if args.markdown
                      else "  ".join(f"{c:>14}" for c in cells))
     print(f"# ns per sample; D={args.dim} n={args.obs_dim} m={args.act_dim}, "
           f"openmp={K.has_openmp()}, numpy {np.__version__}, {os.cpu_count()} cpus")
     print("\n".join(lines))
+    if peak:
+        print(f"# this machine, one core (bench/peak.c): copy {peak['copy_l2_gbs']:.0f} GB/s "
+              f"from cache, {peak['copy_mem_gbs']:.0f} GB/s from memory; "
+              f"{peak['fma_gflops']:.0f} GFLOP/s fused multiply-add, "
+              f"{peak['mul_add_gflops']:.0f} GFLOP/s multiply then add (the kernels' limit)")
+    else:
+        print("# machine peak not measured: no C compiler (cc) to build bench/peak.c")
     return 0
 
 

@@ -6,26 +6,10 @@
  * product with it is a contiguous dot product over D.
  */
 #include <math.h>
+#include <string.h>
 #include "hdpg_internal.h"
 
 #define HDPG_HALF_LOG_2PI 0.91893853320467274178
-
-HDPG_HOT
-hdpg_status hdpg_actor_mean_f32(float *mu, const float *X, const float *Ct,
-                                int N, int D, int m)
-{
-    HDPG_CHECK(mu && X && Ct, HDPG_ERR_NULL);
-    HDPG_CHECK(N > 0 && D > 0 && m > 0, HDPG_ERR_SIZE);
-    HDPG_FOR_SAMPLES(N, 16,
-        for (int j = 0; j < m; j++)
-            mu[(size_t)i * m + j] = hdpg_dot(X + (size_t)i * D, Ct + (size_t)j * D, D));
-    return HDPG_OK;
-}
-
-int hdpg_actor_grad_scratch_f32(int N, int m)
-{
-    return N * m;
-}
 
 /* Row of sample t: rows[t] when given, else t. */
 static inline size_t row_of(const int64_t *rows, int t)
@@ -33,33 +17,158 @@ static inline size_t row_of(const int64_t *rows, int t)
     return rows ? (size_t)rows[t] : (size_t)t;
 }
 
-/* gradT[j, d0:d1] = scale * sum_t G[t, j] X[row t, d0:d1], t in order. */
-HDPG_HOT
-static void accumulate_xt_g(float *restrict gradT, const float *restrict X,
-                            const int64_t *restrict rows, const float *restrict G,
-                            float scale, int T, int D, int m, int d0, int d1)
+/* Register blocking. Both passes over a minibatch's rows work on up to
+ * HDPG_COL_BLOCK columns of C at once, so a row of X is read once for all of
+ * them (pass 1) and a chunk of the gradient stays in registers for all the
+ * samples (pass 2). The block width is a compile-time constant in each
+ * instance (the switch in the callers), so the compiler can keep the
+ * accumulators in registers. Every sum keeps the order of the one-column
+ * loops it replaces: the lanes of hdpg_dot (pass 1) and samples in order
+ * (pass 2), so the results are the same bits as before blocking. */
+#define HDPG_COL_BLOCK 8
+
+#define HDPG_INLINE static inline __attribute__((always_inline))
+
+/* HDPG_LANES floats as one value: a vector register (or two, or four) where
+ * the target has them, so that the block's accumulators stay in registers.
+ * Element-wise + and * round as the scalar loops do. Loads and stores go
+ * through memcpy: rows of X are not aligned to the vector. */
+typedef float lanes_t __attribute__((vector_size(HDPG_LANES * sizeof(float))));
+
+HDPG_INLINE void lanes_load(lanes_t *v, const float *p)
 {
-    for (int j = 0; j < m; j++) {
-        float *restrict g = gradT + (size_t)j * D;
-        for (int d = d0; d < d1; d++)
-            g[d] = 0.0f;
-    }
-    for (int i = 0; i < T; i++) {
-        const float *restrict x = X + row_of(rows, i) * D;
-        for (int j = 0; j < m; j++) {
-            const float gij = G[(size_t)i * m + j];
-            if (gij == 0.0f)
-                continue;  /* clipped sample: contributes exactly zero */
-            float *restrict g = gradT + (size_t)j * D;
-            for (int d = d0; d < d1; d++)
-                g[d] += gij * x[d];
+    memcpy(v, p, sizeof *v);
+}
+
+/* out[j] = hdpg_dot(x, Ct_j, D) for the mb rows Ct_j of Ct (stride D). */
+HDPG_INLINE void dots_block(float *restrict out, const float *restrict x,
+                            const float *restrict Ct, int D, const int mb)
+{
+    lanes_t acc[HDPG_COL_BLOCK];
+    for (int j = 0; j < mb; j++)
+        acc[j] = (lanes_t){0};
+    int d = 0;
+    for (; d + HDPG_LANES <= D; d += HDPG_LANES) {
+        lanes_t xv, cv;
+        lanes_load(&xv, x + d);
+        for (int j = 0; j < mb; j++) {
+            lanes_load(&cv, Ct + (size_t)j * D + d);
+            acc[j] += xv * cv;
         }
     }
-    for (int j = 0; j < m; j++) {
-        float *restrict g = gradT + (size_t)j * D;
-        for (int d = d0; d < d1; d++)
-            g[d] *= scale;
+    for (int j = 0; j < mb; j++) {
+        float a[HDPG_LANES];
+        memcpy(a, &acc[j], sizeof a);
+        for (int e = d, l = 0; e < D; e++, l++)
+            a[l] += x[e] * Ct[(size_t)j * D + e];
+        out[j] = hdpg_lanes_sum(a);
     }
+}
+
+/* out[j] = hdpg_dot(x, Ct_j, D) for j < m. */
+HDPG_INLINE void row_dots(float *restrict out, const float *restrict x,
+                          const float *restrict Ct, int D, int m)
+{
+    for (int j0 = 0; j0 < m; j0 += HDPG_COL_BLOCK) {
+        const int mb = m - j0 < HDPG_COL_BLOCK ? m - j0 : HDPG_COL_BLOCK;
+        float *o = out + j0;
+        const float *c = Ct + (size_t)j0 * D;
+        switch (mb) {
+        case 1: dots_block(o, x, c, D, 1); break;
+        case 2: dots_block(o, x, c, D, 2); break;
+        case 3: dots_block(o, x, c, D, 3); break;
+        case 4: dots_block(o, x, c, D, 4); break;
+        case 5: dots_block(o, x, c, D, 5); break;
+        case 6: dots_block(o, x, c, D, 6); break;
+        case 7: dots_block(o, x, c, D, 7); break;
+        default: dots_block(o, x, c, D, 8); break;
+        }
+    }
+}
+
+/* mu[t, j] = X[row t] . Ct_j for the T samples (T x m). (Two samples at a
+ * time, sharing the loads of Ct, measured no faster.) */
+HDPG_HOT
+static void minibatch_mean(float *restrict mu, const float *restrict X,
+                           const int64_t *restrict rows, const float *restrict Ct,
+                           int T, int D, int m)
+{
+    HDPG_FOR_SAMPLES(T, 16,
+        row_dots(mu + (size_t)i * m, X + row_of(rows, i) * D, Ct, D, m));
+}
+
+hdpg_status hdpg_actor_mean_f32(float *mu, const float *X, const float *Ct,
+                                int N, int D, int m)
+{
+    HDPG_CHECK(mu && X && Ct, HDPG_ERR_NULL);
+    HDPG_CHECK(N > 0 && D > 0 && m > 0, HDPG_ERR_SIZE);
+    minibatch_mean(mu, X, NULL, Ct, N, D, m);
+    return HDPG_OK;
+}
+
+/* gradT[j0 + j, d0:d1] = scale * sum_k G[k, j0 + j] X[row k, d0:d1] for
+ * j < mb, over the Ta samples k in order. d0 is a multiple of HDPG_LANES. */
+HDPG_INLINE void grad_block(float *restrict gradT, const float *restrict X,
+                            const int *restrict row, const float *restrict G,
+                            float scale, int Ta, int D, int m, int j0, const int mb,
+                            int d0, int d1)
+{
+    int d = d0;
+    for (; d + HDPG_LANES <= d1; d += HDPG_LANES) {
+        lanes_t acc[HDPG_COL_BLOCK];
+        for (int j = 0; j < mb; j++)
+            acc[j] = (lanes_t){0};
+        for (int k = 0; k < Ta; k++) {
+            lanes_t xv;
+            lanes_load(&xv, X + (size_t)row[k] * D + d);
+            const float *restrict g = G + (size_t)k * m + j0;
+            for (int j = 0; j < mb; j++)
+                acc[j] += g[j] * xv;
+        }
+        for (int j = 0; j < mb; j++) {
+            const lanes_t v = acc[j] * scale;
+            memcpy(gradT + (size_t)(j0 + j) * D + d, &v, sizeof v);
+        }
+    }
+    if (d < d1) {  /* the last, partial block */
+        const int w = d1 - d;
+        float acc[HDPG_COL_BLOCK][HDPG_LANES] = {{0}};
+        for (int k = 0; k < Ta; k++) {
+            const float *restrict x = X + (size_t)row[k] * D + d;
+            const float *restrict g = G + (size_t)k * m + j0;
+            for (int j = 0; j < mb; j++)
+                for (int l = 0; l < w; l++)
+                    acc[j][l] += g[j] * x[l];
+        }
+        for (int j = 0; j < mb; j++)
+            for (int l = 0; l < w; l++)
+                gradT[(size_t)(j0 + j) * D + d + l] = acc[j][l] * scale;
+    }
+}
+
+/* gradT[:, d0:d1] = scale * X[row]^T G over the Ta samples, in order. */
+HDPG_HOT
+static void accumulate_xt_g(float *restrict gradT, const float *restrict X,
+                            const int *restrict row, const float *restrict G,
+                            float scale, int Ta, int D, int m, int d0, int d1)
+{
+    for (int j0 = 0; j0 < m; j0 += HDPG_COL_BLOCK) {
+        const int mb = m - j0 < HDPG_COL_BLOCK ? m - j0 : HDPG_COL_BLOCK;
+        switch (mb) {
+#define HDPG_GRAD_CASE(b) \
+        case b: grad_block(gradT, X, row, G, scale, Ta, D, m, j0, b, d0, d1); break;
+        HDPG_GRAD_CASE(1) HDPG_GRAD_CASE(2) HDPG_GRAD_CASE(3) HDPG_GRAD_CASE(4)
+        HDPG_GRAD_CASE(5) HDPG_GRAD_CASE(6) HDPG_GRAD_CASE(7)
+        default: grad_block(gradT, X, row, G, scale, Ta, D, m, j0, 8, d0, d1); break;
+#undef HDPG_GRAD_CASE
+        }
+    }
+}
+
+/* G (T x m floats), then the T indices of the active samples' rows (ints). */
+int hdpg_actor_grad_scratch_f32(int N, int m)
+{
+    return N * (m + 1);
 }
 
 hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
@@ -85,16 +194,16 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
         log_sigma_sum += log((double)sigma[j]);
     }
 
-    float *G = scratch;  /* T x m: mu, then G in place */
-    HDPG_FOR_SAMPLES(T, 16,
-        for (int j = 0; j < m; j++)
-            G[(size_t)i * m + j] = hdpg_dot(X + row_of(rows, i) * D, Ct + (size_t)j * D, D));
+    float *G = scratch;  /* T x m: mu, then G in place, then compacted */
+    int *active_row = (int *)(scratch + (size_t)T * m);
+    minibatch_mean(G, X, rows, Ct, T, D, m);
 
     /* Per sample: ratio, clipped objective, G. Serial: it is O(N m), and its
      * sums (loss, grad_log_sigma) then run in sample order. */
     const double lo = 1.0 - clip_eps, hi = 1.0 + clip_eps;
     double total = 0.0;
     double gls[HDPG_MAX_ACT] = {0};  /* grad_log_sigma accumulators */
+    int Ta = 0;                       /* active samples so far */
     for (int t = 0; t < T; t++) {
         const size_t r = row_of(rows, t);
         float *g = G + (size_t)t * m;
@@ -122,6 +231,12 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
             }
             g[j] = (float)(w * diff / (sj * sj));
         }
+        if (active) {  /* a clipped sample's G row is zero: it adds nothing */
+            float *dst = G + (size_t)Ta * m;
+            for (int j = 0; j < m; j++)
+                dst[j] = g[j];
+            active_row[Ta++] = (int)r;
+        }
     }
     *loss = -total / T;
     if (grad_log_sigma)
@@ -130,7 +245,7 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
 
     const float scale = -1.0f / (float)T;
     if (T * (size_t)D < 32768) {  /* small: one thread, no region overhead */
-        accumulate_xt_g(gradT, X, rows, G, scale, T, D, m, 0, D);
+        accumulate_xt_g(gradT, X, active_row, G, scale, Ta, D, m, 0, D);
         return HDPG_OK;
     }
     #pragma omp parallel
@@ -140,12 +255,12 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
 #else
         const int nt = 1, tid = 0;
 #endif
-        /* Split D into per-thread column ranges, aligned to 16 floats. */
-        const int per = ((D + nt - 1) / nt + 15) & ~15;
+        /* Split D into per-thread column ranges, whole gradient blocks. */
+        const int per = ((D + nt - 1) / nt + HDPG_LANES - 1) / HDPG_LANES * HDPG_LANES;
         const int d0 = tid * per < D ? tid * per : D;
         const int d1 = d0 + per < D ? d0 + per : D;
         if (d0 < d1)
-            accumulate_xt_g(gradT, X, rows, G, scale, T, D, m, d0, d1);
+            accumulate_xt_g(gradT, X, active_row, G, scale, Ta, D, m, d0, d1);
     }
     return HDPG_OK;
 }

@@ -208,7 +208,7 @@ def test_act_is_normalise_encode_mean_value():
 # ---- properties over shapes -----------------------------------------------------
 
 @settings(max_examples=40, deadline=None)
-@given(N=st.integers(1, 12), n=st.integers(1, 20), D=st.integers(1, 70), m=st.integers(1, 7),
+@given(N=st.integers(1, 12), n=st.integers(1, 20), D=st.integers(1, 70), m=st.integers(1, 19),
        seed=st.integers(0, 2 ** 16))
 def test_kernels_on_odd_shapes(N, n, D, m, seed):
     p = make(N, n, D, m, seed)
