@@ -48,9 +48,9 @@ class RandomRunner:
 class TrainRunner:
     """HDPG training, continued round after round (one model)."""
 
-    def __init__(self, env_id, dim, num_envs, seed=0):
+    def __init__(self, env_id, dim, num_envs, seed=0, **hyperparameters):
         from hdpg import HDPG
-        self.model = HDPG(env_id, dim=dim, seed=seed, num_envs=num_envs)
+        self.model = HDPG(env_id, dim=dim, seed=seed, num_envs=num_envs, **hyperparameters)
         self.model.learn(self.model.config.update_every)  # warm-up (first touch of buffers)
 
     def steps_per_s(self, steps):
@@ -93,6 +93,8 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--num-envs", type=int, default=1)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--overlap-update", action="store_true",
+                    help="train with overlap_update (the update beside the next collection)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     envs = args.env or ["Walker2d-v4", "HalfCheetah-v4"]
@@ -101,7 +103,8 @@ def main():
     from hdpg import kernels
     kernels.set_num_threads(args.threads)
     for env_id, dim in zip(envs, dims):
-        rr, tr = RandomRunner(env_id), TrainRunner(env_id, dim, args.num_envs)
+        rr = RandomRunner(env_id)
+        tr = TrainRunner(env_id, dim, args.num_envs, overlap_update=args.overlap_update)
         rnds, trns, upds = [], [], []
         for _ in range(args.rounds):
             rnds.append(rr.steps_per_s(args.steps))
@@ -113,7 +116,8 @@ def main():
         rnd, trn, upd_per_step = (float(np.median(x)) for x in (rnds, trns, upds))
         trn_eval = with_eval(trn, eval_us, limit)
         per_step_total = 1e6 / trn
-        row = dict(env=env_id, dim=dim, num_envs=args.num_envs, steps=args.steps,
+        row = dict(env=env_id, dim=dim, num_envs=args.num_envs,
+                   overlap_update=args.overlap_update, steps=args.steps,
                    rounds=args.rounds, threads=args.threads,
                    random_steps_per_s=round(rnd, 1), train_steps_per_s=round(trn, 1),
                    ratio=round(trn / rnd, 3), eval_us_per_step=round(eval_us, 2),

@@ -83,7 +83,8 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
         raise click.ClickException(f"run folder {out} exists; pass --resume to continue it, "
                                    f"or choose another --out")
 
-    env = make_env_or_fail(env_id, num_envs)  # checks the id and the spaces first
+    # checks the id and the spaces first; overlap_update collects in worker processes
+    env = make_env_or_fail(env_id, num_envs, processes=cfg.overlap_update)
 
     from hdpg import kernels
     from hdpg.agent import ForcedStop, ObservationError
@@ -91,7 +92,7 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
     kernels.set_num_threads(threads)
     try:
         if resume:
-            model = _resume(run, env, env_id, cfg, overrides)
+            model, env = _resume(run, env, env_id, num_envs, cfg, overrides)
             if model.num_timesteps >= steps:
                 click.echo(f"{out} is already trained to {model.num_timesteps} steps "
                            f"(--steps {steps}); nothing to do", err=True)
@@ -144,10 +145,12 @@ def _best_text(run):
             + f", in {run.best_model_path}")
 
 
-def _resume(run, env, env_id, cfg, overrides):
-    """The run's checkpoint on ``env``, with the explicitly given options applied."""
+def _resume(run, env, env_id, num_envs, cfg, overrides):
+    """The run's checkpoint on ``env``, with the explicitly given options applied; and
+    the env (made anew in worker processes when the run uses overlap_update)."""
     from hdpg.agent import EnvError
     from hdpg.modelio import ModelFormatError
+    from hdpg.workers import WorkerPool
     try:
         model = run.load()
     except (ModelFormatError, FileNotFoundError) as e:
@@ -163,10 +166,13 @@ def _resume(run, env, env_id, cfg, overrides):
             setattr(model.config, k, v)
     try:
         model.config.validate()
+        if model.config.overlap_update and not isinstance(env, WorkerPool):
+            env.close()
+            env = make_env_or_fail(env_id, num_envs, processes=True)
         model.set_env(env)
     except (ValueError, EnvError) as e:
         raise click.ClickException(str(e)) from None
-    return model
+    return model, env
 
 
 def _start(run, env, env_id, cfg, dim, seed, preset, overrides):

@@ -29,7 +29,8 @@ from . import modelio
 from .actor import Actor
 from .backend import float32_model, make_backend
 from .callbacks import make_callback
-from .collect import ObservationError, make_collector, merge_rows, nonfinite_error
+from .collect import (ObservationError, WorkerCollector, make_collector, merge_rows,
+                      nonfinite_error)
 from .config import HDPGConfig
 from .encoder import Encoder
 from .env import EnvError, check_fits, check_spaces, env_id_of, make_env, num_envs_of
@@ -108,7 +109,10 @@ class HDPG:
         num_envs = _positive_int("num_envs", num_envs)
         self._setup(cfg, seed, env_id, verbose)
         if isinstance(env, str):
-            env = make_env(env, num_envs, vectorization)
+            if cfg.overlap_update and vectorization != "workers":
+                raise ValueError(f"vectorization={vectorization!r}: overlap_update collects in "
+                                 f"worker processes; use 'workers'")
+            env = make_env(env, num_envs, vectorization, processes=cfg.overlap_update)
             self._owns_env = True
         obs_space, act_space = check_spaces(env)
         self._build(obs_space, act_space, cfg.dim_for(env_id), self.rng)
@@ -165,7 +169,7 @@ class HDPG:
     def set_env(self, env):
         """Attach an env (or an env id) to this model; its shapes and bounds must fit."""
         if isinstance(env, str):
-            env = make_env(env, 1)
+            env = make_env(env, 1, processes=self.config.overlap_update)
             self._owns_env = True
         obs_space, act_space = check_fits(env, self.n, self.m, self.act_low, self.act_high)
         self.observation_space, self.action_space = obs_space, act_space
@@ -187,35 +191,106 @@ class HDPG:
             if not self.env_id:
                 raise ValueError("this model has no env; pass one with set_env()")
             self.set_env(self.env_id)
-        K = self.num_envs
-        T_full = -(-self.config.update_every // K)
-        full = self.collector.make_buffer(T_full)
+        T_full = -(-self.config.update_every // self.num_envs)
+        if self.config.overlap_update:
+            if not isinstance(self.collector, WorkerCollector):
+                raise ValueError("overlap_update collects in worker processes, which build "
+                                 "their envs from an id: pass the env id, not an env object")
+            buffers = self.collector.make_buffers(T_full, 2)
+            batches = self._overlapped_batches
+        else:
+            buffers = [self.collector.make_buffer(T_full)]
+            batches = self._serial_batches
         target = self.num_timesteps + total
         cb = make_callback(callback, progress_bar)
         cb.init_callback(self)
         start_steps, t0 = self.num_timesteps, time.perf_counter()
         cb.on_training_start(target)
         with SigintGuard() as stop:
+            run = batches(buffers, T_full, stop, target)
             try:
                 if self.collector.obs is None:
                     self.collector.reset(int(self.rng.integers(2 ** 31 - 1)))
-                    self.reward_scaler.reset_returns(K)  # new episodes, as the carry
-                while self.num_timesteps < target and not stop[0]:
-                    T = min(T_full, -(-(target - self.num_timesteps) // K))
-                    stats = self._batch(full.truncate(T), stop, target)
-                    if stats is None:  # interrupted mid-batch: nothing of it is kept
-                        break
+                    self.reward_scaler.reset_returns(self.num_envs)  # new episodes, as the carry
+                for stats in run:
                     elapsed = max(time.perf_counter() - t0, 1e-9)
                     stats["steps_per_s"] = (self.num_timesteps - start_steps) / elapsed
                     self.last_stats = stats
                     if not cb.on_update(stats):
                         break
             finally:
+                run.close()
                 cb.on_training_end()
         if stop[0]:
             self.collector.obs = None  # the envs are mid-episode; start afresh next time
             raise KeyboardInterrupt
         return self
+
+    def _steps_of_next_batch(self, T_full, target):
+        return min(T_full, -(-(target - self.num_timesteps) // self.num_envs))
+
+    def _serial_batches(self, buffers, T_full, stop, target):
+        """Collect a batch, update from it, yield the update's stats; until ``target``
+        steps, or a stop (an interrupted batch is dropped)."""
+        while self.num_timesteps < target and not stop[0]:
+            buf = buffers[0].truncate(self._steps_of_next_batch(T_full, target))
+            stats = self._batch(buf, stop, target)
+            if stats is None:  # interrupted mid-batch: nothing of it is kept
+                return
+            yield stats
+
+    def _overlapped_batches(self, buffers, T_full, stop, target):
+        """overlap_update: while the workers collect batch k + 1 (into the other
+        buffer) with the model as it was before this update, update from batch k.
+
+        The pipeline fills at the start of each learn() call (the first batch is
+        collected alone) and drains at its end (the last update has no collection
+        beside it), so nothing is pending between calls. A batch that is collected
+        when training stops early (a callback, SIGINT) is dropped, and the envs
+        restart at the next learn()."""
+        pending, which = None, 0
+
+        def start():
+            nonlocal which
+            buf = buffers[which].truncate(self._steps_of_next_batch(T_full, target))
+            which ^= 1
+            progress = self.num_timesteps / target
+            log_sigma = self.actor.log_sigma.copy()
+            self.actor.begin_batch(buf, self.rng, self.num_timesteps)
+            buf.reset()
+            self.collector.start(buf, self._bound())
+            # The update of the batch before this one runs under that batch's σ.
+            self.actor.set_log_sigma(log_sigma)
+            return buf, progress
+
+        try:
+            while not stop[0]:
+                if pending is None:
+                    if self.num_timesteps >= target:
+                        return
+                    pending = start()
+                buf, progress = pending
+                finished = self._wait(buf)
+                pending = None
+                self._collected(buf, finished)
+                if self.num_timesteps < target and not stop[0]:
+                    pending = start()
+                yield self._update(buf, progress)
+        finally:
+            if pending is not None:
+                try:
+                    self.collector.wait(pending[0])
+                finally:
+                    self.collector.obs = None  # the envs are mid-episode: restart them
+
+    def _wait(self, buf):
+        try:
+            return self.collector.wait(buf)
+        except ValueError as e:
+            err = nonfinite_error(e, self.num_timesteps)
+            if err is not None:
+                raise err from None
+            raise
 
     def _batch(self, buf, stop, target):
         """Collect ``buf`` and update from it (``target``: the learn() call's absolute
@@ -241,13 +316,21 @@ class HDPG:
             if norm_state is not None:
                 self.normalizer.set_state(*norm_state.values())
             return None
-        # Episodes count only once the batch is complete.
+        self._collected(buf, finished)
+        return self._update(buf, progress)
+
+    def _collected(self, buf, finished):
+        """Count a complete batch: its steps and the episodes that ended in it."""
         self.recent_returns.extend(finished)
         self.episodes += len(finished)
         self.num_timesteps += buf.T * buf.K
-        if cfg.sigma_mode == "progress":
+        if self.config.sigma_mode == "progress":
             self.actor.count_progress(buf.T * buf.K, self.mean_return_100)
-        stats = update(buf, self.actor, self.critic, self.normalizer, cfg, self.rng,
+
+    def _update(self, buf, progress):
+        """Update from a complete batch (``progress``: the fraction of the learn() call's
+        target done before it); the update's stats."""
+        stats = update(buf, self.actor, self.critic, self.normalizer, self.config, self.rng,
                        reward_scaler=self.reward_scaler, progress=progress)
         self.backend.model_changed()
         self.num_updates += 1
@@ -346,7 +429,7 @@ class HDPG:
         self.meta = meta
         if env is not None:
             if isinstance(env, str):
-                env = make_env(env, num_envs or 1)
+                env = make_env(env, num_envs or 1, processes=self.config.overlap_update)
                 self._owns_env = True
             self.set_env(env)
         return self

@@ -236,30 +236,58 @@ class VectorEnvCollector(Collector):
 
 class WorkerCollector(Collector):
     """A WorkerPool: the workers run the step loop themselves over a shared buffer;
-    the model's arrays are copied into shared memory before each batch."""
+    the model's arrays are copied into shared memory before each batch.
+
+    With ``buffers=2`` there are two shared buffers, so that one batch can be
+    collected (:meth:`start`, :meth:`wait`) while the other is being updated from
+    (``overlap_update``)."""
 
     def __init__(self, env, n, m, D, H, B, obs_clip):
         super().__init__(env, n, m, D)
         self.H, self.B, self.obs_clip = H, B, obs_clip
+        self.buffers = []
 
     def make_buffer(self, T):
         """A shared-memory buffer, and the workers forked anew over it."""
-        if self.buffer is None or self.buffer.T != T:
-            self.buffer = RolloutBuffer(T, self.K, self.n, self.m, self.D, alloc=shared_zeros)
+        return self.make_buffers(T, 1)[0]
+
+    def make_buffers(self, T, count):
+        """``count`` shared-memory buffers of T steps, the workers forked anew over
+        them when they change."""
+        if len(self.buffers) != count or self.buffers[0].T != T:
+            self.buffers = [RolloutBuffer(T, self.K, self.n, self.m, self.D, alloc=shared_zeros)
+                            for _ in range(count)]
+            self.buffer = self.buffers[0]
             self.env.share_model(self.n, self.m, self.D)
-            self.env.start(self.buffer, self.H, self.B, self.obs_clip)
+            self.env.start(self.buffers, self.H, self.B, self.obs_clip)
             self.obs = None
-        return self.buffer
+        return self.buffers
+
+    def _index(self, buf):
+        """Which shared buffer ``buf`` is (or is a truncated view of)."""
+        for i, full in enumerate(self.buffers):
+            if np.may_share_memory(buf.cos, full.cos):
+                return i
+        raise ValueError("the buffer is not one of this collector's shared buffers")
+
+    def start(self, buf, model):
+        """Copy ``model`` into shared memory and start the workers on ``buf``."""
+        self.env.sync(*model.arrays)
+        self.env.collect_start(buf.T, self._index(buf))
+
+    def wait(self, buf):
+        """Wait for the batch :meth:`start` started; the finished episodes' returns."""
+        self.env.collect_wait()
+        self.obs = True  # the workers hold the observations
+        return episode_returns(buf.rewards, buf.terminated | buf.truncated, self.carry,
+                               by_env=True)
 
     def collect(self, buf, model, stop, merge=None, merge_every=0):
         if merge_every:
             raise ValueError("obs_norm_every > 0 is not supported with worker processes "
                              "(--num-envs K > 1 with vectorization='workers'); use 0")
-        self.env.sync(*model.arrays)
-        self.env.collect(buf.T)  # the batch always completes (SIGINT waits for it)
-        self.obs = True  # the workers hold the observations
-        return episode_returns(buf.rewards, buf.terminated | buf.truncated, self.carry,
-                               by_env=True)
+        self.start(buf, model)  # the batch always completes (SIGINT waits for it)
+        return self.wait(buf)
 
 
 def single_env_on_end(env, buf, k, value_of, forward):

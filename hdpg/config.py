@@ -260,6 +260,13 @@ class HDPGConfig:
         True, "Run the critic's update in a second thread while the actor's runs (they are "
               "independent given the advantages; the result is bit-identical either way).",
         check=boolean)
+    overlap_update: bool = _f(
+        False, "Update the model from one batch while worker processes collect the next (on "
+               "another core), so the update leaves the critical path; the behaviour policy "
+               "lags one update (the clipped ratio uses the collecting policy's "
+               "log-probabilities, as Sample Factory's PPO does). Collection runs in worker "
+               "processes, also for one env, so the env must be given by id.",
+        check=boolean)
     precision: str = _f(
         "float32", "Arithmetic of training: 'float32', or 'int16' (every forward pass and the "
                    "critic update in fixed point with int64 accumulators and an int32 critic "
@@ -285,6 +292,12 @@ class HDPGConfig:
         if self.policy_step == "natural" and self.lr_adapt_kl > 0:
             raise ValueError(f"lr_adapt_kl={self.lr_adapt_kl!r}: not with policy_step='natural' "
                              f"(its step already has the KL target_kl_step); use 0")
+        if self.overlap_update and self.obs_norm_every:
+            raise ValueError(f"obs_norm_every={self.obs_norm_every!r}: not with "
+                             f"overlap_update (worker processes collect whole batches); use 0")
+        if self.overlap_update and self.precision == "int16":
+            raise ValueError("overlap_update: not with precision='int16' (worker processes "
+                             "collect with float32 kernels); use precision='float32'")
         if self.precision == "int16":
             try:
                 self.check_int16()

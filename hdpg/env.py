@@ -18,10 +18,12 @@ def is_vector_env(env):
     return isinstance(env, (gym.vector.VectorEnv, WorkerPool))
 
 
-def make_env(env_id, num_envs=1, vectorization="workers"):
+def make_env(env_id, num_envs=1, vectorization="workers", processes=False):
     """A gymnasium env (num_envs == 1), or for num_envs > 1: a WorkerPool
     ("workers", the default: one process per env, one exchange per batch), or a
     gymnasium AsyncVectorEnv / SyncVectorEnv ("async" / "sync", same-step autoreset).
+    ``processes``: a WorkerPool also for one env (``overlap_update`` collects in
+    worker processes).
 
     Raises EnvError for an unknown id.
     """
@@ -30,9 +32,9 @@ def make_env(env_id, num_envs=1, vectorization="workers"):
         spec = gym.spec(env_id)
     except gym.error.Error as e:
         raise EnvError(f"unknown env id {env_id!r} ({e})") from None
-    if num_envs == 1:
+    if num_envs == 1 and not processes:
         return gym.make(spec)
-    if vectorization == "workers":
+    if vectorization == "workers" or processes:
         return WorkerPool(env_id, num_envs)
     mode = gym.vector.AutoresetMode.SAME_STEP
     fns = [lambda: gym.make(spec) for _ in range(num_envs)]

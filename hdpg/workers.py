@@ -8,7 +8,10 @@ holds its env and runs the single-env step loop of hdpg/collect.py (one
 ``kernels.act`` call, the pre-drawn noise, the clip, ``env.step``) for T steps,
 writing straight into the rollout buffer, which lives in shared memory.
 The main process copies the current model (C, M, normaliser) into shared
-arrays before a batch, sends "collect T" to every worker and waits.
+arrays before a batch, sends "collect T" to every worker and waits. With
+``overlap_update`` it does not wait: it updates the model on the previous
+batch (in a second buffer) while the workers collect this one; see
+hdpg/agent.py, ``HDPG._learn_overlapped``.
 
 Worker k owns rows ``t*K + k`` of the buffer, its env is reset with seed
 ``seed + k`` (as gymnasium's vector envs do), and episodes restart at once
@@ -58,14 +61,15 @@ class WorkerPool:
                            M_re=shared_zeros(D, np.float32), M_im=shared_zeros(D, np.float32))
         return self.shared
 
-    def start(self, buffer, H, B, obs_clip):
-        """Fork the workers over ``buffer`` (allocated with :func:`shared_zeros`)."""
+    def start(self, buffers, H, B, obs_clip):
+        """Fork the workers over ``buffers`` (a list of rollout buffers allocated with
+        :func:`shared_zeros`; a batch is collected into one of them)."""
         self.close()
         ctx = multiprocessing.get_context("fork")
         for k in range(self.num_envs):
             parent, child = ctx.Pipe()
             p = ctx.Process(target=_worker_main, name=f"hdpg-env-{k}", daemon=True,
-                            args=(child, k, self.num_envs, self.env_id, buffer, H, B,
+                            args=(child, k, self.num_envs, self.env_id, buffers, H, B,
                                   float(obs_clip), self.shared))
             p.start()
             child.close()
@@ -83,8 +87,14 @@ class WorkerPool:
 
     # ---- commands --------------------------------------------------------
     def _all(self, cmd, arg):
+        self._send(cmd, arg)
+        return self._replies()
+
+    def _send(self, cmd, arg):
         for c in self.conns:
             c.send((cmd, arg))
+
+    def _replies(self):
         replies = []
         for k, c in enumerate(self.conns):
             try:
@@ -101,9 +111,19 @@ class WorkerPool:
         obs = self._all("reset", seed)
         return np.stack(obs), {}
 
-    def collect(self, T):
-        """Run T steps in every env (the results are in the shared buffer)."""
-        self._all("collect", int(T))
+    def collect(self, T, which=0):
+        """Run T steps in every env into buffer ``which`` (the results are in the
+        shared buffer)."""
+        self.collect_start(T, which)
+        self.collect_wait()
+
+    def collect_start(self, T, which=0):
+        """Start T steps in every env into buffer ``which``; returns at once."""
+        self._send("collect", (int(T), int(which)))
+
+    def collect_wait(self):
+        """Wait for the batch :meth:`collect_start` started."""
+        self._replies()
 
     def close(self):
         for c in self.conns:
@@ -120,7 +140,7 @@ class WorkerPool:
         self.procs, self.conns = [], []
 
 
-def _worker_main(conn, k, K, env_id, buf, H, B, obs_clip, shared):
+def _worker_main(conn, k, K, env_id, buffers, H, B, obs_clip, shared):
     # Ctrl-C is the main process's business: it finishes the batch, then stops us.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     import gymnasium as gym
@@ -135,7 +155,8 @@ def _worker_main(conn, k, K, env_id, buf, H, B, obs_clip, shared):
 
     def forward(o, s, c, si, mu, v):
         act(o, mean, inv_std, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
-    views = buf.step_views_of_column(k)
+    views = [buf.step_views_of_column(k) for buf in buffers]
+    buf = buffers[0]
     value_of = ValueOf(buf.n, buf.m, buf.D)
     space = env.action_space
     low = space.low.astype(np.float32).reshape(1, -1)
@@ -155,8 +176,9 @@ def _worker_main(conn, k, K, env_id, buf, H, B, obs_clip, shared):
                 obs = np.asarray(obs, np.float64)
                 conn.send(("ok", obs.copy()))
             elif cmd == "collect":
-                obs = collect_env_column(env, buf, k, views[:arg], forward, value_of, obs,
-                                         low, high, clipped)
+                T, which = arg
+                obs = collect_env_column(env, buffers[which], k, views[which][:T], forward,
+                                         value_of, obs, low, high, clipped)
                 conn.send(("ok", None))
             else:
                 conn.send(("error", RuntimeError(f"unknown command {cmd!r}")))

@@ -456,3 +456,74 @@ def test_worker_nan_observation():
     with pytest.raises(ObservationError, match="NaN"):
         model.learn(400)
     pool.close()
+
+
+# ---- overlap_update: the update beside the next batch's collection ------------------
+
+OVERLAP = dict(dim=64, update_every=500, minibatch_size=100, epochs=2, critic_epochs=2)
+
+
+def test_overlap_update_counts_and_determinism(tmp_path):
+    """The serial loop's counts (a short last batch included), and two runs of one
+    seed give the same model file."""
+    files, models = [], []
+    for i in range(2):
+        m = HDPG("InvertedPendulum-v4", seed=7, overlap_update=True, **OVERLAP)
+        m.learn(1700)
+        assert (m.num_timesteps, m.num_updates) == (1700, 4)  # 500, 500, 500, 200
+        m.save(tmp_path / f"m{i}.npz")
+        models.append(m)
+        files.append((tmp_path / f"m{i}.npz").read_bytes())
+    assert files[0] == files[1]
+    serial = HDPG("InvertedPendulum-v4", seed=7, **OVERLAP)
+    serial.learn(1700)
+    assert (serial.num_timesteps, serial.num_updates) == (1700, 4)
+    m = models[0]
+    # Nothing is pending after learn(): a second call starts cleanly and counts on.
+    m.learn(500)
+    assert (m.num_timesteps, m.num_updates) == (2200, 5)
+    for mm in models:
+        mm.close()
+    serial.close()
+
+
+def test_overlap_update_uses_the_previous_model_for_the_next_batch():
+    """Batch k + 1 is collected while update k runs, by the model before update k."""
+    m = HDPG("InvertedPendulum-v4", seed=3, overlap_update=True, **OVERLAP)
+    seen = []
+
+    def cb(model, stats):
+        # When update u has just finished, the workers are collecting batch u + 1 with
+        # the model as it was before update u: its C is the one saved before that update.
+        seen.append(model.actor.C.copy())
+        return True
+    C0 = m.actor.C.copy()
+    m.learn(1500, callback=cb)
+    # batch 1 (the second) was collected while update 0 ran: by the initial model.
+    buf = m.collector.buffers[1]
+    mu_initial = buf.cos @ C0
+    np.testing.assert_allclose(buf.mu, mu_initial, rtol=1e-4, atol=1e-5)
+    # batch 2 by the model after update 0.
+    buf = m.collector.buffers[0]
+    np.testing.assert_allclose(buf.mu, buf.cos @ seen[0], rtol=1e-4, atol=1e-5)
+    m.close()
+
+
+def test_overlap_update_early_stop_drops_the_pending_batch():
+    m = HDPG("InvertedPendulum-v4", seed=1, overlap_update=True, **OVERLAP)
+    m.learn(5000, callback=lambda model, stats: model.num_updates < 2)
+    assert (m.num_timesteps, m.num_updates) == (1000, 2)
+    assert m.collector.obs is None  # the envs restart at the next learn()
+    m.learn(1000)
+    assert (m.num_timesteps, m.num_updates) == (2000, 4)
+    m.close()
+
+
+def test_overlap_update_needs_an_env_id():
+    with pytest.raises(ValueError, match="env id"):
+        HDPG(gym.make("InvertedPendulum-v4"), overlap_update=True, **OVERLAP).learn(500)
+    with pytest.raises(ValueError, match="obs_norm_every"):
+        HDPG("InvertedPendulum-v4", overlap_update=True, obs_norm_every=100, **OVERLAP)
+    with pytest.raises(ValueError, match="vectorization"):
+        HDPG("InvertedPendulum-v4", overlap_update=True, num_envs=2, vectorization="sync",
+             **OVERLAP)
