@@ -17,6 +17,7 @@ C-ordered C is accepted and transposed into a temporary.
 import numpy as np
 cimport numpy as cnp
 from libc.stdint cimport int64_t
+from libc.string cimport memmove
 
 from hdpg.chdpg cimport *
 
@@ -24,7 +25,7 @@ cnp.import_array()
 
 __all__ = [
     "project", "encode", "sincos", "actor_mean", "critic_value", "critic_update",
-    "actor_grad", "act", "has_openmp", "get_num_threads", "set_num_threads",
+    "actor_grad", "act", "StepSampler", "has_openmp", "get_num_threads", "set_num_threads",
     "KernelError", "STATUS_OK", "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
     "STATUS_FORMAT", "STATUS_CHECKSUM", "STATUS_NONFINITE",
 ]
@@ -308,3 +309,114 @@ def act(obs, obs_mean, obs_inv_std, double obs_clip, H, B, C, M_re, M_im,
                           <const double *>cnp.PyArray_DATA(o), _p(mean), _p(istd),
                           <float>obs_clip, _p(h), _p(b), _p(ct), _p(mr), _p(mi), K, n, D, m)
     _raise_status(st, "act")
+
+
+cdef class StepSampler:
+    """The collection step of one model over one rollout buffer, with every array
+    checked once, here, instead of at every step (the checks of :func:`act` cost
+    about as much as its arithmetic at D = 1500).
+
+    ``sampler(t, obs)`` for the K observations obs (K, n) float64 (or (n,) when
+    K = 1) of step t, rows r = t*stride + offset ... + K - 1 of the buffer's
+    arrays: copies obs into raw_obs[r], runs :func:`act` into s, cos, sin, mu
+    and values [r], then actions[r] = mu[r] + noise[r] and clipped (K, m) =
+    min(max(actions[r], low), high): what hdpg.collect.step_loop did with
+    NumPy, in the same float32 operations (the same bits). The arrays are read
+    and written in place (a normaliser merged during the batch is seen at the
+    next step); C must be Fortran-ordered, so that Ct is a view of it.
+    Raises KernelError (status STATUS_NONFINITE) if obs holds NaN or inf.
+    """
+    cdef cnp.ndarray mean, istd, h, b, ct, mr, mi
+    cdef cnp.ndarray raw, so, co, sno, muo, vo, acts, noise, low, high, clipped
+    cdef float clip
+    cdef int K, n, D, m, N, stride, offset
+
+    def __init__(self, obs_mean, obs_inv_std, double obs_clip, H, B, C, M_re, M_im,
+                 raw_obs, s, cos, sin, mu, values, actions, noise, low, high, clipped,
+                 int stride=1, int offset=0):
+        self.h = _f32("H", H, 2)
+        self.n, self.D = self.h.shape[0], self.h.shape[1]
+        cdef int n = self.n, D = self.D
+        self.mean = _f32("obs_mean", obs_mean, 1)
+        self.istd = _f32("obs_inv_std", obs_inv_std, 1)
+        _shape("obs_mean", self.mean, n)
+        _shape("obs_inv_std", self.istd, n)
+        self.b = _f32("B", B, 1)
+        _shape("B", self.b, D)
+        if not (cnp.PyArray_Check(C) and cnp.PyArray_IS_F_CONTIGUOUS(<cnp.ndarray>C)):
+            raise ValueError("C must be a Fortran-ordered ndarray (the sampler reads it in place)")
+        self.ct = _model_t(C, D)
+        self.m = _m(self.ct)
+        self.mr = _f32("M_re", M_re, 1)
+        self.mi = _f32("M_im", M_im, 1)
+        _shape("M_re", self.mr, D)
+        _shape("M_im", self.mi, D)
+        if not (obs_clip > 0.0):
+            raise ValueError(f"obs_clip must be > 0, got {obs_clip}")
+        self.clip = <float>obs_clip
+        self.raw = _check("raw_obs", raw_obs, cnp.NPY_FLOAT64, 2, True)
+        self.N = self.raw.shape[0]
+        _shape("raw_obs", self.raw, self.N, n)
+        cdef int N = self.N, m = self.m
+        self.so = _out32("s", s, N, n)
+        self.co = _out32("cos", cos, N, D)
+        self.sno = _out32("sin", sin, N, D)
+        self.muo = _out32("mu", mu, N, m)
+        self.vo = _out32("values", values, N)
+        self.acts = _out32("actions", actions, N, m)
+        self.noise = _f32("noise", noise, 2)
+        _shape("noise", self.noise, N, m)
+        self.clipped = _check("clipped", clipped, cnp.NPY_FLOAT32, 2, True)
+        self.K = self.clipped.shape[0]
+        _shape("clipped", self.clipped, self.K, m)
+        self.low, self.high = _f32("low", low, 1), _f32("high", high, 1)
+        _shape("low", self.low, m)
+        _shape("high", self.high, m)
+        if stride < self.K or offset < 0 or offset + self.K > stride:
+            raise ValueError(f"stride={stride}, offset={offset}: rows t*stride + offset .. "
+                             f"+ {self.K} - 1 must not overlap from one step to the next")
+        self.stride, self.offset = stride, offset
+
+    def __call__(self, Py_ssize_t t, obs):
+        cdef Py_ssize_t r = t * self.stride + self.offset
+        cdef int K = self.K, n = self.n, D = self.D, m = self.m
+        if t < 0 or r + K > self.N:
+            raise ValueError(f"step {t} is outside the buffer")
+        cdef double *raw = <double *>cnp.PyArray_DATA(self.raw) + r * n
+        if (cnp.PyArray_CheckExact(obs) and cnp.PyArray_TYPE(<cnp.ndarray>obs) == cnp.NPY_FLOAT64
+                and cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray>obs)
+                and cnp.PyArray_SIZE(<cnp.ndarray>obs) == K * n):
+            memmove(raw, cnp.PyArray_DATA(<cnp.ndarray>obs), K * n * sizeof(double))
+        else:  # any other array-like: NumPy's conversion, as np.copyto
+            np.copyto(self.raw[r:r + K], np.reshape(obs, (K, n)))
+        cdef float *mu = _p(self.muo) + r * m
+        cdef float *a = _p(self.acts) + r * m
+        cdef const float *z = _p(self.noise) + r * m
+        cdef float *c = _p(self.clipped)
+        cdef const float *lo = _p(self.low)
+        cdef const float *hi = _p(self.high)
+        cdef hdpg_status st
+        cdef Py_ssize_t i
+        cdef float x
+        with nogil:
+            st = hdpg_act_f32(mu, _p(self.vo) + r, _p(self.so) + r * n, _p(self.co) + r * D,
+                              _p(self.sno) + r * D, raw, _p(self.mean), _p(self.istd),
+                              self.clip, _p(self.h), _p(self.b), _p(self.ct), _p(self.mr),
+                              _p(self.mi), K, n, D, m)
+            if st == HDPG_OK:
+                for i in range(K * m):
+                    x = mu[i] + z[i]
+                    a[i] = x
+                    x = _fmax(x, lo[i % m])
+                    c[i] = _fmin(x, hi[i % m])
+        _raise_status(st, "act")
+
+
+cdef inline float _fmax(float x, float lo) noexcept nogil:
+    """np.maximum(x, lo) for float32: NaN propagates."""
+    return x if (x >= lo or x != x) else lo
+
+
+cdef inline float _fmin(float x, float hi) noexcept nogil:
+    """np.minimum(x, hi) for float32: NaN propagates."""
+    return x if (x <= hi or x != x) else hi

@@ -6,6 +6,9 @@ forward pass the collectors call once per step:
     model = backend.bind(mean32, inv_std32, obs_clip, C)
     model.forward(o, s, c, si, mu, v)   # raw obs rows in; normalised obs, cos P,
                                         # sin P, μ and V out (kernels.act's outputs)
+    sample = model.sampler(buf, low, high, clipped)
+    sample(t, obs)                      # step t of the batch: obs into the buffer,
+                                        # the forward pass, μ + noise, the clip
 
 Everything it reads is passed in explicitly (no reference back to the agent).
 The float32 backend reads the arrays in place, so in-batch normaliser merges
@@ -24,6 +27,32 @@ from .critic import Critic
 class BoundModel(NamedTuple):
     forward: Callable
     arrays: Tuple[np.ndarray, ...]
+    sampler: Callable  # (buf, low, high, clipped, stride=1, offset=0) -> sample(t, obs)
+
+
+class ViewSampler:
+    """sample(t, obs) from a forward pass and NumPy, over the rows of step t
+    (t·stride + offset, K of them, K = clipped.shape[0]): copy obs in, forward,
+    actions = μ + noise, clipped = min(max(actions, low), high). The int16
+    model's step; the float32 one is the kernel kernels.StepSampler, which
+    computes the same in C."""
+
+    def __init__(self, forward, buf, low, high, clipped, stride=1, offset=0):
+        self.forward, self.clipped = forward, clipped
+        self.low, self.high = low, high
+        K = clipped.shape[0]
+        arrays = (buf.raw_obs, buf.s, buf.cos, buf.sin, buf.mu, buf.values, buf.actions,
+                  buf.noise)
+        self.views = [tuple(a[t * stride + offset:t * stride + offset + K] for a in arrays)
+                      for t in range((buf.N - offset - K) // stride + 1)]
+
+    def __call__(self, t, obs):
+        o, s, c, si, mu, v, a, noise = self.views[t]
+        np.copyto(o, obs)
+        self.forward(o, s, c, si, mu, v)
+        np.add(mu, noise, out=a)
+        np.maximum(a, self.low, out=self.clipped)
+        np.minimum(self.clipped, self.high, out=self.clipped)
 
 
 class Float32Backend:
@@ -50,7 +79,12 @@ def float32_model(H, B, M_re, M_im, mean32, inv_std32, obs_clip, C):
 
     def forward(o, s, c, si, mu, v):
         act(o, mean32, inv_std32, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
-    return BoundModel(forward, (mean32, inv_std32, C, M_re, M_im))
+
+    def sampler(buf, low, high, clipped, stride=1, offset=0):
+        return kernels.StepSampler(mean32, inv_std32, clip, H, B, C, M_re, M_im, buf.raw_obs,
+                                   buf.s, buf.cos, buf.sin, buf.mu, buf.values, buf.actions,
+                                   buf.noise, low, high, clipped, stride, offset)
+    return BoundModel(forward, (mean32, inv_std32, C, M_re, M_im), sampler)
 
 
 def make_backend(precision, H, B):

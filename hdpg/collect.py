@@ -1,11 +1,12 @@
 """Collecting a batch: the one step loop, and the collectors that feed it.
 
 :func:`step_loop` is the hot path, written once: for each step of the batch,
-copy the observation into the rollout buffer, run the fused forward pass (it
-writes the normalised observation, cos P, sin P, μ and V into the buffer's row
-views), add the pre-drawn noise, clip to the action bounds, step the env and
-store the reward. Episode ends go to an ``on_end`` callback, so the loop does
-no per-step bookkeeping beyond that.
+one call of the model's sampler (hdpg/backend.py: the observation into the
+rollout buffer, the fused forward pass writing the normalised observation,
+cos P, sin P, μ and V into the buffer's rows, the pre-drawn noise added and the
+clip to the action bounds; for float32 one C call, ``kernels.StepSampler``),
+then the env's step and the reward. Episode ends go to an ``on_end`` callback,
+so the loop does no per-step bookkeeping beyond that.
 
 Three collectors run it:
 
@@ -30,33 +31,32 @@ class ObservationError(ValueError):
     """An observation holds NaN or inf (or has the wrong shape)."""
 
 
-def step_loop(views, obs, forward, step, on_end, low, high, clipped, env_action, rewards,
-              stop, merge=None, merge_every=0):
-    """Run one batch of steps; return the observation after the last one, or None
+def step_loop(T, obs, sample, step, on_end, env_action, rewards, stop, merge=None,
+              merge_every=0, raw_rows=None):
+    """Run T steps of a batch; return the observation after the last one, or None
     when ``stop[0]`` became true (the batch is then incomplete).
 
-    views: the buffer's per-step row views (o, s, cos, sin, mu, v, action, noise);
-    forward(o, s, c, si, mu, v): the fused forward pass; step(env_action): the env's
-    step, returning gymnasium's 5-tuple (a vector collector folds its K flags into
-    "some env terminated / truncated"); on_end(t, obs, term, trunc, info) -> obs
-    handles an episode end at step t. ``clipped`` is the float32 array the clip
-    writes into and ``env_action`` what the env is given (``clipped`` or a view of
-    it). ``merge(steps_done)`` is called before steps every-1, 2·every-1, ... when
-    ``merge_every`` > 0 (the in-batch normaliser merges).
+    sample(t, obs): step t's observation into the buffer, the forward pass, μ plus
+    the pre-drawn noise and the clip into ``env_action`` (a backend's sampler);
+    step(env_action): the env's step, returning gymnasium's 5-tuple (a vector
+    collector folds its K flags into "some env terminated / truncated");
+    on_end(t, obs, term, trunc, info) -> obs handles an episode end at step t.
+    ``merge(steps_done)`` is called before steps every-1, 2·every-1, ... when
+    ``merge_every`` > 0 (the in-batch normaliser merges), after that step's
+    observation is copied into its rows ``raw_rows(t)``, so that the merge
+    includes it.
     """
-    minimum, maximum, add, copyto = np.minimum, np.maximum, np.add, np.copyto
     merge_at = merge_every - 1 if merge_every else -1
-    for t, (o, s, c, si, mu, v, a, noise) in enumerate(views):
+    for t in range(T):
         if stop[0]:
             return None
-        copyto(o, obs)
         if t == merge_at:
+            rows = raw_rows(t)
+            np.copyto(rows, obs)
             merge(t + 1)
             merge_at += merge_every
-        forward(o, s, c, si, mu, v)
-        add(mu, noise, out=a)
-        maximum(a, low, out=clipped)
-        minimum(clipped, high, out=clipped)
+            obs = rows
+        sample(t, obs)
         obs, r, term, trunc, info = step(env_action)
         rewards[t] = r
         if term or trunc:
@@ -160,9 +160,12 @@ class Collector:
         Returns the finished episodes' returns, or None when interrupted (``stop``).
         """
         clipped = np.zeros((self.K, self.m), np.float32)
-        obs = step_loop(buf.step_views, self.obs, model.forward, self.step_fn(),
-                        self.on_end_fn(buf, model.forward), *self.bounds, clipped,
-                        self.env_action(clipped), self.rewards_of(buf), stop, merge, merge_every)
+        sample = model.sampler(buf, *self.bounds, clipped, self.K, 0)
+        K = self.K
+        obs = step_loop(buf.T, self.obs, sample, self.step_fn(),
+                        self.on_end_fn(buf, model.forward), self.env_action(clipped),
+                        self.rewards_of(buf), stop, merge, merge_every,
+                        lambda t: buf.raw_obs[t * K:(t + 1) * K])
         if obs is None:
             return None
         self.obs = np.array(obs, np.float64).reshape(self.K, self.n)
@@ -175,10 +178,8 @@ class SingleEnvCollector(Collector):
 
     def __init__(self, env, n, m, D, act_low, act_high):
         super().__init__(env, n, m, D)
-        # float32 bounds and action (the Box's dtype): a ufunc over mixed dtypes costs
-        # twice as much per call as one over a single dtype.
-        self.bounds = (act_low.astype(np.float32).reshape(1, -1),
-                       act_high.astype(np.float32).reshape(1, -1))
+        # float32 bounds and action (the Box's dtype), as the samplers take them.
+        self.bounds = (act_low.astype(np.float32), act_high.astype(np.float32))
 
     def step_fn(self):
         return self.env.step
@@ -316,12 +317,12 @@ def make_collector(env, n, m, D, act_low, act_high, H, B, obs_clip):
     return VectorEnvCollector(env, n, m, D, act_low, act_high)
 
 
-def collect_env_column(env, buf, k, views, forward, value_of, obs, low, high, clipped):
-    """Worker k's batch: the single-env step loop over column k of ``buf`` (rows
-    t·K + k). Returns the observation after the last step."""
+def collect_env_column(env, buf, k, sample, value_of, forward, obs, T, clipped):
+    """Worker k's batch of T steps: the single-env step loop over column k of ``buf``
+    (rows t·K + k; ``sample`` is bound to them). Returns the observation after the
+    last step."""
     on_end = single_env_on_end(env, buf, k, value_of, forward)
-    obs = step_loop(views, obs, forward, env.step, on_end, low, high, clipped, clipped[0],
-                    buf.rewards[:, k], (False,))
+    obs = step_loop(T, obs, sample, env.step, on_end, clipped[0], buf.rewards[:, k], (False,))
     obs = np.asarray(obs, np.float64)
     buf.last_values[k] = value_of(forward, obs.reshape(1, -1))[0]
     return obs

@@ -22,6 +22,7 @@ from hdpg._kernels import (  # noqa: F401
     STATUS_SIZE,
     STATUS_VALUE,
     KernelError,
+    StepSampler,
     act,
     actor_grad,
     actor_mean,
@@ -45,7 +46,7 @@ if "OMP_NUM_THREADS" not in os.environ:
 
 __all__ = [
     "project", "encode", "sincos", "actor_mean", "critic_value", "critic_update",
-    "actor_grad", "act", "has_openmp", "get_num_threads", "set_num_threads",
+    "actor_grad", "act", "StepSampler", "has_openmp", "get_num_threads", "set_num_threads",
     "KernelError", "STATUS_OK", "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
     "STATUS_FORMAT", "STATUS_CHECKSUM", "STATUS_NONFINITE",
 ]

@@ -33,16 +33,6 @@ class RolloutBuffer:
         self.trunc_values = alloc((T, K), np.float64)  # V(final obs) where truncated
         self.last_values = alloc(K, np.float64)        # V(obs after the last step)
         self.merged_rows = 0  # rows already merged into the normaliser (obs_norm_every)
-        # Per-step row views, made once so that the hot loop slices nothing.
-        sl = [slice(t * self.K, (t + 1) * self.K) for t in range(self.T)]
-        self.step_views = [(self.raw_obs[q], self.s[q], self.cos[q], self.sin[q], self.mu[q],
-                            self.values[q], self.actions[q], self.noise[q]) for q in sl]
-
-    def step_views_of_column(self, k):
-        """Per-step views of env k's rows (t*K + k), each one row high."""
-        return [tuple(a[t * self.K + k:t * self.K + k + 1] for a in (
-            self.raw_obs, self.s, self.cos, self.sin, self.mu, self.values, self.actions,
-            self.noise)) for t in range(self.T)]
 
     def reset(self):
         self.merged_rows = 0  # rows already merged into the normaliser (obs_norm_every)
@@ -63,7 +53,6 @@ class RolloutBuffer:
             setattr(view, name, getattr(self, name)[:N])
         for name in ("rewards", "terminated", "truncated", "trunc_values"):
             setattr(view, name, getattr(self, name)[:T])
-        view.step_views = self.step_views[:T]
         return view
 
 

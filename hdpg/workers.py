@@ -146,22 +146,17 @@ def _worker_main(conn, k, K, env_id, buffers, H, B, obs_clip, shared):
     import gymnasium as gym
 
     from . import kernels
+    from .backend import float32_model
     from .collect import ValueOf, collect_env_column
     kernels.set_num_threads(1)
     env = gym.make(env_id)
-    act, clip = kernels.act, np.float32(obs_clip)
-    mean, inv_std, C = shared["mean"], shared["inv_std"], shared["C"]
-    M_re, M_im = shared["M_re"], shared["M_im"]
-
-    def forward(o, s, c, si, mu, v):
-        act(o, mean, inv_std, clip, H, B, C, M_re, M_im, s, c, si, mu, v)
-    views = [buf.step_views_of_column(k) for buf in buffers]
-    buf = buffers[0]
-    value_of = ValueOf(buf.n, buf.m, buf.D)
+    model = float32_model(H, B, shared["M_re"], shared["M_im"], shared["mean"],
+                          shared["inv_std"], obs_clip, shared["C"])  # read in place
     space = env.action_space
-    low = space.low.astype(np.float32).reshape(1, -1)
-    high = space.high.astype(np.float32).reshape(1, -1)
-    clipped = np.zeros((1, buf.m), np.float32)
+    low, high = space.low.astype(np.float32), space.high.astype(np.float32)
+    clipped = np.zeros((1, buffers[0].m), np.float32)
+    samplers = [model.sampler(buf, low, high, clipped, K, k) for buf in buffers]
+    value_of = ValueOf(buffers[0].n, buffers[0].m, buffers[0].D)
     obs = None
     while True:
         try:
@@ -177,8 +172,8 @@ def _worker_main(conn, k, K, env_id, buffers, H, B, obs_clip, shared):
                 conn.send(("ok", obs.copy()))
             elif cmd == "collect":
                 T, which = arg
-                obs = collect_env_column(env, buffers[which], k, views[which][:T], forward,
-                                         value_of, obs, low, high, clipped)
+                obs = collect_env_column(env, buffers[which], k, samplers[which], value_of,
+                                         model.forward, obs, T, clipped)
                 conn.send(("ok", None))
             else:
                 conn.send(("error", RuntimeError(f"unknown command {cmd!r}")))

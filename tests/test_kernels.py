@@ -205,6 +205,85 @@ def test_act_is_normalise_encode_mean_value():
     np.testing.assert_array_equal(v, K.critic_value(c, sn, p["M_re"], p["M_im"]))
 
 
+# ---- the collection step: StepSampler ---------------------------------------------
+
+def sampler_buffers(N, n, D, m, seed):
+    rng = np.random.default_rng(seed)
+    bufs = dict(raw_obs=np.zeros((N, n)), s=np.zeros((N, n), F32), cos=np.zeros((N, D), F32),
+                sin=np.zeros((N, D), F32), mu=np.zeros((N, m), F32), values=np.zeros(N, F32),
+                actions=np.zeros((N, m), F32),
+                noise=(rng.standard_normal((N, m)) * 0.7).astype(F32))
+    return bufs
+
+
+@pytest.mark.parametrize("envs, stride, offset", [(1, 1, 0), (3, 3, 0), (1, 3, 2)])
+def test_step_sampler_is_act_then_noise_and_clip_bit_for_bit(envs, stride, offset):
+    """The fused step equals kernels.act followed by NumPy's add, maximum, minimum (the
+    step loop before it), for one env, K envs, and a worker's column of rows."""
+    n, D, m, T = 5, 40, 3, 6
+    p = make(1, n, D, m, seed=envs + offset)
+    mean = np.linspace(-1, 1, n).astype(F32)
+    istd = np.linspace(0.5, 2, n).astype(F32)
+    low, high = np.array([-1, -0.2, -2], F32), np.array([1, 0.2, 2], F32)
+    N = T * stride
+    bufs = sampler_buffers(N, n, D, m, seed=1)
+    clipped = np.zeros((envs, m), F32)
+    sample = K.StepSampler(mean, istd, 3.0, p["H"], p["B"], p["C"], p["M_re"], p["M_im"],
+                           *bufs.values(), low, high, clipped, stride, offset)
+    rng = np.random.default_rng(2)
+    clips = 0
+    for t in range(T):
+        obs = rng.standard_normal((envs, n)) * 3
+        sample(t, obs if envs > 1 else obs[0])
+        r = slice(t * stride + offset, t * stride + offset + envs)
+        want = [np.zeros((envs, n), F32), np.zeros((envs, D), F32), np.zeros((envs, D), F32),
+                np.zeros((envs, m), F32), np.zeros(envs, F32)]
+        K.act(obs, mean, istd, 3.0, p["H"], p["B"], p["C"], p["M_re"], p["M_im"], *want)
+        for got, w in zip((bufs["s"], bufs["cos"], bufs["sin"], bufs["mu"], bufs["values"]), want):
+            np.testing.assert_array_equal(got[r], w)
+        np.testing.assert_array_equal(bufs["raw_obs"][r], obs)
+        a = np.add(want[3], bufs["noise"][r])
+        np.testing.assert_array_equal(bufs["actions"][r], a)
+        np.testing.assert_array_equal(clipped, np.minimum(np.maximum(a, low), high))
+        clips += int(np.sum((a < low) | (a > high)))
+    assert clips > 0  # the clip was exercised
+    # rows of other steps and columns are untouched
+    touched = np.zeros(N, bool)
+    for t in range(T):
+        touched[t * stride + offset:t * stride + offset + envs] = True
+    assert not bufs["raw_obs"][~touched].any() and not bufs["cos"][~touched].any()
+
+
+def test_step_sampler_bad_input():
+    n, D, m = 4, 16, 2
+    p = make(1, n, D, m)
+    mean, istd = np.zeros(n, F32), np.ones(n, F32)
+    low, high = -np.ones(m, F32), np.ones(m, F32)
+    bufs = sampler_buffers(6, n, D, m, seed=0)
+    args = lambda **kw: dict(dict(obs_mean=mean, obs_inv_std=istd, obs_clip=5.0, H=p["H"],
+                                  B=p["B"], C=p["C"], M_re=p["M_re"], M_im=p["M_im"], **bufs,
+                                  low=low, high=high, clipped=np.zeros((1, m), F32)), **kw)
+    sample = K.StepSampler(**args())
+    with pytest.raises(ValueError, match="outside"):
+        sample(6, np.zeros(n))
+    with pytest.raises(K.KernelError) as e:
+        sample(0, np.array([0.0, np.nan, 0.0, 0.0]))
+    assert e.value.status == K.STATUS_NONFINITE
+    with pytest.raises(ValueError, match="Fortran"):
+        K.StepSampler(**args(C=np.ascontiguousarray(p["C"])))
+    with pytest.raises(TypeError, match="float64"):
+        K.StepSampler(**args(raw_obs=np.zeros((6, n), F32)))
+    with pytest.raises(ValueError, match="shape"):
+        K.StepSampler(**args(noise=np.zeros((5, m), F32)))
+    with pytest.raises(ValueError, match="overlap"):
+        K.StepSampler(**args(clipped=np.zeros((2, m), F32)), stride=1)
+    with pytest.raises(ValueError, match="obs_clip"):
+        K.StepSampler(**args(obs_clip=0.0))
+    # an observation of another dtype or layout is converted, as np.copyto would
+    sample(1, [1, 2, 3, 4])
+    np.testing.assert_array_equal(bufs["raw_obs"][1], [1, 2, 3, 4])
+
+
 # ---- properties over shapes -----------------------------------------------------
 
 @settings(max_examples=40, deadline=None)

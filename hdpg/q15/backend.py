@@ -22,7 +22,7 @@ statistics, the noise and log-probabilities stay float64, as in float training.
 """
 import numpy as np
 
-from ..backend import BoundModel
+from ..backend import BoundModel, ViewSampler
 from ..critic import Critic
 from .formats import INT32_MAX, INT32_MIN, OUT_FRAC, W_FRAC
 from .policy import QuantizedPolicy
@@ -121,7 +121,10 @@ class Int16Backend:
             np.multiply(s_q, s_scale, out=s, casting="unsafe")
             np.multiply(mu_q, out_scale, out=mu, casting="unsafe")
             np.multiply(V_q, out_scale, out=v, casting="unsafe")
-        return BoundModel(forward, (mean32, inv_std32, C, self.critic.M_re, self.critic.M_im))
+        def sampler(buf, low, high, clipped, stride=1, offset=0):
+            return ViewSampler(forward, buf, low, high, clipped, stride, offset)
+        return BoundModel(forward, (mean32, inv_std32, C, self.critic.M_re, self.critic.M_im),
+                          sampler)
 
 
 def int16_policy(arrays, cfg, act_low, act_high):
