@@ -243,8 +243,11 @@ class HDPG:
         """overlap_update: while the workers collect batch k + 1 (into the other
         buffer) with the model as it was before this update, update from batch k.
 
-        The pipeline fills at the start of each learn() call (the first batch is
-        collected alone) and drains at its end (the last update has no collection
+        The update of batch k runs under the σ that batch k + 1 is collected with
+        (σ of the schedule at the step count after batch k, as a serial update of
+        batch k + 1 would; the ratio's log-probabilities of batch k are those it
+        was collected with). The pipeline fills at the start of each learn() call
+        (the first batch is collected alone) and drains at its end (the last update has no collection
         beside it), so nothing is pending between calls. A batch that is collected
         when training stops early (a callback, SIGINT) is dropped, and the envs
         restart at the next learn()."""
@@ -255,12 +258,9 @@ class HDPG:
             buf = buffers[which].truncate(self._steps_of_next_batch(T_full, target))
             which ^= 1
             progress = self.num_timesteps / target
-            log_sigma = self.actor.log_sigma.copy()
             self.actor.begin_batch(buf, self.rng, self.num_timesteps)
             buf.reset()
             self.collector.start(buf, self._bound())
-            # The update of the batch before this one runs under that batch's σ.
-            self.actor.set_log_sigma(log_sigma)
             return buf, progress
 
         try:

@@ -509,6 +509,25 @@ def test_overlap_update_uses_the_previous_model_for_the_next_batch():
     m.close()
 
 
+def test_overlap_update_sigma_follows_the_schedule():
+    """σ decays on the step clock as in the serial loop: after learn() both end at the
+    σ of the last batch's start (a bug once kept the first batch's σ for every update,
+    and the ratios of a decayed σ against it clipped every sample)."""
+    kw = dict(OVERLAP, sigma_half_life=1000.0)
+    serial = HDPG("InvertedPendulum-v4", seed=2, **kw)
+    overlapped = HDPG("InvertedPendulum-v4", seed=2, overlap_update=True, **kw)
+    sig = {}
+    for name, m in (("serial", serial), ("overlap", overlapped)):
+        seen = []
+        m.learn(2500, callback=lambda model, stats: seen.append(stats["sigma"]) or True)
+        sig[name] = seen
+        m.close()
+    np.testing.assert_allclose(sig["serial"][-1], 0.6 * 0.5 ** 2.0, rtol=1e-6)  # at 2000
+    assert sig["overlap"][-1] == sig["serial"][-1]
+    # update k (k < last) runs under the σ of batch k + 1
+    np.testing.assert_allclose(sig["overlap"][:-1], sig["serial"][1:], rtol=1e-7)
+
+
 def test_overlap_update_early_stop_drops_the_pending_batch():
     m = HDPG("InvertedPendulum-v4", seed=1, overlap_update=True, **OVERLAP)
     m.learn(5000, callback=lambda model, stats: model.num_updates < 2)
