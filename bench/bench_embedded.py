@@ -1,11 +1,26 @@
 """The embedded runtime's figures: host C act latency of an exported model
 (hdpg_model_act, one observation, one thread) at D = 1500, int16 and float32,
-and the bare-metal Cortex-M4 footprint of int16 policies (arm-none-eabi-size
+the bare-metal Cortex-M4 footprint of int16 policies (arm-none-eabi-size
 of `make -C csrc m4`: flash = .text + .data, RAM = .data + .bss + the stack
 reserve; the stack reserve is checked against the deepest call chain of
-GCC's -fcallgraph-info=su).
+GCC's -fcallgraph-info=su), and the cost of one act on the Cortex-M4.
 
     python bench/bench_embedded.py [--dims 1000 1500] [--latency-dim 1500] [--json]
+
+The cost on the M4 is counted, not timed: the image of `make -C csrc m4-run`
+runs under qemu-system-arm (netduinoplus2, a Cortex-M4F) with one guest
+instruction per translation block and every block's execution logged
+(``-singlestep -d exec,nochain``), so the log has one line per executed
+instruction; the lines between the markers hdpg_m4_act_begin and
+hdpg_m4_act_end (csrc/embed/main_m4_run.c) are one act's instructions, exact
+(QEMU's wall time says nothing about the part). The cycle figure is an
+estimate from that trace: each executed instruction, disassembled, costs the
+Cortex-M4 TRM's cycles for its class (1; loads 2; branches 1 + 2 for the
+pipeline refill, counted as if always taken; divides 2-12 counted as 8;
+VDIV / VSQRT 14), with memory at zero wait states (at 168 MHz an STM32F4's
+flash needs 5, hidden by its ART accelerator's prefetch and cache on
+straight-line code, not on every branch): so a lower bound near the truth
+for this loop-heavy code, not a measurement. Time = cycles / 168 MHz.
 
 Models are synthetic (hdpg.q15.synthetic.random_model magnitudes), n = 17, m = 6
 (HalfCheetah / Walker2d sizes): the footprint and the latency depend on the
@@ -77,6 +92,82 @@ def footprint(tmp, D, critic):
             "stack_chain": chain}
 
 
+M4_MHZ = 168
+
+
+def _cycles_of(mnemonic):
+    """Estimated Cortex-M4 cycles of one executed instruction (see the docstring)."""
+    op = mnemonic.split(".")[0]
+    if op in ("vdiv", "vsqrt"):
+        return 14
+    if op in ("sdiv", "udiv"):
+        return 8
+    if op.startswith(("b", "cb")) and op not in ("bic", "bics", "bfi", "bfc"):
+        return 3
+    if op.startswith(("ldr", "ldm", "pop", "vldr", "vldm", "vpop")):
+        return 2
+    return 1
+
+
+def m4_act_cost(tmp, D, critic=True, observations=3):
+    """Instructions (exact, from the emulator) and estimated cycles of one int16 act on
+    the Cortex-M4 at D (n = 17, m = 6): per act over ``observations`` acts; None when
+    qemu-system-arm or the arm toolchain is missing."""
+    if not (shutil.which("qemu-system-arm") and shutil.which("arm-none-eabi-gcc")):
+        return None
+    import numpy as np
+    from embedded_models import synthetic_model
+    npz = synthetic_model(os.path.join(tmp, f"cost{D}.npz"), n=17, D=D, m=6)
+    tag = f"{D}{'' if critic else '_nocritic'}"
+    src = export(npz, os.path.join(tmp, f"cost{tag}.c"), "int16", "c", critic=critic)
+    build = os.path.join(tmp, f"m4run_{tag}")
+    obs = os.path.join(tmp, f"cost{tag}.txt")
+    rng = np.random.default_rng(D)
+    with open(obs, "w") as f:
+        for row in rng.standard_normal((observations, 17)) * 2:
+            f.write(" ".join(repr(float(v)) for v in row) + "\n")
+    sh(["make", "-s", "-C", CSRC, f"BUILD={build}", f"MODEL_C={src}",
+        os.path.join(build, "m4-run", "hdpg_m4_run.elf")])
+    elf = os.path.join(build, "m4-run", "hdpg_m4_run.elf")
+    symbols = dict(line.split()[::-2] for line in sh(["arm-none-eabi-nm", elf]).splitlines()
+                   if line.split()[-1] in ("hdpg_m4_act_begin", "hdpg_m4_act_end"))
+    begin, end = int(symbols["hdpg_m4_act_begin"], 16), int(symbols["hdpg_m4_act_end"], 16)
+    mnemonic = {}
+    for line in sh(["arm-none-eabi-objdump", "-d", elf]).splitlines():
+        m = re.match(r"^\s*([0-9a-f]+):\s+(?:[0-9a-f]{4}\s?)+\s+(\S+)", line)
+        if m:
+            mnemonic[int(m.group(1), 16)] = m.group(2)
+    cmd = ["qemu-system-arm", "-M", "netduinoplus2", "-nographic", "-monitor", "none",
+           "-serial", "none", "-semihosting-config", "enable=on,target=native",
+           "-singlestep", "-d", "exec,nochain", "-kernel", elf]
+    pc_re = re.compile(r"\[[0-9a-f]+/([0-9a-f]+)/")
+    acts, counting, counts = [], False, {}
+    with open(obs) as stdin:
+        proc = subprocess.Popen(cmd, stdin=stdin, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+        for line in proc.stderr:
+            m = pc_re.search(line)
+            if not m:
+                continue
+            pc = int(m.group(1), 16)
+            if pc == begin:
+                counting, counts = True, {}
+            elif pc == end and counting:
+                counting = False
+                acts.append(counts)
+            elif counting:
+                counts[pc] = counts.get(pc, 0) + 1
+        proc.wait()
+    if proc.returncode != 0 or len(acts) != observations:
+        raise SystemExit(f"the M4 image under qemu: exit {proc.returncode}, {len(acts)} acts")
+    insns = [sum(c.values()) for c in acts]
+    cycles = [sum(k * _cycles_of(mnemonic.get(pc, "?")) for pc, k in c.items()) for c in acts]
+    return {"D": D, "critic": critic, "instructions": int(np.median(insns)),
+            "instructions_min": min(insns), "instructions_max": max(insns),
+            "cycles_estimate": int(np.median(cycles)),
+            "us_at_168mhz": float(np.median(cycles)) / M4_MHZ}
+
+
 def _blob_size(npz, tmp, critic):
     from hdpg.export import build_blob
     from hdpg.modelio import load_model
@@ -99,6 +190,7 @@ def main():
             for D in args.dims:
                 for critic in (True, False):
                     result["footprint"].append(footprint(tmp, D, critic))
+        result["m4_act"] = [c for c in (m4_act_cost(tmp, D) for D in args.dims) if c]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     if args.json:
@@ -120,6 +212,15 @@ def main():
               f"{r['stack_chain']:>13}")
     print("  bytes; flash = .text + .data (code, cos table, model), RAM = .data + .bss + "
           "stack reserve; goal for D=1000: flash <= 65536, RAM <= 4096")
+    if not result["m4_act"]:
+        print("\nCortex-M4 act cost: skipped (needs qemu-system-arm and arm-none-eabi-gcc)")
+        return
+    print("\nOne int16 act on the Cortex-M4 (qemu-system-arm netduinoplus2; instructions counted "
+          "from an instruction trace, cycles estimated, see the docstring):")
+    print(f"  {'D':>5} {'instructions':>12} {'est. cycles':>12} {'est. us @ 168 MHz':>18}")
+    for r in result["m4_act"]:
+        print(f"  {r['D']:>5} {r['instructions']:>12,} {r['cycles_estimate']:>12,} "
+              f"{r['us_at_168mhz']:>18,.0f}")
 
 
 if __name__ == "__main__":

@@ -101,16 +101,61 @@ $(M4)/cortex_m4.ld: Makefile | $(M4)
 	  '  .stack (NOLOAD) : { . = ALIGN(8); . = . + $(M4_STACK); _estack = .; } > RAM' \
 	  '}' > $@
 
-$(M4)/hdpg_m4.elf: embed/main_m4.c $(M4)/libhdpg_m4.a $(M4)/cortex_m4.ld $(MODEL_C) $(HEADERS)
+# MODEL_C and OBS are paths as the user gave them: relative to the folder make
+# was started in ($(PWD), which `make -C csrc` leaves unchanged), or absolute.
+user_path = $(if $(filter /%,$(1)),$(1),$(abspath $(PWD)/$(1)))
+MODEL_SRC = $(if $(MODEL_C),$(call user_path,$(MODEL_C)))
+OBS_FILE = $(if $(OBS),$(call user_path,$(OBS)))
+
+$(M4)/hdpg_m4.elf: embed/main_m4.c $(M4)/libhdpg_m4.a $(M4)/cortex_m4.ld $(MODEL_SRC) $(HEADERS)
 	@test -n "$(MODEL_C)" || { echo "make m4: set MODEL_C=<hdpg export --format c output>"; exit 2; }
 	$(M4_CC) $(M4_CFLAGS) $(M4_DIMS) -c embed/main_m4.c -o $(M4)/main_m4.o
-	$(M4_CC) $(M4_CFLAGS) -c $(MODEL_C) -o $(M4)/model_data.o
+	$(M4_CC) $(M4_CFLAGS) -c $(MODEL_SRC) -o $(M4)/model_data.o
 	$(M4_CC) $(M4_CFLAGS) -nostartfiles --specs=nano.specs -T $(M4)/cortex_m4.ld \
 	  -Wl,--gc-sections -Wl,-Map=$(M4)/hdpg_m4.map \
 	  $(M4)/main_m4.o $(M4)/model_data.o $(M4)/libhdpg_m4.a -lm -o $@
 	$(M4_SIZE) -A $@
 
 m4: $(M4)/hdpg_m4.elf
+
+# ---- the same library on an emulated Cortex-M4 (qemu-system-arm's
+# netduinoplus2: an STM32F405, 1 MB flash at 0x08000000, 128 KB RAM at
+# 0x20000000), reading observations from OBS and printing actions through
+# semihosting (newlib's rdimon): `make -s -C csrc m4-run MODEL_C=... OBS=...`
+# prints exactly one action line per observation line and nothing else.
+M4_RUN = $(BUILD)/m4-run
+QEMU_ARM ?= qemu-system-arm
+QEMU_M4 = $(QEMU_ARM) -M netduinoplus2 -nographic -monitor none -serial none \
+  -semihosting-config enable=on,target=native
+
+$(M4_RUN):
+	mkdir -p $(M4_RUN)
+
+$(M4_RUN)/m4_run.ld: Makefile | $(M4_RUN)
+	printf '%s\n' 'MEMORY {' \
+	  '  FLASH (rx) : ORIGIN = 0x08000000, LENGTH = 1024K' \
+	  '  RAM (rwx) : ORIGIN = 0x20000000, LENGTH = 128K' '}' \
+	  'ENTRY(Reset_Handler)' 'SECTIONS {' \
+	  '  .text : { KEEP(*(.isr_vector)) *(.text*) *(.rodata*) . = ALIGN(8); } > FLASH' \
+	  '  .ARM.exidx : { *(.ARM.exidx*) } > FLASH' \
+	  '  _sidata = LOADADDR(.data);' \
+	  '  .data : { . = ALIGN(4); _sdata = .; *(.data*) . = ALIGN(4); _edata = .; } > RAM AT > FLASH' \
+	  '  .bss (NOLOAD) : { . = ALIGN(4); _sbss = .; __bss_start__ = .; *(.bss*) *(COMMON) . = ALIGN(4); _ebss = .; __bss_end__ = .; } > RAM' \
+	  '  end = .; _end = .;' \
+	  '  _estack = ORIGIN(RAM) + LENGTH(RAM);' \
+	  '}' > $@
+
+$(M4_RUN)/hdpg_m4_run.elf: embed/main_m4_run.c $(M4)/libhdpg_m4.a $(M4_RUN)/m4_run.ld $(MODEL_SRC) $(HEADERS)
+	@test -n "$(MODEL_C)" || { echo "make m4-run: set MODEL_C=<hdpg export --format c output>"; exit 2; }
+	$(M4_CC) $(M4_CFLAGS) $(M4_DIMS) -c embed/main_m4_run.c -o $(M4_RUN)/main_m4_run.o
+	$(M4_CC) $(M4_CFLAGS) -c $(MODEL_SRC) -o $(M4_RUN)/model_data.o
+	$(M4_CC) $(M4_CFLAGS) -nostartfiles --specs=nano.specs --specs=rdimon.specs \
+	  -u _printf_float -T $(M4_RUN)/m4_run.ld -Wl,--gc-sections \
+	  $(M4_RUN)/main_m4_run.o $(M4_RUN)/model_data.o $(M4)/libhdpg_m4.a -lm -lrdimon -o $@
+
+m4-run: $(M4_RUN)/hdpg_m4_run.elf
+	@test -n "$(OBS)" || { echo "make m4-run: set OBS=<a file of observations, one per line>"; exit 2; }
+	@$(QEMU_M4) -kernel $< < $(OBS_FILE)
 
 PYTHON ?= python3
 table:
@@ -119,4 +164,4 @@ table:
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all run test clean m4 table
+.PHONY: all run test clean m4 m4-run table

@@ -11,6 +11,14 @@
  *   static uint64_t work[HDPG_MODEL_WORK_WORDS(17, 6)];            caller-owned
  *   hdpg_model_act(action, NULL, work, sizeof work, &model, obs);  each step
  *
+ * Files to compile (or link libhdpg.a, which has them all), -std=c99:
+ *   int16 only:        model.c q15.c q15_table.c q15_avx2.c util.c
+ *                      with -DHDPG_MODEL_NO_F32 (and -DHDPG_Q15_COMPACT: the int16
+ *                      cosine table only)
+ *   int16 and float32: model.c q15.c q15_table.c q15_avx2.c util.c encode.c
+ * q15_avx2.c is empty off x86-64.
+ * (docs/embedding.md, "Which files to compile"; `make -C csrc m4` builds the first.)
+ *
  * The loader never allocates and never copies: the model points into the
  * blob, which must stay alive, be 8-byte aligned (malloc'd memory or the
  * exported uint64_t array are) and live on a little-endian CPU (x86, ARM,

@@ -46,10 +46,10 @@ def synthetic_model(path, n=17, D=1000, m=6, seed=0, act_bound=1.0, mu_scale=1.0
     return path
 
 
-def trained_model(path, steps=3000, dim=64, seed=0):
-    """Train InvertedPendulum-v4 for ``steps`` steps at D = ``dim`` and save it."""
+def trained_model(path, steps=3000, dim=64, seed=0, env_id="InvertedPendulum-v4"):
+    """Train ``env_id`` (InvertedPendulum-v4) for ``steps`` steps at D = ``dim`` and save it."""
     from hdpg.agent import HDPG
-    model = HDPG("InvertedPendulum-v4", dim=dim, seed=seed, update_every=1000, epochs=2,
+    model = HDPG(env_id, dim=dim, seed=seed, update_every=1000, epochs=2,
                  critic_epochs=2, minibatch_size=250)
     try:
         model.learn(steps)
@@ -116,3 +116,21 @@ def deepest_stack(folder, root="Reset_Handler"):
     if not roots:
         raise ValueError(f"no {root} in {folder}")
     return max(depth(r, ()) for r in roots)
+
+
+def env_observations(env_id, count, seed=0):
+    """Raw observations (count x n) of ``env_id`` under random actions, as an env gives them."""
+    import gymnasium as gym
+    env = gym.make(env_id)
+    try:
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        rows = []
+        while len(rows) < count:
+            rows.append(np.asarray(obs, np.float64))
+            obs, _, term, trunc, _ = env.step(env.action_space.sample())
+            if term or trunc:
+                obs, _ = env.reset()
+        return np.array(rows)
+    finally:
+        env.close()

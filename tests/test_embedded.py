@@ -1,8 +1,10 @@
 """The C runtime of an exported model against `hdpg predict`: the host runner
 hdpg_run (int16 and float32 bit-identical), the linked-in C array, the
 runner's errors; cross builds for aarch64 and armhf run under qemu-user
-(bit-identical int16), and the bare-metal Cortex-M4 image of a D = 1000 int16
-HalfCheetah-sized policy links into 64 KB of flash and 4 KB of RAM. The
+(bit-identical int16), the bare-metal Cortex-M4 image of a D = 1000 int16
+HalfCheetah-sized policy links into 64 KB of flash and 4 KB of RAM, and the
+Cortex-M4 image of `make m4-run` runs trained HalfCheetah and Walker2d
+policies under qemu-system-arm with the host's actions, line for line. The
 cross / bare-metal tests are skipped when their tools are not installed."""
 import os
 import re
@@ -13,7 +15,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from embedded_models import deepest_stack, obs_text, observations, synthetic_model, trained_model
+from embedded_models import (deepest_stack, env_observations, obs_text, observations,
+                             synthetic_model, trained_model)
 from hdpg.cli.main import main
 
 CSRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "csrc")
@@ -195,3 +198,76 @@ def test_cortex_m4_image_fits_64k_flash_4k_ram(work, tmp_path):
     # plus 128 bytes for the frameless leaves it cannot see (libgcc soft-float)
     chain, path = deepest_stack(tmp_path / "m4" / "m4")
     assert "hdpg_model_act" in path and chain + 128 <= sizes[".stack"], (chain, path, sizes)
+
+
+@pytest.mark.parametrize("env_id, dim", [("HalfCheetah-v4", 1000), ("Walker2d-v4", 1500)])
+def test_cortex_m4_under_qemu_prints_the_host_actions(tmp_path, monkeypatch, env_id, dim):
+    """`make -s -C csrc m4-run MODEL_C=... OBS=...`, run from the repository root with
+    paths relative to it, prints one action line per observation line and nothing
+    else, equal to `hdpg predict --precision int16` (the int16 model is bit-exact)."""
+    missing = [t for t in ("arm-none-eabi-gcc", "qemu-system-arm") if shutil.which(t) is None]
+    if missing:
+        pytest.skip(f"needs {' and '.join(missing)} (apt-get install gcc-arm-none-eabi "
+                    f"libnewlib-arm-none-eabi qemu-system-arm)")
+    npz = trained_model(tmp_path / "model.npz", steps=3000, dim=dim, env_id=env_id)
+    src = tmp_path / "policy.c"
+    cli("export", npz, "--precision", "int16", "--format", "c", "-o", src)
+    obs = env_observations(env_id, 200, seed=1)
+    obs[:5] *= 50.0  # beyond the normaliser's clip
+    text = obs_text(obs)
+    (tmp_path / "obs.txt").write_text(text.replace("\n", "\n\n", 1))  # a blank line is skipped
+    want = cli("predict", npz, "--precision", "int16", input=text)
+    root = os.path.dirname(CSRC)
+    monkeypatch.chdir(root)
+    rel = os.path.relpath(tmp_path, root)
+    r = subprocess.run(["make", "-s", "-C", "csrc", "m4-run", f"BUILD={tmp_path / 'build'}",
+                        f"MODEL_C={rel}/policy.c", f"OBS={rel}/obs.txt"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout == want
+    assert len(r.stdout.splitlines()) == 200
+
+
+FIRMWARE_FILES = {  # docs/embedding.md, "Which files to compile"; csrc/hdpg_model.h
+    "int16": (["model.c", "q15.c", "q15_table.c", "q15_avx2.c", "util.c"],
+              ["-DHDPG_MODEL_NO_F32", "-DHDPG_Q15_COMPACT"]),
+    "float32": (["model.c", "q15.c", "q15_table.c", "q15_avx2.c", "util.c", "encode.c"], []),
+}
+
+
+@pytest.mark.parametrize("precision", ["int16", "float32"])
+def test_the_documented_file_lists_build_a_runner(work, tmp_path, precision):
+    """The files docs/embedding.md names, alone, link the runner, and it acts as
+    `hdpg predict` (int16 bit for bit; float32 within rounding)."""
+    files, defines = FIRMWARE_FILES[precision]
+    exe = tmp_path / "runner"
+    r = subprocess.run(["cc", "-std=c99", "-O2", "-fno-math-errno", "-fno-trapping-math",
+                        *defines, os.path.join(CSRC, "run_hdpg.c"),
+                        *(os.path.join(CSRC, f) for f in files), "-lm", "-o", str(exe)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    e = work["models"]["cheetah"]
+    out = run_c([str(exe)], e[precision], e["obs"]).stdout
+    if precision == "int16":
+        assert out == e["predict_int16"]
+    else:
+        assert_float32_close(out, e["predict_float32"])
+
+
+def test_the_documented_work_buffer_size():
+    """docs/embedding.md's work-buffer figure is hdpg_model_work_bytes for n = 17, m = 6."""
+    doc = open(os.path.join(os.path.dirname(CSRC), "docs", "embedding.md")).read()
+    stated = {int(x) for x in re.findall(r"(\d+) bytes for n ?= ?17, m ?= ?6(?:\)| \(int16\))",
+                                         doc)}
+    src = """#include <stdio.h>
+#include "hdpg_model.h"
+int main(void) { printf("%zu", (size_t)HDPG_MODEL_WORK_BYTES_Q15(17, 6)); return 0; }
+"""
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        c = os.path.join(d, "w.c")
+        open(c, "w").write(src)
+        subprocess.run(["cc", f"-I{CSRC}", c, "-o", os.path.join(d, "w")], check=True)
+        size = int(subprocess.run([os.path.join(d, "w")], capture_output=True, text=True,
+                                  check=True).stdout)
+    assert stated == {size}, (stated, size)
