@@ -107,7 +107,7 @@ user_path = $(if $(filter /%,$(1)),$(1),$(abspath $(PWD)/$(1)))
 MODEL_SRC = $(if $(MODEL_C),$(call user_path,$(MODEL_C)))
 OBS_FILE = $(if $(OBS),$(call user_path,$(OBS)))
 
-$(M4)/hdpg_m4.elf: embed/main_m4.c $(M4)/libhdpg_m4.a $(M4)/cortex_m4.ld $(MODEL_SRC) $(HEADERS)
+$(M4)/hdpg_m4.elf: embed/main_m4.c embed/m4_startup.h $(M4)/libhdpg_m4.a $(M4)/cortex_m4.ld $(MODEL_SRC) $(HEADERS)
 	@test -n "$(MODEL_C)" || { echo "make m4: set MODEL_C=<hdpg export --format c output>"; exit 2; }
 	$(M4_CC) $(M4_CFLAGS) $(M4_DIMS) -c embed/main_m4.c -o $(M4)/main_m4.o
 	$(M4_CC) $(M4_CFLAGS) -c $(MODEL_SRC) -o $(M4)/model_data.o
@@ -145,7 +145,7 @@ $(M4_RUN)/m4_run.ld: Makefile | $(M4_RUN)
 	  '  _estack = ORIGIN(RAM) + LENGTH(RAM);' \
 	  '}' > $@
 
-$(M4_RUN)/hdpg_m4_run.elf: embed/main_m4_run.c $(M4)/libhdpg_m4.a $(M4_RUN)/m4_run.ld $(MODEL_SRC) $(HEADERS)
+$(M4_RUN)/hdpg_m4_run.elf: embed/main_m4_run.c embed/m4_startup.h $(M4)/libhdpg_m4.a $(M4_RUN)/m4_run.ld $(MODEL_SRC) $(HEADERS)
 	@test -n "$(MODEL_C)" || { echo "make m4-run: set MODEL_C=<hdpg export --format c output>"; exit 2; }
 	$(M4_CC) $(M4_CFLAGS) $(M4_DIMS) -c embed/main_m4_run.c -o $(M4_RUN)/main_m4_run.o
 	$(M4_CC) $(M4_CFLAGS) -c $(MODEL_SRC) -o $(M4_RUN)/model_data.o

@@ -12,6 +12,7 @@
  */
 #include <stdint.h>
 #include "hdpg_model.h"
+#include "m4_startup.h"
 
 #ifndef OBS_DIM
 #define OBS_DIM 17
@@ -47,25 +48,10 @@ int main(void)
     }
 }
 
-/* ---- startup: what a vendor's startup file does, reduced to the minimum */
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
-void Reset_Handler(void);
-
+/* ---- startup (m4_startup.h), then main */
 void Reset_Handler(void)
 {
-    uint32_t *src = &_sidata, *dst = &_sdata;
-    while (dst < &_edata)
-        *dst++ = *src++;
-    for (dst = &_sbss; dst < &_ebss;)
-        *dst++ = 0;
-    /* enable the FPU (CP10, CP11 full access) */
-    *(volatile uint32_t *)0xE000ED88u |= 0xFu << 20;
+    hdpg_m4_startup();
     (void)main();
     for (;;) {}
 }
-
-__attribute__((section(".isr_vector"), used))
-void (*const vector_table[2])(void) = {
-    (void (*)(void))(uintptr_t)&_estack,  /* initial stack pointer */
-    Reset_Handler,
-};

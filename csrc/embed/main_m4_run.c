@@ -22,6 +22,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "hdpg_model.h"
+#include "m4_startup.h"
 
 #ifndef OBS_DIM
 #define OBS_DIM 17
@@ -118,23 +119,9 @@ int main(void)
     return 0;
 }
 
-/* ---- startup: .data/.bss, the FPU, main, and exit through semihosting */
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
-void Reset_Handler(void);
-
+/* ---- startup (m4_startup.h), then main */
 void Reset_Handler(void)
 {
-    uint32_t *src = &_sidata, *dst = &_sdata;
-    while (dst < &_edata)
-        *dst++ = *src++;
-    for (dst = &_sbss; dst < &_ebss;)
-        *dst++ = 0;
-    *(volatile uint32_t *)0xE000ED88u |= 0xFu << 20;  /* FPU: CP10, CP11 full access */
-    exit(main());
+    hdpg_m4_startup();
+    exit(main());   /* semihosting: the emulator exits with main's status */
 }
-
-__attribute__((section(".isr_vector"), used))
-void (*const vector_table[2])(void) = {
-    (void (*)(void))(uintptr_t)&_estack,  /* initial stack pointer */
-    Reset_Handler,
-};

@@ -1,0 +1,33 @@
+/*
+ * m4_startup.h -- what a vendor's startup file does, reduced to the minimum,
+ * for the two Cortex-M4 images (main_m4.c, main_m4_run.c): the vector table
+ * (initial stack pointer and reset handler) and the memory set-up the reset
+ * handler runs before main. The symbols come from the linker scripts that
+ * csrc/Makefile writes.
+ */
+#ifndef HDPG_M4_STARTUP_H
+#define HDPG_M4_STARTUP_H
+
+#include <stdint.h>
+
+extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
+void Reset_Handler(void);
+
+/* .data copied from flash, .bss zeroed, the FPU (CP10, CP11) given full access. */
+static inline void hdpg_m4_startup(void)
+{
+    uint32_t *src = &_sidata, *dst = &_sdata;
+    while (dst < &_edata)
+        *dst++ = *src++;
+    for (dst = &_sbss; dst < &_ebss;)
+        *dst++ = 0;
+    *(volatile uint32_t *)0xE000ED88u |= 0xFu << 20;
+}
+
+__attribute__((section(".isr_vector"), used))
+void (*const vector_table[2])(void) = {
+    (void (*)(void))(uintptr_t)&_estack,  /* initial stack pointer */
+    Reset_Handler,
+};
+
+#endif
