@@ -16,9 +16,23 @@ DEFAULT_EVAL_EVERY training steps.
 
     python bench/train_throughput.py --env Walker2d-v4 --dim 1500 --steps 30000
     python bench/train_throughput.py --env HalfCheetah-v4 --dim 1000 --num-envs 2
+    python bench/train_throughput.py --overlap-update          # the update beside collection
+    python bench/train_throughput.py --api-vs-cli [--busy]     # HDPG(...).learn() against hdpg train
+
+``--busy`` keeps a busy loop running on one core for the whole measurement (a
+user's laptop running something else). ``--api-vs-cli`` times, round after
+round, ``hdpg train`` (a subprocess with the CLI's defaults; its own steps/s of
+training, from progress.csv) against ``HDPG(env_id, dim=D).learn(steps)`` at
+the Python API's defaults, in this process; ``--threads`` then sets neither
+(each side keeps its default), so that the defaults are what is compared.
 """
 import argparse
+import csv
 import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -85,6 +99,47 @@ def with_eval(train_steps_per_s, eval_us, limit):
     return 1.0 / (1.0 / train_steps_per_s + eval_s / DEFAULT_EVAL_EVERY)
 
 
+def cli_steps_per_s(env_id, dim, steps, seed=0):
+    """hdpg train's own training steps/s (the last progress.csv row), CLI defaults."""
+    with tempfile.TemporaryDirectory() as d:
+        subprocess.run([sys.executable, "-m", "hdpg.cli.main", "train", "--env", env_id,
+                        "--dim", str(dim), "--steps", str(steps), "--seed", str(seed),
+                        "--out", os.path.join(d, "run"), "--quiet"],
+                       check=True, capture_output=True)
+        with open(os.path.join(d, "run", "progress.csv")) as f:
+            return float(list(csv.DictReader(f))[-1]["steps_per_s"])
+
+
+def api_steps_per_s(env_id, dim, steps, seed=0):
+    """HDPG(env_id, dim=dim).learn(steps) at the API's defaults, steps/s of learn()."""
+    from hdpg import HDPG
+    model = HDPG(env_id, dim=dim, seed=seed)
+    try:
+        t0 = time.perf_counter()
+        model.learn(steps)
+        return steps / (time.perf_counter() - t0)
+    finally:
+        model.close()
+
+
+def api_vs_cli(envs, dims, args):
+    rows = []
+    for env_id, dim in zip(envs, dims):
+        clis, apis = [], []
+        for r in range(args.rounds):
+            clis.append(cli_steps_per_s(env_id, dim, args.steps, seed=r))
+            apis.append(api_steps_per_s(env_id, dim, args.steps, seed=r))
+        cli_sps, api_sps = float(np.median(clis)), float(np.median(apis))
+        rows.append(dict(env=env_id, dim=dim, steps=args.steps, rounds=args.rounds,
+                         busy=args.busy, cli_steps_per_s=round(cli_sps, 1),
+                         api_steps_per_s=round(api_sps, 1), api_over_cli=round(api_sps / cli_sps, 3)))
+        if not args.json:
+            print(f"{env_id} D={dim}{' (a busy core)' if args.busy else ''}: hdpg train "
+                  f"{cli_sps:.0f} steps/s, HDPG(...).learn() {api_sps:.0f} steps/s, "
+                  f"API / CLI {api_sps / cli_sps:.3f}")
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--env", action="append", help="env id (repeatable)")
@@ -95,10 +150,28 @@ def main():
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--overlap-update", action="store_true",
                     help="train with overlap_update (the update beside the next collection)")
+    ap.add_argument("--api-vs-cli", action="store_true",
+                    help="hdpg train against HDPG(...).learn(), each at its defaults")
+    ap.add_argument("--busy", action="store_true", help="a busy loop on one core throughout")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     envs = args.env or ["Walker2d-v4", "HalfCheetah-v4"]
     dims = args.dim or [{"Walker2d-v4": 1500, "HalfCheetah-v4": 1000}.get(e, 1000) for e in envs]
+    busy = (subprocess.Popen([sys.executable, "-c", "while True: pass"]) if args.busy
+            else None)
+    try:
+        if args.api_vs_cli:
+            rows = api_vs_cli(envs, dims, args)
+        else:
+            rows = measure(envs, dims, args)
+    finally:
+        if busy is not None:
+            busy.kill()
+    if args.json:
+        print(json.dumps(rows))
+
+
+def measure(envs, dims, args):
     rows = []
     from hdpg import kernels
     kernels.set_num_threads(args.threads)
@@ -127,6 +200,7 @@ def main():
                    update_us_per_step=round(upd_per_step * 1e6, 2),
                    collect_overhead_us_per_step=round(per_step_total - 1e6 / rnd
                                                       - upd_per_step * 1e6, 2))
+        row["busy"] = args.busy
         rows.append(row)
         if not args.json:
             print(f"{env_id} D={dim} K={args.num_envs}: random {rnd:.0f} steps/s, "
@@ -136,8 +210,7 @@ def main():
                   f"{row['collect_overhead_us_per_step']:.1f}; with the default evaluation "
                   f"({eval_us:.0f} us per evaluation step, full episodes) "
                   f"{trn_eval:.0f} steps/s, ratio {trn_eval / rnd:.3f}")
-    if args.json:
-        print(json.dumps(rows))
+    return rows
 
 
 if __name__ == "__main__":
