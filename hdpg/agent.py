@@ -164,7 +164,7 @@ class HDPG:
         self.num_envs = num_envs_of(env)
         self.collector = make_collector(env, self.n, self.m, self.dim, self.act_low,
                                         self.act_high, self.encoder.H, self.encoder.B,
-                                        self.normalizer.clip)
+                                        self.normalizer.clip, self.config.precision)
 
     def set_env(self, env):
         """Attach an env (or an env id) to this model; its shapes and bounds must fit."""

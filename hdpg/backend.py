@@ -13,8 +13,10 @@ forward pass the collectors call once per step:
 Everything it reads is passed in explicitly (no reference back to the agent).
 The float32 backend reads the arrays in place, so in-batch normaliser merges
 and the updates are seen at once; the int16 backend quantises them when bound
-(after each update), see hdpg/q15/backend.py. ``model.arrays`` are the float
-arrays (mean, inv_std, C, M_re, M_im) that worker processes copy.
+(after each update), see hdpg/q15/backend.py. ``model.arrays`` are what
+worker processes copy to run the same forward pass themselves: mean, inv_std
+and C (float32), and the critic's master copy (float32 M_re, M_im, or the
+int16 critic's int32 W_re, W_im).
 """
 from typing import Callable, NamedTuple, Tuple
 

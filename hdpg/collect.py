@@ -243,9 +243,9 @@ class WorkerCollector(Collector):
     collected (:meth:`start`, :meth:`wait`) while the other is being updated from
     (``overlap_update``)."""
 
-    def __init__(self, env, n, m, D, H, B, obs_clip):
+    def __init__(self, env, n, m, D, H, B, obs_clip, precision="float32"):
         super().__init__(env, n, m, D)
-        self.H, self.B, self.obs_clip = H, B, obs_clip
+        self.H, self.B, self.obs_clip, self.precision = H, B, obs_clip, precision
         self.buffers = []
 
     def make_buffer(self, T):
@@ -259,7 +259,7 @@ class WorkerCollector(Collector):
             self.buffers = [RolloutBuffer(T, self.K, self.n, self.m, self.D, alloc=shared_zeros)
                             for _ in range(count)]
             self.buffer = self.buffers[0]
-            self.env.share_model(self.n, self.m, self.D)
+            self.env.share_model(self.n, self.m, self.D, self.precision)
             self.env.start(self.buffers, self.H, self.B, self.obs_clip)
             self.obs = None
         return self.buffers
@@ -308,10 +308,11 @@ def single_env_on_end(env, buf, k, value_of, forward):
     return on_end
 
 
-def make_collector(env, n, m, D, act_low, act_high, H, B, obs_clip):
-    """The collector for ``env``: workers, a vector env or a single env."""
+def make_collector(env, n, m, D, act_low, act_high, H, B, obs_clip, precision="float32"):
+    """The collector for ``env``: workers (which run the model's ``precision``), a vector
+    env or a single env."""
     if isinstance(env, WorkerPool):
-        return WorkerCollector(env, n, m, D, H, B, obs_clip)
+        return WorkerCollector(env, n, m, D, H, B, obs_clip, precision)
     if not is_vector_env(env):
         return SingleEnvCollector(env, n, m, D, act_low, act_high)
     return VectorEnvCollector(env, n, m, D, act_low, act_high)

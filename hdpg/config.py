@@ -295,9 +295,6 @@ class HDPGConfig:
         if self.overlap_update and self.obs_norm_every:
             raise ValueError(f"obs_norm_every={self.obs_norm_every!r}: not with "
                              f"overlap_update (worker processes collect whole batches); use 0")
-        if self.overlap_update and self.precision == "int16":
-            raise ValueError("overlap_update: not with precision='int16' (worker processes "
-                             "collect with float32 kernels); use precision='float32'")
         if self.precision == "int16":
             try:
                 self.check_int16()

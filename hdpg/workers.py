@@ -52,13 +52,17 @@ class WorkerPool:
         probe.close()
         self.procs, self.conns = [], []
         self.shared = None
+        self.precision = "float32"
 
     # ---- setup -----------------------------------------------------------
-    def share_model(self, n, m, D):
-        """Shared arrays for what changes between batches: mean, inv_std, C, M."""
+    def share_model(self, n, m, D, precision="float32"):
+        """Shared arrays for what changes between batches: mean, inv_std, C and the
+        critic's master copy (float32 M_re, M_im; int32 W_re, W_im for int16)."""
+        critic = np.float32 if precision == "float32" else np.int32
+        self.precision = precision
         self.shared = dict(mean=shared_zeros(n, np.float32), inv_std=shared_zeros(n, np.float32),
                            C=shared_zeros((D, m), np.float32, order="F"),
-                           M_re=shared_zeros(D, np.float32), M_im=shared_zeros(D, np.float32))
+                           critic_re=shared_zeros(D, critic), critic_im=shared_zeros(D, critic))
         return self.shared
 
     def start(self, buffers, H, B, obs_clip):
@@ -70,20 +74,21 @@ class WorkerPool:
             parent, child = ctx.Pipe()
             p = ctx.Process(target=_worker_main, name=f"hdpg-env-{k}", daemon=True,
                             args=(child, k, self.num_envs, self.env_id, buffers, H, B,
-                                  float(obs_clip), self.shared))
+                                  float(obs_clip), self.shared, self.precision))
             p.start()
             child.close()
             self.procs.append(p)
             self.conns.append(parent)
 
-    def sync(self, mean, inv_std, C, M_re, M_im):
-        """Copy the current model into the shared arrays (before a batch)."""
+    def sync(self, mean, inv_std, C, critic_re, critic_im):
+        """Copy the current model (a bound model's ``arrays``) into the shared arrays
+        (before a batch)."""
         sh = self.shared
         sh["mean"][:] = mean
         sh["inv_std"][:] = inv_std
         sh["C"][:] = C
-        sh["M_re"][:] = M_re
-        sh["M_im"][:] = M_im
+        sh["critic_re"][:] = critic_re
+        sh["critic_im"][:] = critic_im
 
     # ---- commands --------------------------------------------------------
     def _all(self, cmd, arg):
@@ -140,7 +145,7 @@ class WorkerPool:
         self.procs, self.conns = [], []
 
 
-def _worker_main(conn, k, K, env_id, buffers, H, B, obs_clip, shared):
+def _worker_main(conn, k, K, env_id, buffers, H, B, obs_clip, shared, precision):
     # Ctrl-C is the main process's business: it finishes the batch, then stops us.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     import gymnasium as gym
@@ -150,13 +155,21 @@ def _worker_main(conn, k, K, env_id, buffers, H, B, obs_clip, shared):
     from .collect import ValueOf, collect_env_column
     kernels.set_num_threads(1)
     env = gym.make(env_id)
-    model = float32_model(H, B, shared["M_re"], shared["M_im"], shared["mean"],
-                          shared["inv_std"], obs_clip, shared["C"])  # read in place
     space = env.action_space
     low, high = space.low.astype(np.float32), space.high.astype(np.float32)
     clipped = np.zeros((1, buffers[0].m), np.float32)
-    samplers = [model.sampler(buf, low, high, clipped, K, k) for buf in buffers]
     value_of = ValueOf(buffers[0].n, buffers[0].m, buffers[0].D)
+    mean, inv_std, C = shared["mean"], shared["inv_std"], shared["C"]
+    if precision == "float32":
+        # The forward pass reads the shared arrays in place: bound once.
+        model = float32_model(H, B, shared["critic_re"], shared["critic_im"], mean, inv_std,
+                              obs_clip, C)
+        samplers = [model.sampler(buf, low, high, clipped, K, k) for buf in buffers]
+    else:
+        # int16 quantises the model: bound again before each batch, as in the main process.
+        from .q15.backend import Int16Backend
+        backend = Int16Backend(H, B)
+        backend.critic.W_re, backend.critic.W_im = shared["critic_re"], shared["critic_im"]
     obs = None
     while True:
         try:
@@ -172,7 +185,13 @@ def _worker_main(conn, k, K, env_id, buffers, H, B, obs_clip, shared):
                 conn.send(("ok", obs.copy()))
             elif cmd == "collect":
                 T, which = arg
-                obs = collect_env_column(env, buffers[which], k, samplers[which], value_of,
+                if precision == "float32":
+                    sample = samplers[which]
+                else:
+                    backend.model_changed()
+                    model = backend.bind(mean, inv_std, obs_clip, C)
+                    sample = model.sampler(buffers[which], low, high, clipped, K, k)
+                obs = collect_env_column(env, buffers[which], k, sample, value_of,
                                          model.forward, obs, T, clipped)
                 conn.send(("ok", None))
             else:

@@ -428,17 +428,24 @@ def test_obs_norm_every_merges_during_the_batch():
         HDPG(toy(), seed=0, obs_norm_every=-1, **SMALL)
 
 
-def test_worker_processes_match_sync_vector_env():
+@pytest.mark.parametrize("precision", ["float32", "int16"])
+def test_worker_processes_match_sync_vector_env(precision):
     """--num-envs K runs K worker processes; the batches, and so the model, are the
-    same as gymnasium's SyncVectorEnv with same-step autoreset and the same seed."""
+    same as gymnasium's SyncVectorEnv with same-step autoreset and the same seed, in
+    float32 and in int16 (the workers run the int16 forward pass: they once ran the
+    float32 one for an int16 model)."""
     from hdpg.agent import make_env
-    kw = dict(dim=64, update_every=500, minibatch_size=100, epochs=2, critic_epochs=2)
+    if precision == "int16":
+        pytest.importorskip("hdpg._q15")
+    kw = dict(dim=64, update_every=500, minibatch_size=100, epochs=2, critic_epochs=2,
+              precision=precision)
     a = HDPG("InvertedPendulum-v4", seed=3, num_envs=2, **kw)
     a.learn(2000)
     b = HDPG(make_env("InvertedPendulum-v4", 2, "sync"), seed=3, **kw)
     b.learn(2000)
     np.testing.assert_array_equal(a.actor.C, b.actor.C)
     np.testing.assert_array_equal(a.critic.M_re, b.critic.M_re)
+    np.testing.assert_array_equal(a.collector.buffer.cos, b.collector.buffer.cos)
     assert a.episodes == b.episodes  # (the last-100 window is ordered env by env here)
     procs = list(a.env.procs)
     a.close()

@@ -123,7 +123,7 @@ class Int16Backend:
             np.multiply(V_q, out_scale, out=v, casting="unsafe")
         def sampler(buf, low, high, clipped, stride=1, offset=0):
             return ViewSampler(forward, buf, low, high, clipped, stride, offset)
-        return BoundModel(forward, (mean32, inv_std32, C, self.critic.M_re, self.critic.M_im),
+        return BoundModel(forward, (mean32, inv_std32, C, self.critic.W_re, self.critic.W_im),
                           sampler)
 
 
