@@ -100,6 +100,12 @@ class Actor:
         return (-0.5 * np.einsum("ij,ij->i", noise, noise)
                 - self.log_sigma.sum() - 0.5 * self.m * LOG_2PI)
 
+    def log_prob(self, X, actions):
+        """log π(actions | X) under the current C and σ, per sample (float64)."""
+        mu = kernels.actor_mean(X, self.C).astype(np.float64)
+        z = (np.asarray(actions, np.float64) - mu) / self.sigma
+        return -0.5 * (z * z).sum(axis=1) - self.log_sigma.sum() - 0.5 * self.m * LOG_2PI
+
     def begin_batch(self, buf, rng, steps):
         """σ for the batch (scheduled by ``steps``, or by the progress clock, or as
         learned), and the batch's pre-drawn noise σ·ε and its log-probabilities into

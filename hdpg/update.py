@@ -107,17 +107,38 @@ def critic_step(critic, buf, returns, cfg, rng):
                cfg.critic_beta, plan)
 
 
+def proximal(actor, buf, adv):
+    """overlap_update's batch was collected by the policy one update behind the one
+    being updated. As decoupled PPO (Hilton et al. 2021, "Batch size-invariance for
+    policy optimization"): the clip is centred on the proximal policy (the current
+    one, π_prox), and each sample's advantage is weighted by π_prox / π_behaviour,
+    the importance weight from the collecting policy. Both factors are positive and
+    the clipped objective is linear in A, so this is the kernels' objective with
+    logp_old = log π_prox and A·w. Returns (logp_prox, weighted adv) as float32 and
+    the weights' mean and max."""
+    logp_prox = actor.log_prob(buf.cos, buf.actions)
+    w = np.exp(logp_prox - buf.logp.astype(np.float64))
+    return (logp_prox.astype(np.float32), (adv * w).astype(np.float32),
+            dict(behaviour_weight_mean=float(w.mean()), behaviour_weight_max=float(w.max())))
+
+
 def policy_step(actor, buf, adv, cfg, rng, progress):
     """The actor's update (``policy_step``), with the rate's annealing and adaptation."""
     anneal = 1.0 - progress if cfg.lr_anneal else 1.0
+    logp_old, extra = buf.logp, {}
+    if cfg.overlap_update:
+        logp_old, adv, extra = proximal(actor, buf, adv)
     if cfg.policy_step == "natural":
-        return natural_step(actor, buf.cos, buf.actions, buf.logp, adv,
-                            cfg.target_kl_step * anneal, cfg.natural_damping)
+        stats = natural_step(actor, buf.cos, buf.actions, logp_old, adv,
+                             cfg.target_kl_step * anneal, cfg.natural_damping)
+        stats.update(extra)
+        return stats
     adapt = cfg.lr_adapt_kl > 0
     if adapt:
         C_old, log_sigma_old = actor.C.copy(), actor.log_sigma.copy()
-    stats = actor.update(buf.cos, buf.actions, buf.logp, adv, rng,
+    stats = actor.update(buf.cos, buf.actions, logp_old, adv, rng,
                          lr_factor=anneal * (actor.lr_scale if adapt else 1.0))
+    stats.update(extra)
     if adapt:
         stats["kl"] = mean_kl(buf.cos, C_old, actor.C, log_sigma_old, actor.log_sigma)
         actor.lr_scale = adapt_lr_scale(actor.lr_scale, stats["kl"], cfg.lr_adapt_kl)

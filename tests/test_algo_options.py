@@ -300,3 +300,46 @@ def test_progress_sigma_follows_the_clock_not_the_steps():
         assert sigma == pytest.approx(max(0.05, 0.6 * 0.5 ** (clock_before / 400.0)))
     assert 0 < model.actor.sigma_clock < model.num_timesteps / 2
     assert seen[-1][1] > 4 * model.actor.scheduled_sigma(model.num_timesteps)
+
+
+# ---- overlap_update: decoupled PPO ---------------------------------------------------
+
+def test_proximal_is_the_decoupled_ppo_objective():
+    """With a batch collected by another policy (behaviour C0) and the update starting
+    at C1, the kernel's loss with (logp_prox, A·w) equals decoupled PPO's
+    -mean(w_t min(r_t A_t, clip(r_t) A_t)), r_t = π_C/π_prox, w_t = π_prox/π_behaviour
+    (float64 reference); with no lag the weights are 1 and the inputs unchanged."""
+    import types
+
+    import kernel_reference as ref
+    from hdpg import kernels
+    from hdpg.actor import Actor
+    from hdpg.config import HDPGConfig
+    from hdpg.update import proximal
+    rng = np.random.default_rng(0)
+    N, D, m = 300, 48, 3
+    X = np.cos(rng.uniform(0, 6.3, (N, D))).astype(np.float32)
+    actor = Actor(D, m, HDPGConfig(dim=D))
+    actor.set_sigma(0.4)
+    C0 = np.asfortranarray((rng.standard_normal((D, m)) * 0.05).astype(np.float32))
+    actor.C[:] = C0
+    mu0 = kernels.actor_mean(X, C0)
+    actions = (mu0 + 0.4 * rng.standard_normal((N, m))).astype(np.float32)
+    Batch = types.SimpleNamespace(cos=X, actions=actions,
+                                  logp=actor.log_prob(X, actions).astype(np.float32))
+    adv = rng.standard_normal(N).astype(np.float32)
+    logp_prox, adv_w, stats = proximal(actor, Batch, adv)   # no lag yet
+    np.testing.assert_allclose(logp_prox, Batch.logp, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(adv_w, adv, rtol=1e-5)
+    actor.C[:] = C0 + (rng.standard_normal((D, m)) * 0.02).astype(np.float32)  # one update on
+    logp_prox, adv_w, stats = proximal(actor, Batch, adv)
+    w = np.exp(logp_prox.astype(np.float64) - Batch.logp)
+    assert stats["behaviour_weight_max"] > 1.05 and abs(stats["behaviour_weight_mean"] - 1) < 0.2
+    C2 = np.asfortranarray(actor.C + (rng.standard_normal((D, m)) * 0.03).astype(np.float32))
+    _, loss = kernels.actor_grad(X, actions, logp_prox, adv_w, C2, actor.sigma32, 0.2)
+    mu2 = (X.astype(np.float64) @ C2.astype(np.float64))
+    logp2 = ref.log_prob(actions.astype(np.float64), mu2, actor.sigma32)
+    r = np.exp(logp2 - logp_prox.astype(np.float64))
+    want = -np.mean(w * np.minimum(r * adv, np.clip(r, 0.8, 1.2) * adv))
+    assert abs(loss - want) <= 1e-5 * max(1.0, abs(want))
+    assert np.mean((r < 0.8) | (r > 1.2)) > 0.05  # the clip is exercised
