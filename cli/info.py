@@ -1,5 +1,7 @@
-"""``hdpg info``: what a model file is."""
+"""``hdpg info``: what a model file is (a model.npz, or an exported blob)."""
 import json
+import os
+import zlib
 
 import click
 
@@ -10,13 +12,20 @@ from ._options import json_option, load_model_or_fail, model_argument
 @model_argument
 @json_option
 def info(model, as_json):
-    """Describe MODEL: env, sizes, D, steps trained, σ, format version.
+    """Describe MODEL: env, sizes, D, steps trained, σ, format version; or, for a
+    blob of `hdpg export --format bin`, its format version, sizes, number formats,
+    whether it has the critic, its size and checksum.
 
     \b
     Examples:
       hdpg info runs/Walker2d-v4-d1500-s0/model.npz
       hdpg info model.npz --json
+      hdpg info policy.bin
     """
+    blob = _exported_blob(model)
+    if blob is not None:
+        _describe_blob(model, blob, as_json)
+        return
     m = load_model_or_fail(model)
     meta = m.meta
     d = {
@@ -42,3 +51,46 @@ def info(model, as_json):
         f"format version: {d['format_version']} (written by hdpg {d['hdpg_version']})",
     ]
     click.echo("\n".join(lines))
+
+
+def _exported_blob(path):
+    """The bytes of ``path`` when it starts with the exported blob's magic, else None."""
+    from hdpg.export import MAGIC
+    try:
+        with open(path, "rb") as f:
+            if f.read(len(MAGIC)) != MAGIC:
+                return None
+            return MAGIC + f.read()
+    except OSError:
+        return None  # load_model_or_fail says what is wrong with the path
+
+
+def _describe_blob(path, blob, as_json):
+    from hdpg.export import ExportError, parse_blob
+    try:
+        h, _ = parse_blob(blob)
+    except ExportError as e:
+        raise click.ClickException(f"{path}: an hdpg model blob, but not a valid one: {e}") \
+            from None
+    d = {"model": os.fspath(path), "kind": "exported blob", "format_version": h["version"],
+         "precision": h["precision"], "obs_size": h["n"], "action_size": h["m"], "dim": h["D"],
+         "critic": h["critic"], "action_bounds": h["bounds"], "size_bytes": len(blob),
+         "crc32": f"{zlib.crc32(blob):08x}", "obs_clip": h["obs_clip"]}
+    if h["precision"] == "int16":
+        d.update(s_frac=h["s_frac"], h_frac=h["h_frac"], m_frac=h["m_frac"],
+                 out_frac=h["out_frac"], table_bits=h["lut_bits"])
+    if as_json:
+        click.echo(json.dumps(d))
+        return
+    formats = (f"s Q{d['s_frac']}, H Q{d['h_frac']} (turns), M Q{d['m_frac']}, actions "
+               f"Q{d['out_frac']}, cosine table {2 ** d['table_bits']} entries"
+               if h["precision"] == "int16" else "IEEE binary32")
+    click.echo("\n".join([
+        f"model:          {path} (an exported blob, hdpg export)",
+        f"format version: {d['format_version']}    precision: {d['precision']}",
+        f"observation:    {d['obs_size']}    action: {d['action_size']}    D: {d['dim']}",
+        f"number formats: {formats}",
+        f"critic:         {'yes' if d['critic'] else 'no'}    action bounds: "
+        f"{'yes' if d['action_bounds'] else 'no'}    obs clip: {d['obs_clip']:g}",
+        f"size:           {d['size_bytes']} bytes, CRC-32 {d['crc32']} (checksums verified)",
+    ]))

@@ -187,7 +187,11 @@ def _start(run, env, env_id, cfg, dim, seed, preset, overrides):
         click.echo(f"{env_id}: per-env defaults " + ", ".join(
             f"--{k.replace('_', '-')} {v}" for k, v in per_env.items())
             + " (docs/algorithm.md)", err=True)
-    run.create()
+    try:
+        run.create()
+    except OSError as e:  # a parent that is not a folder, a read-only place, /proc...
+        raise click.ClickException(f"cannot create the run folder {run.path}: "
+                                   f"{e.strerror or e}") from None
     model = HDPG(env, config=cfg, seed=seed)
     model.env_id = env_id
     return model

@@ -1,6 +1,7 @@
 """The hdpg CLI: train / eval / predict / info, and every bad input as a one-line error."""
 import csv
 import json
+import zlib
 import os
 import signal
 import subprocess
@@ -407,3 +408,30 @@ def test_train_nan_observation_is_one_line(tmp_path):
         gym.register("HdpgNanToy-v0", entry_point=_NanEnv)
     r = run("train", "--env", "HdpgNanToy-v0", "--steps", 2000, "--out", tmp_path / "n", *FAST)
     assert_one_line_error(r, 1, "NaN or inf")
+
+
+def test_out_that_cannot_be_a_folder_is_one_line(tmp_path):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    r = run("train", "--env", ENV, "--steps", 500, "--out", a_file / "run", *FAST)
+    assert_one_line_error(r, 1, "cannot create the run folder")
+    assert a_file.read_text() == "x"
+
+
+def test_info_describes_an_exported_blob(tmp_path):
+    out = tmp_path / "r"
+    assert run("train", "--env", ENV, "--steps", 500, "--out", out, "--eval-every", 0,
+               *FAST).exit_code == 0
+    blob = tmp_path / "p.bin"
+    assert run("export", out / "model.npz", "-o", blob).exit_code == 0
+    r = run("info", blob, "--json")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    data = blob.read_bytes()
+    assert (d["kind"], d["precision"], d["obs_size"], d["action_size"], d["dim"], d["critic"]) \
+        == ("exported blob", "int16", 4, 1, 32, True)
+    assert d["size_bytes"] == len(data) and d["crc32"] == f"{zlib.crc32(data):08x}"
+    r = run("info", blob)
+    assert r.exit_code == 0 and "exported blob" in r.output and "Q" in r.output
+    (tmp_path / "cut.bin").write_bytes(data[:100])
+    assert_one_line_error(run("info", tmp_path / "cut.bin"), 1, "not a valid one")
