@@ -37,6 +37,7 @@ from .env import EnvError, check_fits, check_spaces, env_id_of, make_env, num_en
 from .interrupt import ForcedStop, SigintGuard
 from .normalizer import RunningNormalizer
 from .rewardscale import RewardScaler
+from .sb3api import SB3Methods, is_policy_name, translate
 from .update import update
 
 __all__ = ["HDPG", "EnvError", "ObservationError", "ForcedStop", "make_env"]
@@ -54,6 +55,13 @@ def _positive_int(name, value):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
         raise ValueError(f"{name}={value!r}: must be a positive integer")
     return int(value)
+
+
+def fresh_generators(seed):
+    """(training generator, predict's generator) of a seed: predict never draws from
+    training's stream."""
+    return (np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed)))),
+            np.random.default_rng([int(seed), 1]))
 
 
 def _config(config, preset, env_id, dim, hyperparameters):
@@ -83,12 +91,30 @@ def _loaded_config(path, meta, overrides):
     return cfg.validate()
 
 
-class HDPG:
+class _VerboseLog:
+    """verbose >= 1: one printed line every ``every`` updates (SB3's log_interval)."""
+
+    def __init__(self, every):
+        self.every = every
+
+    def __call__(self, model, stats):
+        if stats["updates"] % self.every == 0:
+            print(f"steps {stats['env_steps']}  updates {stats['updates']}  episodes "
+                  f"{stats['episodes']}  mean return (last {len(model.recent_returns)}) "
+                  f"{stats['mean_return_100']:.1f}  sigma {stats['sigma']:.3f}  "
+                  f"{stats['steps_per_s']:.0f} steps/s", flush=True)
+        return True
+
+
+class HDPG(SB3Methods):
     """Hyperdimensional policy-based RL agent (see the module docstring).
 
     Parameters
     ----------
-    env : gymnasium env, gymnasium vector env (same-step autoreset), or env id.
+    env : gymnasium env, gymnasium vector env (same-step autoreset), or env id; or
+        an SB3 policy name ("MlpPolicy"), followed by the env (``sb3_env``).
+    sb3_env : the env, when ``env`` is an SB3 policy name; otherwise D may be given
+        here, as ``HDPG(env, 1500)``.
     dim : hypervector dimension D (default by env id, see HDPGConfig.dim).
     seed : one integer from which H, B, the noise, the env resets and every
         shuffle are drawn (one np.random.Generator).
@@ -97,16 +123,30 @@ class HDPG:
     config : an HDPGConfig (then ``preset`` and ``hyperparameters`` must be empty).
     vectorization : with num_envs > 1, "workers" (processes, one exchange per
         batch), "sync" or "async" (gymnasium's vector envs).
-    **hyperparameters : any HDPGConfig field.
+    verbose : 1 prints a line of progress every ``log_interval`` updates of learn().
+    **hyperparameters : any HDPGConfig field, or SB3 PPO's name for it
+        (hdpg.sb3api.SB3_NAMES; SB3's ``HDPG("MlpPolicy", env, ...)`` works too).
     """
 
-    def __init__(self, env, dim=None, seed=0, num_envs=1, preset="default", config=None,
-                 vectorization="workers", verbose=0, **hyperparameters):
+    def __init__(self, env, sb3_env=None, dim=None, seed=0, num_envs=1, preset="default",
+                 config=None, vectorization="workers", verbose=0, **hyperparameters):
+        if is_policy_name(env):  # SB3's PPO("MlpPolicy", env, ...): HDPG has one policy
+            if sb3_env is None:
+                raise ValueError(f"HDPG({env!r}, env): pass the env after the policy name")
+            env = sb3_env
+        elif sb3_env is not None:  # HDPG(env, D)
+            if dim is not None or isinstance(sb3_env, bool) or \
+                    not isinstance(sb3_env, (int, np.integer)):
+                raise TypeError(f"HDPG(env, {sb3_env!r}): the second argument is D (an "
+                                f"integer), or the env after an SB3 policy name")
+            dim = sb3_env
+        hyperparameters.pop("tensorboard_log", None)  # accepted; no TensorBoard writer yet
+        num_envs = _positive_int("num_envs", num_envs)
+        hyperparameters = translate(hyperparameters, num_envs)
         if env is None:
             raise ValueError("HDPG needs an env (or use HDPG.load)")
         env_id = env if isinstance(env, str) else env_id_of(env)
         cfg = _config(config, preset, env_id, dim, hyperparameters)
-        num_envs = _positive_int("num_envs", num_envs)
         self._setup(cfg, seed, env_id, verbose)
         if isinstance(env, str):
             if cfg.overlap_update and vectorization != "workers":
@@ -124,8 +164,7 @@ class HDPG:
         self.seed = int(seed)
         self.env_id = env_id
         self.verbose = verbose
-        self.rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(self.seed)))
-        self._predict_rng = np.random.default_rng([self.seed, 1])  # never training's stream
+        self.rng, self._predict_rng = fresh_generators(self.seed)
         self.env = self.collector = None
         self._owns_env = False
         self.num_envs = 1
@@ -176,7 +215,8 @@ class HDPG:
         self._attach(env)
 
     # --------------------------------------------------------------- learn
-    def learn(self, total_timesteps, progress_bar=False, callback=None, log_interval=None):
+    def learn(self, total_timesteps, callback=None, log_interval=1, tb_log_name="HDPG",
+              reset_num_timesteps=False, progress_bar=False):
         """Train for ``total_timesteps`` more env steps (counted over all envs).
 
         Steps come in batches of ``update_every`` (the last one shorter if needed)
@@ -185,7 +225,19 @@ class HDPG:
         stops). SIGINT finishes the running update or drops the partial batch
         (the model stays at the last update), then raises KeyboardInterrupt, so a
         checkpoint saved afterwards is consistent. Returns self.
+
+        SB3's arguments: with ``verbose`` >= 1 a line of progress is printed every
+        ``log_interval`` updates; ``tb_log_name`` is accepted (there is no
+        TensorBoard writer yet); ``reset_num_timesteps=True`` starts the step and
+        episode counts from 0, which also restarts σ's schedule (SB3's default is
+        True; HDPG's is False, so that a second learn() call continues the run).
         """
+        if reset_num_timesteps:
+            self.num_timesteps = self.episodes = 0
+            self.recent_returns.clear()
+        if self.verbose >= 1:
+            callback = [callback, _VerboseLog(max(1, int(log_interval or 1)))] \
+                if callback is not None else _VerboseLog(max(1, int(log_interval or 1)))
         total = _count("total_timesteps", total_timesteps)
         if self.env is None:
             if not self.env_id:

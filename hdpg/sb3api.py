@@ -1,0 +1,101 @@
+"""The parts of Stable-Baselines3's model API that apply to HDPG, so that an SB3
+script with ``PPO`` replaced by ``HDPG`` keeps working (issue 12).
+
+- ``HDPG("MlpPolicy", env, ...)``: SB3 passes the policy first. HDPG has one
+  policy (the linear actor over the encoding), so a policy name ending in
+  "Policy" is accepted and the env is taken from the next argument.
+- SB3's hyperparameter names are translated (:data:`SB3_NAMES`); ``n_steps``
+  is per env in SB3 and ``update_every`` counts all envs, so it is multiplied
+  by ``num_envs``. ``device`` may only be "cpu" or "auto" (HDPG has no GPU
+  path) and ``policy_kwargs`` must be empty (there is no network to shape).
+- :class:`SB3Methods`: ``get_env``, ``n_envs``, ``set_random_seed``,
+  ``get_parameters`` / ``set_parameters`` and ``get_vec_normalize_env``.
+"""
+import numpy as np
+
+# SB3 PPO's name -> HDPGConfig's field.
+SB3_NAMES = {
+    "learning_rate": "lr",
+    "n_steps": "update_every",
+    "batch_size": "minibatch_size",
+    "n_epochs": "epochs",
+    "clip_range": "clip_eps",
+    "normalize_advantage": "norm_adv",
+}
+
+
+def is_policy_name(value):
+    """SB3's first argument ("MlpPolicy", "MultiInputPolicy", ...)."""
+    return isinstance(value, str) and value.endswith("Policy")
+
+
+def translate(hyperparameters, num_envs):
+    """HDPG's hyperparameters from a dict that may use SB3's names (a new dict);
+    raises ValueError for an SB3 option HDPG cannot honour."""
+    hp = dict(hyperparameters)
+    device = hp.pop("device", "auto")
+    if device not in ("auto", "cpu"):
+        raise ValueError(f"device={device!r}: HDPG runs on the CPU only; use 'cpu' or 'auto'")
+    if hp.pop("policy_kwargs", None):
+        raise ValueError("policy_kwargs: HDPG has no network to configure (its policy is "
+                         "linear over the encoding; set dim= for its size)")
+    for sb3, ours in SB3_NAMES.items():
+        if sb3 in hp:
+            if ours in hp:
+                raise ValueError(f"pass {sb3} or {ours}, not both")
+            value = hp.pop(sb3)
+            hp[ours] = value * num_envs if sb3 == "n_steps" else value
+    return hp
+
+
+class SB3Methods:
+    """SB3's model methods, for :class:`hdpg.agent.HDPG`."""
+
+    @property
+    def n_envs(self):
+        return self.num_envs
+
+    def get_env(self):
+        """The env the model trains on (None when it has none)."""
+        return self.env
+
+    def get_vec_normalize_env(self):
+        """None: HDPG normalises observations itself (its normaliser is saved in the
+        model), so there is no VecNormalize wrapper to return."""
+        return None
+
+    def set_random_seed(self, seed=None):
+        """Draw everything random from here on from ``seed``: the noise, the shuffles and
+        the env resets (the envs restart at the next learn()). H and B are part of the
+        model and stay as drawn."""
+        from .agent import fresh_generators
+        self.seed = 0 if seed is None else int(seed)
+        self.rng, self._predict_rng = fresh_generators(self.seed)
+        if self.collector is not None:
+            self.collector.obs = None
+
+    def get_parameters(self):
+        """Every array of the model, by the names of its file format (copies)."""
+        from . import modelio
+        arrays, _ = modelio.state_of(self)
+        return {name: np.array(a, copy=True) for name, a in arrays.items()}
+
+    def set_parameters(self, load_path_or_dict, exact_match=True):
+        """Set the model's arrays from :meth:`get_parameters`'s dict or from a model file
+        of the same sizes; with ``exact_match`` every array must be given."""
+        from . import modelio
+        if isinstance(load_path_or_dict, dict):
+            given = dict(load_path_or_dict)
+        else:
+            given, _ = modelio.load_model(load_path_or_dict)
+        arrays, meta = modelio.state_of(self)
+        unknown = sorted(set(given) - set(arrays))
+        if unknown:
+            raise ValueError(f"unknown parameter(s): {', '.join(unknown)}")
+        missing = sorted(set(arrays) - set(given))
+        if exact_match and missing:
+            raise ValueError(f"missing parameter(s): {', '.join(missing)}")
+        arrays.update(given)
+        modelio.validate(arrays, meta, where="parameters")
+        modelio.restore(self, arrays, meta)
+        self.backend.model_changed()
