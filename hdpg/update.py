@@ -14,7 +14,8 @@ solver or policy step goes, and where the options choose among them
 
 The actor and critic updates are independent given the advantages (both read
 the batch, neither reads the other's model), so with ``parallel_update`` the
-critic runs in a second thread while the actor runs in this one (the kernels,
+critic runs in a second thread while the actor runs in this one (not with
+``overlap_update``, whose collection holds the second core) (the kernels,
 and the dense solves of hdpg/linalg.py, release the GIL). The critic's visiting order is drawn before either starts,
 so the random stream, and the result, are the same as running them one after
 the other.
@@ -72,11 +73,13 @@ def update(buf, actor, critic, normalizer, cfg, rng, reward_scaler=None, progres
     returns, adv, explained = targets_and_advantages(buf, cfg, rewards)
     critic_job = critic_step(critic, buf, returns, cfg, rng)  # draws eq. 6's order now
     t1 = time.perf_counter()
-    if cfg.parallel_update:
+    # With overlap_update the collection already holds the second core.
+    threaded = cfg.parallel_update and not cfg.overlap_update
+    if threaded:
         critic_job.start()
     stats = policy_step(actor, buf, adv.astype(np.float32), cfg, rng, progress)
     t2 = time.perf_counter()
-    critic_job.join() if cfg.parallel_update else critic_job.run()
+    critic_job.join() if threaded else critic_job.run()
     t3 = time.perf_counter()
     normalizer.update(buf.raw_obs[buf.merged_rows:])
     stats.update(explained_variance=explained,
