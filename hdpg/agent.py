@@ -259,7 +259,7 @@ class HDPG(SB3Methods):
         start_steps, t0 = self.num_timesteps, time.perf_counter()
         cb.on_training_start(target)
         with SigintGuard() as stop:
-            run = batches(buffers, T_full, stop, target)
+            run = batches(buffers, T_full, stop, target, cb)
             try:
                 if self.collector.obs is None:
                     self.collector.reset(int(self.rng.integers(2 ** 31 - 1)))
@@ -281,17 +281,19 @@ class HDPG(SB3Methods):
     def _steps_of_next_batch(self, T_full, target):
         return min(T_full, -(-(target - self.num_timesteps) // self.num_envs))
 
-    def _serial_batches(self, buffers, T_full, stop, target):
+    def _serial_batches(self, buffers, T_full, stop, target, cb):
         """Collect a batch, update from it, yield the update's stats; until ``target``
-        steps, or a stop (an interrupted batch is dropped)."""
+        steps, or a stop (an interrupted batch is dropped; a batch a callback's
+        ``on_rollout_end`` refuses is counted, not trained on)."""
         while self.num_timesteps < target and not stop[0]:
             buf = buffers[0].truncate(self._steps_of_next_batch(T_full, target))
-            stats = self._batch(buf, stop, target)
-            if stats is None:  # interrupted mid-batch: nothing of it is kept
+            cb.on_rollout_start()
+            stats = self._batch(buf, stop, target, cb)
+            if stats is None:  # interrupted mid-batch, or a callback stopped training
                 return
             yield stats
 
-    def _overlapped_batches(self, buffers, T_full, stop, target):
+    def _overlapped_batches(self, buffers, T_full, stop, target, cb):
         """overlap_update: while the workers collect batch k + 1 (into the other
         buffer) with the model as it was before this update, update from batch k.
 
@@ -307,6 +309,7 @@ class HDPG(SB3Methods):
 
         def start():
             nonlocal which
+            cb.on_rollout_start()
             buf = buffers[which].truncate(self._steps_of_next_batch(T_full, target))
             which ^= 1
             progress = self.num_timesteps / target
@@ -325,6 +328,8 @@ class HDPG(SB3Methods):
                 finished = self._wait(buf)
                 pending = None
                 self._collected(buf, finished)
+                if not cb.on_rollout_end(buf.T * buf.K):
+                    return  # a callback stopped training: this batch is not trained on
                 if self.num_timesteps < target and not stop[0]:
                     pending = start()
                 yield self._update(buf, progress)
@@ -344,10 +349,11 @@ class HDPG(SB3Methods):
                 raise err from None
             raise
 
-    def _batch(self, buf, stop, target):
+    def _batch(self, buf, stop, target, cb=None):
         """Collect ``buf`` and update from it (``target``: the learn() call's absolute
         step count, for lr_anneal); the update's stats, or None when interrupted (the
-        RNG and the normaliser are then as before the batch)."""
+        RNG and the normaliser are then as before the batch) or when ``cb`` refuses
+        the batch (its ``on_rollout_end``)."""
         cfg = self.config
         progress = self.num_timesteps / target
         rng_state = self.rng.bit_generator.state
@@ -369,6 +375,8 @@ class HDPG(SB3Methods):
                 self.normalizer.set_state(*norm_state.values())
             return None
         self._collected(buf, finished)
+        if cb is not None and not cb.on_rollout_end(buf.T * buf.K):
+            return None  # a callback stopped training: this batch is not trained on
         return self._update(buf, progress)
 
     def _collected(self, buf, finished):

@@ -106,6 +106,17 @@ class BaseCallback:
         self.start_timesteps = self.num_timesteps = int(self.model.num_timesteps)
         self._on_training_start()
 
+    def on_rollout_start(self):
+        """Called by learn() before each batch is collected."""
+        self._on_rollout_start()
+
+    def on_rollout_end(self, batch_steps) -> bool:
+        """Called by learn() when a batch of ``batch_steps`` env steps is collected (the
+        model's num_timesteps counts them), before its update; False stops training
+        without that update. (SB3's per-step callbacks are replayed here,
+        hdpg/sb3callbacks.py.)"""
+        return bool(self._on_rollout_end(batch_steps))
+
     def on_update(self, stats) -> bool:
         """Called by learn() after every update; False stops training."""
         self.n_calls += 1
@@ -123,6 +134,12 @@ class BaseCallback:
 
     def _on_training_start(self):
         pass
+
+    def _on_rollout_start(self):
+        pass
+
+    def _on_rollout_end(self, batch_steps) -> bool:
+        return True
 
     def _on_update(self) -> bool:
         return True
@@ -146,6 +163,16 @@ class CallbackList(BaseCallback):
     def _on_training_start(self):
         for c in self.callbacks:
             c.on_training_start(self.total_timesteps)
+
+    def _on_rollout_start(self):
+        for c in self.callbacks:
+            c.on_rollout_start()
+
+    def _on_rollout_end(self, batch_steps):
+        go_on = True
+        for c in self.callbacks:
+            go_on = c.on_rollout_end(batch_steps) and go_on
+        return go_on
 
     def _on_update(self):
         go_on = True
@@ -179,12 +206,16 @@ class FunctionCallback(BaseCallback):
 
 def make_callback(callback=None, progress_bar=False):
     """One BaseCallback from what ``learn(callback=...)`` accepts: None, a
-    BaseCallback, a function ``fn(model, stats)``, or a list of these. In a list
+    BaseCallback, one of Stable-Baselines3's callbacks (SB3Callback), a function
+    ``fn(model, stats)``, or a list of these. In a list
     the :class:`EvalCallback` s go first (their stats then reach the others, see
     the module docstring); with ``progress_bar`` a :class:`ProgressBarCallback`
     comes next, before the rest."""
+    from .sb3callbacks import SB3Callback, is_sb3_callback
     if callback is None:
         items = []
+    elif is_sb3_callback(callback):
+        items = [SB3Callback(callback)]
     elif isinstance(callback, BaseCallback):
         items = [callback]
     elif isinstance(callback, (list, tuple)):

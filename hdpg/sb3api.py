@@ -9,7 +9,9 @@ script with ``PPO`` replaced by ``HDPG`` keeps working (issue 12).
   by ``num_envs``. ``device`` may only be "cpu" or "auto" (HDPG has no GPU
   path) and ``policy_kwargs`` must be empty (there is no network to shape).
 - :class:`SB3Methods`: ``get_env``, ``n_envs``, ``set_random_seed``,
-  ``get_parameters`` / ``set_parameters`` and ``get_vec_normalize_env``.
+  ``get_parameters`` / ``set_parameters``, ``get_vec_normalize_env`` and
+  ``logger`` / ``set_logger`` (SB3's Logger when SB3 is installed, which its
+  callbacks record into; a :class:`NullLogger` otherwise).
 """
 import numpy as np
 
@@ -48,8 +50,43 @@ def translate(hyperparameters, num_envs):
     return hp
 
 
+class NullLogger:
+    """SB3's Logger interface doing nothing (without SB3 installed)."""
+
+    def record(self, key, value, exclude=None):
+        pass
+
+    def record_mean(self, key, value, exclude=None):
+        pass
+
+    def dump(self, step=0):
+        pass
+
+    def get_dir(self):
+        return None
+
+
 class SB3Methods:
     """SB3's model methods, for :class:`hdpg.agent.HDPG`."""
+
+    @property
+    def logger(self):
+        """SB3's Logger (printing with verbose >= 1), made on first use; SB3's callbacks
+        record their figures into it."""
+        if getattr(self, "_logger", None) is None:
+            try:
+                from stable_baselines3.common.logger import HumanOutputFormat, Logger
+            except ImportError:
+                self._logger = NullLogger()
+            else:
+                import sys
+                formats = [HumanOutputFormat(sys.stdout)] if self.verbose >= 1 else []
+                self._logger = Logger(folder=None, output_formats=formats)
+        return self._logger
+
+    def set_logger(self, logger):
+        """Use ``logger`` (e.g. ``stable_baselines3.common.logger.configure(...)``)."""
+        self._logger = logger
 
     @property
     def n_envs(self):
