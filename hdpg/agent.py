@@ -33,7 +33,8 @@ from .collect import (ObservationError, WorkerCollector, make_collector, merge_r
                       nonfinite_error)
 from .config import HDPGConfig
 from .encoder import Encoder
-from .env import EnvError, check_fits, check_spaces, env_id_of, make_env, num_envs_of
+from .env import (EnvError, as_training_env, check_fits, check_spaces, env_id_of, make_env,
+                  num_envs_of)
 from .interrupt import ForcedStop, SigintGuard
 from .normalizer import RunningNormalizer
 from .rewardscale import RewardScaler
@@ -154,6 +155,7 @@ class HDPG(SB3Methods):
                                  f"worker processes; use 'workers'")
             env = make_env(env, num_envs, vectorization, processes=cfg.overlap_update)
             self._owns_env = True
+        env = as_training_env(env)
         obs_space, act_space = check_spaces(env)
         self._build(obs_space, act_space, cfg.dim_for(env_id), self.rng)
         self._attach(env)
@@ -210,6 +212,7 @@ class HDPG(SB3Methods):
         if isinstance(env, str):
             env = make_env(env, 1, processes=self.config.overlap_update)
             self._owns_env = True
+        env = as_training_env(env)
         obs_space, act_space = check_fits(env, self.n, self.m, self.act_low, self.act_high)
         self.observation_space, self.action_space = obs_space, act_space
         self._attach(env)

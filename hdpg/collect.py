@@ -21,7 +21,7 @@ order the steps happened (:func:`episode_returns`).
 """
 import numpy as np
 
-from .env import is_vector_env, num_envs_of
+from .env import autoreset_disabled, is_vector_env, num_envs_of
 from .kernels import STATUS_NONFINITE
 from .rollout import RolloutBuffer
 from .workers import WorkerPool, shared_zeros
@@ -196,12 +196,15 @@ class SingleEnvCollector(Collector):
 
 class VectorEnvCollector(Collector):
     """A gymnasium vector env with same-step autoreset (its final observations in
-    ``info["final_obs"]``)."""
+    ``info["final_obs"]``; an SB3 VecEnv through hdpg.sb3env.SB3VecEnv), or with
+    autoreset disabled (the step's observations are the final ones, and the ended
+    envs are reset here, with ``options={"reset_mask": ...}``)."""
 
     def __init__(self, env, n, m, D, act_low, act_high):
         super().__init__(env, n, m, D)
         self.bounds = (act_low.astype(np.float32), act_high.astype(np.float32))
         self._flags = None
+        self.disabled = autoreset_disabled(env)
 
     def step_fn(self):
         env = self.env
@@ -226,11 +229,15 @@ class VectorEnvCollector(Collector):
             tr = np.logical_and(trunc, np.logical_not(term))
             buf.terminated[t] = term
             buf.truncated[t] = tr
+            final = obs if self.disabled else info["final_obs"]
             if tr.any():
-                final = info["final_obs"]
                 idx = np.flatnonzero(tr)
                 rows = np.stack([np.asarray(final[k], np.float64) for k in idx])
                 buf.trunc_values[t, idx] = value_of(forward, rows)
+            if self.disabled:  # reset the ended envs; the others keep their observation
+                ended = np.logical_or(term, trunc)
+                fresh, _ = self.env.reset(options={"reset_mask": ended})
+                obs = np.where(ended[:, None], fresh, obs)
             return obs
         return on_end
 

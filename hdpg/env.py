@@ -1,11 +1,13 @@
 """Building and checking the environments HDPG trains on.
 
 HDPG needs 1-D Box observation and action spaces with finite action bounds.
-An env is a gymnasium env, a gymnasium vector env (same-step autoreset), or a
+An env is a gymnasium env, a gymnasium vector env (same-step or disabled
+autoreset), an SB3 VecEnv (hdpg/sb3env.py), or a
 :class:`hdpg.workers.WorkerPool` (K processes, one exchange per batch).
 """
 import numpy as np
 
+from .sb3env import SB3VecEnv, is_sb3_vec_env
 from .workers import WorkerPool
 
 
@@ -15,7 +17,33 @@ class EnvError(ValueError):
 
 def is_vector_env(env):
     import gymnasium as gym
-    return isinstance(env, (gym.vector.VectorEnv, WorkerPool))
+    return isinstance(env, (gym.vector.VectorEnv, WorkerPool, SB3VecEnv))
+
+
+def as_training_env(env):
+    """``env`` as the collectors take it: an SB3 VecEnv wrapped (SB3VecEnv); a
+    gymnasium vector env whose autoreset mode HDPG cannot train on refused
+    (EnvError naming the fix); anything else as it is."""
+    import gymnasium as gym
+    if is_sb3_vec_env(env):
+        return SB3VecEnv(env)
+    if isinstance(env, gym.vector.VectorEnv):
+        mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
+        if mode == gym.vector.AutoresetMode.NEXT_STEP:
+            raise EnvError(
+                "this gymnasium vector env resets an ended episode at the next step "
+                "(autoreset_mode NEXT_STEP, gymnasium's default), which puts a step that is "
+                "not a transition into every batch; make it with "
+                "vector_kwargs={'autoreset_mode': gym.vector.AutoresetMode.SAME_STEP} "
+                "(or DISABLED), or pass the env id and num_envs to HDPG")
+    return env
+
+
+def autoreset_disabled(env):
+    """Whether ``env`` is a gymnasium vector env that leaves ended envs to the caller."""
+    import gymnasium as gym
+    return (isinstance(env, gym.vector.VectorEnv)
+            and env.metadata.get("autoreset_mode") == gym.vector.AutoresetMode.DISABLED)
 
 
 def make_env(env_id, num_envs=1, vectorization="workers", processes=False):

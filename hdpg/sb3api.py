@@ -93,13 +93,19 @@ class SB3Methods:
         return self.num_envs
 
     def get_env(self):
-        """The env the model trains on (None when it has none)."""
-        return self.env
+        """The env the model trains on (an SB3 VecEnv as it was given; None when there
+        is none)."""
+        from .sb3env import SB3VecEnv
+        return self.env.venv if isinstance(self.env, SB3VecEnv) else self.env
 
     def get_vec_normalize_env(self):
-        """None: HDPG normalises observations itself (its normaliser is saved in the
-        model), so there is no VecNormalize wrapper to return."""
-        return None
+        """The VecNormalize the training env is or wraps, when it is an SB3 VecEnv;
+        otherwise None (HDPG normalises observations itself, in the model)."""
+        from .sb3env import SB3VecEnv
+        if not isinstance(self.env, SB3VecEnv):
+            return None
+        from stable_baselines3.common.vec_env import unwrap_vec_normalize
+        return unwrap_vec_normalize(self.env.venv)
 
     def set_random_seed(self, seed=None):
         """Draw everything random from here on from ``seed``: the noise, the shuffles and

@@ -553,3 +553,22 @@ def test_overlap_update_needs_an_env_id():
     with pytest.raises(ValueError, match="vectorization"):
         HDPG("InvertedPendulum-v4", overlap_update=True, num_envs=2, vectorization="sync",
              **OVERLAP)
+
+
+def test_vector_env_with_autoreset_disabled_matches_same_step():
+    """gymnasium's DISABLED autoreset (the collector resets ended envs itself) gives the
+    same batches as SAME_STEP; NEXT_STEP, gymnasium's default, is refused with the fix."""
+    kw = dict(dim=32, seed=0, update_every=500, minibatch_size=100, epochs=2, critic_epochs=2)
+    models = []
+    for mode in (gym.vector.AutoresetMode.SAME_STEP, gym.vector.AutoresetMode.DISABLED):
+        env = gym.make_vec("InvertedPendulum-v4", 2, vectorization_mode="sync",
+                           vector_kwargs=dict(autoreset_mode=mode))
+        m = HDPG(env, **kw)
+        m.learn(2000)
+        models.append(m)
+    np.testing.assert_array_equal(models[0].actor.C, models[1].actor.C)
+    assert models[0].episodes == models[1].episodes > 20
+    with pytest.raises(EnvError, match="SAME_STEP"):
+        HDPG(gym.make_vec("InvertedPendulum-v4", 2), **kw)
+    for m in models:
+        m.env.close()

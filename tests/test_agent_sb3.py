@@ -1,5 +1,6 @@
 """Stable-Baselines3's own tools take an HDPG model unchanged (skipped without SB3)."""
 import gymnasium as gym
+import numpy as np
 import pytest
 
 from hdpg import HDPG
@@ -86,3 +87,20 @@ def test_sb3_checkpoint_eval_stop_on_threshold_and_callback_list(tmp_path):
     assert loaded.num_timesteps == 500
     assert HDPG.load(tmp_path / "best" / "best_model").num_timesteps == 1000
     model.close()
+
+
+@pytest.mark.parametrize("kind", ["dummy", "subproc", "vecnormalize"])
+def test_sb3_vec_envs_train(kind):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
+    venv = make_vec_env(ENV, n_envs=2, seed=0,
+                        vec_env_cls=SubprocVecEnv if kind == "subproc" else None)
+    if kind == "vecnormalize":
+        venv = VecNormalize(venv)
+    model = HDPG(venv, **KW)
+    model.learn(2000)
+    assert model.num_timesteps == 2000 and model.num_envs == 2 and model.episodes > 10
+    assert model.env_id == ENV and model.get_env() is venv
+    assert (model.get_vec_normalize_env() is venv) == (kind == "vecnormalize")
+    assert np.isfinite(model.mean_return_100)
+    venv.close()
