@@ -13,28 +13,37 @@ observation holding NaN or inf gives ``STATUS_NONFINITE``.
 """
 import os
 
-from hdpg._kernels import (  # noqa: F401
-    STATUS_CHECKSUM,
-    STATUS_FORMAT,
-    STATUS_NONFINITE,
-    STATUS_NULL,
-    STATUS_OK,
-    STATUS_SIZE,
-    STATUS_VALUE,
-    KernelError,
-    StepSampler,
-    act,
-    actor_grad,
-    actor_mean,
-    critic_update,
-    critic_value,
-    encode,
-    get_num_threads,
-    has_openmp,
-    project,
-    set_num_threads,
-    sincos,
-)
+try:
+    from hdpg._kernels import (  # noqa: F401
+        STATUS_CHECKSUM,
+        STATUS_FORMAT,
+        STATUS_NONFINITE,
+        STATUS_NULL,
+        STATUS_OK,
+        STATUS_SIZE,
+        STATUS_VALUE,
+        KernelError,
+        StepSampler,
+        act,
+        actor_grad,
+        actor_mean,
+        critic_update,
+        critic_value,
+        encode,
+        get_num_threads,
+        has_openmp,
+        project,
+        set_num_threads,
+        sincos,
+    )
+except ModuleNotFoundError as e:
+    if e.name != "hdpg._kernels":
+        raise
+    raise ModuleNotFoundError(
+        f"hdpg's compiled kernels (hdpg._kernels) are not in {os.path.dirname(__file__)}: "
+        f"Python is importing the source folder of a checkout, where they are not built. "
+        f"Run from another folder, or install the checkout with `pip install -e .`, which "
+        f"builds them in place.", name=e.name) from None
 
 # One kernel thread unless OMP_NUM_THREADS asks for more. The per-step kernels are too
 # small to split, and libgomp's waiting threads make two slower than one when another
