@@ -1,5 +1,6 @@
 """``hdpg predict``: observations on stdin, deterministic actions on stdout."""
 import math
+import re
 import sys
 
 import click
@@ -32,11 +33,10 @@ def predict(model, precision):
         fields = line.split()
         if not fields:
             continue
-        try:
-            values = [float(x) for x in fields]
-        except ValueError:
-            bad = next(x for x in fields if not _is_float(x))
-            raise click.ClickException(f"line {lineno}: {bad!r} is not a number") from None
+        bad = next((x for x in fields if not NUMBER.fullmatch(x)), None)
+        if bad is not None:
+            raise click.ClickException(f"line {lineno}: {bad!r} is not a number")
+        values = [float(x) for x in fields]
         if len(values) != m.n:
             raise click.ClickException(f"line {lineno}: {len(values)} values; the model "
                                        f"expects observations of {m.n}")
@@ -47,9 +47,7 @@ def predict(model, precision):
         out.flush()
 
 
-def _is_float(x):
-    try:
-        float(x)
-        return True
-    except ValueError:
-        return False
+# A number, as hdpg_run reads one (C's strtod without its hexadecimal forms): Python's
+# float() also takes "1_000", which strtod does not, and strtod takes "0x10".
+NUMBER = re.compile(r"[+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|inf(?:inity)?|nan)",
+                    re.IGNORECASE)

@@ -129,7 +129,9 @@ int main(int argc, char **argv)
             char *end;
             errno = 0;
             const double v = strtod(p, &end);
-            if (end == p || !(*end == '\0' || isspace((unsigned char)*end))) {
+            /* hexadecimal forms ("0x10") are strtod's, not a number here (hdpg predict) */
+        if (end == p || !(*end == '\0' || isspace((unsigned char)*end)) ||
+            memchr(p, 'x', (size_t)(end - p)) || memchr(p, 'X', (size_t)(end - p))) {
                 char *tok_end = p;
                 while (*tok_end && !isspace((unsigned char)*tok_end))
                     tok_end++;

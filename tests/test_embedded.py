@@ -116,11 +116,16 @@ def test_runner_errors_like_predict(work):
     cases = [("0 1 2\n", "3 values; the model expects observations of 4"),
              ("0 1 x 2\n", "'x' is not a number"),
              ("0 nan 0 0\n", "observation holds NaN or inf"),
-             ("0 1e999 0 0\n", "observation holds NaN or inf")]
+             ("0 1e999 0 0\n", "observation holds NaN or inf"),
+             ("0 0x10 0 0\n", "'0x10' is not a number"),   # strtod's hex: refused by both
+             ("0 1_000 0 0\n", "'1_000' is not a number")]  # Python's float(): refused by both
     for text, msg in cases:
         r = run_c(work["runner"], e["int16"], "0 0 0 0\n\n" + text, check=False)
         assert r.returncode == 1 and f"line 3: {msg}" in r.stderr, (text, r.stderr)
         assert r.stdout.count("\n") == 1                 # the good line came out first
+        p = CliRunner().invoke(main, ["predict", str(e["npz"]), "--precision", "int16"],
+                               input="0 0 0 0\n\n" + text)
+        assert p.exit_code == 1 and f"line 3: {msg}" in p.output, (text, p.output)
     blob = bytearray(e["int16"].read_bytes())
     blob[-5] ^= 0x10
     bad = work["dir"] / "corrupt.bin"

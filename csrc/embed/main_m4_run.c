@@ -57,7 +57,9 @@ static int parse(const char *text, double *obs, long lineno)
         char *end;
         errno = 0;
         const double v = strtod(p, &end);
-        if (end == p || !(*end == '\0' || isspace((unsigned char)*end))) {
+        /* hexadecimal forms ("0x10") are strtod's, not a number here (hdpg predict) */
+        if (end == p || !(*end == '\0' || isspace((unsigned char)*end)) ||
+            memchr(p, 'x', (size_t)(end - p)) || memchr(p, 'X', (size_t)(end - p))) {
             int len = 0;
             while (p[len] && !isspace((unsigned char)p[len]))
                 len++;
