@@ -38,7 +38,8 @@ from .env import (EnvError, as_training_env, check_fits, check_spaces, env_id_of
 from .interrupt import ForcedStop, SigintGuard
 from .normalizer import RunningNormalizer
 from .rewardscale import RewardScaler
-from .sb3api import SB3Methods, is_policy_name, translate
+from .sb3api import (SB3Methods, TensorBoardCallback, is_policy_name, run_folder,
+                     summary_writer_class, translate)
 from .update import update
 
 __all__ = ["HDPG", "EnvError", "ObservationError", "ForcedStop", "make_env"]
@@ -141,7 +142,9 @@ class HDPG(SB3Methods):
                 raise TypeError(f"HDPG(env, {sb3_env!r}): the second argument is D (an "
                                 f"integer), or the env after an SB3 policy name")
             dim = sb3_env
-        hyperparameters.pop("tensorboard_log", None)  # accepted; no TensorBoard writer yet
+        tensorboard_log = hyperparameters.pop("tensorboard_log", None)
+        if tensorboard_log is not None:
+            summary_writer_class()  # a clear error now, not at learn()
         num_envs = _positive_int("num_envs", num_envs)
         hyperparameters = translate(hyperparameters, num_envs)
         if env is None:
@@ -149,6 +152,7 @@ class HDPG(SB3Methods):
         env_id = env if isinstance(env, str) else env_id_of(env)
         cfg = _config(config, preset, env_id, dim, hyperparameters)
         self._setup(cfg, seed, env_id, verbose)
+        self.tensorboard_log = tensorboard_log
         if isinstance(env, str):
             if cfg.overlap_update and vectorization != "workers":
                 raise ValueError(f"vectorization={vectorization!r}: overlap_update collects in "
@@ -163,6 +167,7 @@ class HDPG(SB3Methods):
     def _setup(self, cfg, seed, env_id, verbose=0):
         """The state every model has before its arrays exist."""
         self.config = cfg
+        self.tensorboard_log = None
         self.seed = int(seed)
         self.env_id = env_id
         self.verbose = verbose
@@ -230,17 +235,23 @@ class HDPG(SB3Methods):
         checkpoint saved afterwards is consistent. Returns self.
 
         SB3's arguments: with ``verbose`` >= 1 a line of progress is printed every
-        ``log_interval`` updates; ``tb_log_name`` is accepted (there is no
-        TensorBoard writer yet); ``reset_num_timesteps=True`` starts the step and
+        ``log_interval`` updates; with ``tensorboard_log`` each update's figures go
+        to TensorBoard in ``<tensorboard_log>/<tb_log_name>_<k>`` (SB3's tags);
+        ``reset_num_timesteps=True`` starts the step and
         episode counts from 0, which also restarts σ's schedule (SB3's default is
         True; HDPG's is False, so that a second learn() call continues the run).
         """
         if reset_num_timesteps:
             self.num_timesteps = self.episodes = 0
             self.recent_returns.clear()
+        extra = []
         if self.verbose >= 1:
-            callback = [callback, _VerboseLog(max(1, int(log_interval or 1)))] \
-                if callback is not None else _VerboseLog(max(1, int(log_interval or 1)))
+            extra.append(_VerboseLog(max(1, int(log_interval or 1))))
+        if self.tensorboard_log:
+            extra.append(TensorBoardCallback(run_folder(self.tensorboard_log, tb_log_name,
+                                                        reset_num_timesteps)))
+        if extra:
+            callback = ([] if callback is None else [callback]) + extra
         total = _count("total_timesteps", total_timesteps)
         if self.env is None:
             if not self.env_id:

@@ -13,7 +13,12 @@ script with ``PPO`` replaced by ``HDPG`` keeps working (issue 12).
   ``logger`` / ``set_logger`` (SB3's Logger when SB3 is installed, which its
   callbacks record into; a :class:`NullLogger` otherwise).
 """
+import os
+import re
+
 import numpy as np
+
+from .callbacks import BaseCallback
 
 # SB3 PPO's name -> HDPGConfig's field.
 SB3_NAMES = {
@@ -142,3 +147,64 @@ class SB3Methods:
         modelio.validate(arrays, meta, where="parameters")
         modelio.restore(self, arrays, meta)
         self.backend.model_changed()
+
+
+# ---- tensorboard_log -----------------------------------------------------------------
+# progress stats -> TensorBoard tag (SB3's names where SB3 has one)
+TENSORBOARD_TAGS = {
+    "mean_return_100": "rollout/ep_rew_mean", "approx_kl": "train/approx_kl",
+    "clip_frac": "train/clip_fraction", "explained_variance": "train/explained_variance",
+    "sigma": "train/std", "steps_per_s": "time/fps", "eval_return": "eval/mean_reward",
+    "eval_length": "eval/mean_ep_length",
+}
+
+
+def summary_writer_class():
+    """tensorboardX's SummaryWriter, or torch's; ValueError saying what to install."""
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            raise ValueError("tensorboard_log needs a TensorBoard writer: pip install "
+                             "'hdpg[tensorboard]' (tensorboardX), or torch with tensorboard") \
+                from None
+    return SummaryWriter
+
+
+def run_folder(tensorboard_log, tb_log_name, reset_num_timesteps):
+    """SB3's run folder: ``<log>/<name>_<k>``, k one past the latest, or the latest
+    itself when a learn() call continues (``reset_num_timesteps=False``) a run."""
+    pattern = re.compile(re.escape(tb_log_name) + r"_(\d+)$")
+    ids = [int(m.group(1)) for m in map(pattern.match, os.listdir(tensorboard_log)
+                                        if os.path.isdir(tensorboard_log) else []) if m]
+    latest = max(ids, default=0)
+    k = latest if (latest and not reset_num_timesteps) else latest + 1
+    return os.path.join(tensorboard_log, f"{tb_log_name}_{k}")
+
+
+class TensorBoardCallback(BaseCallback):
+    """Each update's figures as TensorBoard scalars at the model's step count."""
+
+    def __init__(self, folder):
+        super().__init__()
+        self.folder = folder
+        self.writer = None
+
+    def _on_training_start(self):
+        # One event file per learn() call; the suffix keeps two calls in the same second
+        # (a continued run) from writing the same file name.
+        self.writer = summary_writer_class()(self.folder,
+                                             filename_suffix=f".from{self.num_timesteps}")
+
+    def _on_update(self):
+        for key, tag in TENSORBOARD_TAGS.items():
+            value = self.stats.get(key)
+            if isinstance(value, (int, float, np.floating)) and np.isfinite(value):
+                self.writer.add_scalar(tag, float(value), self.num_timesteps)
+        return True
+
+    def _on_training_end(self):
+        if self.writer is not None:
+            self.writer.close()

@@ -96,3 +96,44 @@ def test_learn_takes_sb3_arguments_and_verbose_prints(capsys):
     m.learn(500, reset_num_timesteps=True)  # SB3's meaning: counts start again
     assert m.num_timesteps == 500 and m.episodes == len(m.recent_returns) <= 100
     m.close()
+
+
+def _scalars(folder):
+    """{tag: [(step, value)]} of the TensorBoard event files in ``folder`` (TFRecord
+    framing read by hand; the Event protos by tensorboardX's own definitions)."""
+    import os
+    import struct
+    from tensorboardX.proto import event_pb2
+    out = {}
+    for name in os.listdir(folder):
+        data = open(os.path.join(folder, name), "rb").read()
+        at = 0
+        while at < len(data):
+            (n,) = struct.unpack_from("<Q", data, at)
+            ev = event_pb2.Event.FromString(data[at + 12:at + 12 + n])
+            at += 12 + n + 4
+            for v in ev.summary.value:
+                out.setdefault(v.tag, []).append((ev.step, v.simple_value))
+    return out
+
+
+def test_tensorboard_log_writes_sb3_tags(tmp_path):
+    pytest.importorskip("tensorboardX")
+    m = HDPG(ENV, update_every=500, tensorboard_log=str(tmp_path), **SMALL)
+    m.learn(1000, tb_log_name="run")
+    m.learn(500, tb_log_name="run")            # continues run_1
+    m.learn(500, tb_log_name="run", reset_num_timesteps=True)  # a new run_2
+    m.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run_1", "run_2"]
+    s = _scalars(tmp_path / "run_1")
+    assert [step for step, _ in s["rollout/ep_rew_mean"]] == [500, 1000, 1500]
+    assert {"train/approx_kl", "train/clip_fraction", "train/std", "time/fps"} <= set(s)
+    assert [step for step, _ in _scalars(tmp_path / "run_2")["train/std"]] == [500]
+
+
+def test_tensorboard_log_without_a_writer_says_what_to_install(monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, "tensorboardX", None)
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)
+    with pytest.raises(ValueError, match="pip install 'hdpg\\[tensorboard\\]'"):
+        HDPG(ENV, tensorboard_log="tb", **SMALL)
