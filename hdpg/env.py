@@ -46,6 +46,30 @@ def autoreset_disabled(env):
             and env.metadata.get("autoreset_mode") == gym.vector.AutoresetMode.DISABLED)
 
 
+def route_mujoco_warnings():
+    """MuJoCo's warnings to Python instead of stderr and a MUJOCO_LOG.TXT in the working
+    folder: deprecation notes about gymnasium's own model files (HalfCheetah's
+    'settotalmass', at every env made) to the "hdpg.mujoco" logger at debug level,
+    any other (a simulation going unstable) as a Python RuntimeWarning, which Python
+    shows once per message. Left alone when a handler is already installed."""
+    try:
+        import mujoco
+    except ImportError:
+        return
+    if mujoco.get_mju_user_warning() is not None:
+        return
+
+    def warning(msg):
+        text = str(msg).strip()
+        if "deprecated" in text:
+            import logging
+            logging.getLogger("hdpg.mujoco").debug("MuJoCo: %s", text)
+        else:
+            import warnings
+            warnings.warn(f"MuJoCo: {text}", RuntimeWarning, stacklevel=2)
+    mujoco.set_mju_user_warning(warning)
+
+
 def make_env(env_id, num_envs=1, vectorization="workers", processes=False):
     """A gymnasium env (num_envs == 1), or for num_envs > 1: a WorkerPool
     ("workers", the default: one process per env, one exchange per batch), or a
@@ -56,6 +80,7 @@ def make_env(env_id, num_envs=1, vectorization="workers", processes=False):
     Raises EnvError for an unknown id.
     """
     import gymnasium as gym
+    route_mujoco_warnings()
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as e:

@@ -43,6 +43,9 @@ class WorkerPool:
 
     def __init__(self, env_id, num_envs):
         import gymnasium as gym
+
+        from .env import route_mujoco_warnings
+        route_mujoco_warnings()  # inherited by the forked workers
         self.env_id = env_id
         self.num_envs = int(num_envs)
         probe = gym.make(env_id)

@@ -572,3 +572,14 @@ def test_vector_env_with_autoreset_disabled_matches_same_step():
         HDPG(gym.make_vec("InvertedPendulum-v4", 2), **kw)
     for m in models:
         m.env.close()
+
+
+def test_mujoco_warnings_leave_no_log_file(tmp_path, monkeypatch, capfd):
+    """MuJoCo's deprecation note on HalfCheetah's model no longer lands on stderr and in
+    a MUJOCO_LOG.TXT in the working folder (issue 12)."""
+    monkeypatch.chdir(tmp_path)
+    from hdpg.env import make_env
+    env = make_env("HalfCheetah-v4")
+    env.close()
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert "settotalmass" not in capfd.readouterr().err
