@@ -14,8 +14,10 @@ from hdpg.callbacks import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_EVERY
 from ._options import build_config, config_options, config_overrides, make_env_or_fail, seed_option
 
 
-def _write_curve(run):
-    if not run.write_curve():
+def _write_curve(run, say_why=True):
+    """curve.png; without matplotlib, one note (``say_why``: once per run folder, at the
+    end of the command that created it, not at every resume)."""
+    if not run.write_curve() and say_why:
         click.echo("note: curve.png not written (matplotlib missing; pip install 'hdpg[plot]')",
                    err=True)
 
@@ -111,7 +113,7 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
                        f"one is {run.model_path} (if any)\nresume with: {resume_cmd}", err=True)
             sys.exit(130)
         except KeyboardInterrupt:  # run.train saved the checkpoint
-            _write_curve(run)
+            _write_curve(run, say_why=False)
             click.echo(f"\ninterrupted: checkpoint at {model.num_timesteps} steps saved to "
                        f"{run.model_path}\nresume with: {resume_cmd}", err=True)
             sys.exit(130)
@@ -119,7 +121,7 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
             last = (f"; the last checkpoint is {run.model_path}" if run.has_checkpoint()
                     else "; no checkpoint was written")
             raise click.ClickException(f"{e}{last}") from None
-        _write_curve(run)
+        _write_curve(run, say_why=not resume)
         click.echo(f"trained {env_id} to {model.num_timesteps} steps: mean return (last 100 "
                    f"episodes) {model.mean_return_100:.1f}; model in {run.model_path}"
                    + _best_text(run), err=True)
