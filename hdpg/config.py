@@ -33,11 +33,14 @@ DEFAULT_DIM = 1000
 # of the id before "-v"); explicit options override them. See docs/algorithm.md
 # for the measurements behind each entry.
 ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {
-    # Empty: one set of defaults for every env. Walker2d had {"critic_target": "mc",
-    # "epochs": 20}, chosen on three seeds; on five seeds at 1M (Walker2d-v4, D = 1500)
-    # it gave a training IQM of 2067 (worst seed 854, 82% of deterministic episodes
-    # falling) against 3432 (worst 2220, 28%) for the global defaults, so it was removed
-    # (docs/algorithm.md, "Five seeds").
+    # Walker2d-v4, D = 1500, seeds 0-4 at 1M (docs/algorithm.md, "Five seeds, third
+    # session"): the running return-std reward scaling with σ halving every 450k steps
+    # instead of 300k gave a training IQM of 3713 (worst seed 2610) and a deterministic
+    # IQM of 4227 with 14% of episodes falling, against 3120 (2646) and 3512 with 22% for
+    # the global defaults. On HalfCheetah it cost 4% of IQM (4985 against 5209), so it
+    # is Walker2d's alone. (An earlier entry, {"critic_target": "mc", "epochs": 20},
+    # chosen on three seeds, lost on five: IQM 2067, 82% falls, and was removed.)
+    "Walker2d": {"reward_scale": "return_std", "sigma_half_life": 450_000.0},
 }
 
 

@@ -401,8 +401,12 @@ def test_per_env_defaults(monkeypatch):
     assert HDPGConfig().dim_for("Walker2d-v4") == 1500
     assert HDPGConfig().dim_for("HalfCheetah-v5") == 1000
     assert HDPGConfig(dim=77).dim_for("Walker2d-v4") == 77
-    # one set of defaults for every env (docs/algorithm.md, "Five seeds")
-    assert HDPGConfig.preset("default", env_id="Walker2d-v4") == HDPGConfig.preset("default")
+    # Walker2d's entry (docs/algorithm.md, "Five seeds, third session"); the paper
+    # preset and the other envs keep the global defaults
+    w = HDPGConfig.preset("default", env_id="Walker2d-v4")
+    assert (w.reward_scale, w.sigma_half_life) == ("return_std", 450_000.0)
+    assert HDPGConfig.preset("paper", env_id="Walker2d-v4").reward_scale == "none"
+    assert HDPGConfig.preset("default", env_id="HalfCheetah-v4") == HDPGConfig.preset("default")
 
 
 def test_obs_norm_every_merges_during_the_batch():

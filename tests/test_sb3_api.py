@@ -105,7 +105,7 @@ def _scalars(folder):
     import struct
     from tensorboardX.proto import event_pb2
     out = {}
-    for name in os.listdir(folder):
+    for name in sorted(os.listdir(folder)):
         data = open(os.path.join(folder, name), "rb").read()
         at = 0
         while at < len(data):
@@ -114,7 +114,7 @@ def _scalars(folder):
             at += 12 + n + 4
             for v in ev.summary.value:
                 out.setdefault(v.tag, []).append((ev.step, v.simple_value))
-    return out
+    return {tag: sorted(values) for tag, values in out.items()}
 
 
 def test_tensorboard_log_writes_sb3_tags(tmp_path):
