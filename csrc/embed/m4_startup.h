@@ -1,14 +1,23 @@
 /*
  * m4_startup.h -- what a vendor's startup file does, reduced to the minimum,
- * for the two Cortex-M4 images (main_m4.c, main_m4_run.c): the vector table
- * (initial stack pointer and reset handler) and the memory set-up the reset
- * handler runs before main. The symbols come from the linker scripts that
+ * for the two Cortex-M4 images (main_m4.c, main_m4_run.c): their default
+ * OBS_DIM / ACT_DIM, the vector table (initial stack pointer and reset
+ * handler) and the memory set-up the reset handler runs before main. The symbols come from the linker scripts that
  * csrc/Makefile writes.
  */
 #ifndef HDPG_M4_STARTUP_H
 #define HDPG_M4_STARTUP_H
 
 #include <stdint.h>
+
+/* The observation and action sizes the image is built for (firmware sizes its
+ * buffers at compile time; the Makefile passes -DOBS_DIM=17 -DACT_DIM=6). */
+#ifndef OBS_DIM
+#define OBS_DIM 17
+#endif
+#ifndef ACT_DIM
+#define ACT_DIM 6
+#endif
 
 extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
 void Reset_Handler(void);

@@ -14,12 +14,6 @@
 #include "hdpg_model.h"
 #include "m4_startup.h"
 
-#ifndef OBS_DIM
-#define OBS_DIM 17
-#endif
-#ifndef ACT_DIM
-#define ACT_DIM 6
-#endif
 
 extern const uint64_t hdpg_model_data[];
 extern const size_t hdpg_model_data_size;
