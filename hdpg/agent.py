@@ -237,10 +237,11 @@ class HDPG(SB3Methods):
         SB3's arguments: with ``verbose`` >= 1 a line of progress is printed every
         ``log_interval`` updates; with ``tensorboard_log`` each update's figures go
         to TensorBoard in ``<tensorboard_log>/<tb_log_name>_<k>`` (SB3's tags);
-        ``reset_num_timesteps=True`` starts the step and
-        episode counts from 0, which also restarts σ's schedule (SB3's default is
-        True; HDPG's is False, so that a second learn() call continues the run).
+        ``reset_num_timesteps=True`` starts the step and episode counts from 0, which
+        also restarts σ's schedule (SB3's default is True; HDPG's is False, so that a
+        second learn() call continues the run).
         """
+        total = _count("total_timesteps", total_timesteps)
         if reset_num_timesteps:
             self.num_timesteps = self.episodes = 0
             self.recent_returns.clear()
@@ -252,7 +253,6 @@ class HDPG(SB3Methods):
                                                         reset_num_timesteps)))
         if extra:
             callback = ([] if callback is None else [callback]) + extra
-        total = _count("total_timesteps", total_timesteps)
         if self.env is None:
             if not self.env_id:
                 raise ValueError("this model has no env; pass one with set_env()")
