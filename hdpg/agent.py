@@ -339,7 +339,7 @@ class HDPG(SB3Methods):
                         return
                     pending = start()
                 buf, progress = pending
-                finished = self._wait(buf)
+                finished = self._collecting(self.collector.wait, buf)
                 pending = None
                 self._collected(buf, finished)
                 if not cb.on_rollout_end(buf.T * buf.K):
@@ -354,9 +354,11 @@ class HDPG(SB3Methods):
                 finally:
                     self.collector.obs = None  # the envs are mid-episode: restart them
 
-    def _wait(self, buf):
+    def _collecting(self, fn, *args):
+        """``fn(*args)``, a collector's call, with a kernel's NaN/inf-observation error
+        raised as an ObservationError naming the batch."""
         try:
-            return self.collector.wait(buf)
+            return fn(*args)
         except ValueError as e:
             err = nonfinite_error(e, self.num_timesteps)
             if err is not None:
@@ -376,13 +378,8 @@ class HDPG(SB3Methods):
         buf.reset()
         every = cfg.obs_norm_every if self.normalizer.enabled else 0
         merge = merge_rows(self.normalizer, buf)
-        try:
-            finished = self.collector.collect(buf, self._bound(), stop, merge, every)
-        except ValueError as e:
-            err = nonfinite_error(e, self.num_timesteps)
-            if err is not None:
-                raise err from None
-            raise
+        finished = self._collecting(self.collector.collect, buf, self._bound(), stop, merge,
+                                    every)
         if finished is None:
             self.rng.bit_generator.state = rng_state
             if norm_state is not None:
