@@ -32,6 +32,16 @@ RUNS = {
     "int16-1env": ["--steps", "6000", "--precision", "int16"],
     "int16-2env": ["--steps", "6000", "--precision", "int16", "--num-envs", "2"],
     "f32-learned-sigma": ["--steps", "6000", "--sigma-mode", "learned", "--target-kl", "0.02"],
+    "f32-returnstd": ["--steps", "6000", "--reward-scale", "return_std", "--sigma-half-life",
+                      "450000"],
+    "int16-returnstd": ["--steps", "6000", "--precision", "int16", "--reward-scale",
+                        "return_std"],
+    "f32-hash": ["--steps", "6000", "--projection", "hash"],
+    "int16-hash-2env": ["--steps", "6000", "--projection", "hash", "--precision", "int16",
+                        "--num-envs", "2"],
+    "f32-paper-mc": ["--steps", "6000", "--preset", "paper", "--critic-target", "mc"],
+    "f32-eval": ["--steps", "6000", "--eval-every", "2000", "--eval-episodes", "2"],
+    "f32-no-parallel": ["--steps", "6000", "--no-parallel-update", "--no-lr-anneal"],
 }
 # Runs trained in two parts: to 4000 steps, then resumed to 6000.
 RESUMED = {

@@ -89,12 +89,11 @@ def load_model_or_fail(path, env=None, num_envs=None):
         raise click.ClickException(f"{path} does not fit the env: {e}") from None
 
 
-def make_env_or_fail(env_id, num_envs=1, processes=False):
-    """An env for --env (in worker processes with ``processes``, as hdpg.env.make_env),
-    a BadParameter naming the problem otherwise."""
+def make_env_or_fail(env_id, num_envs=1):
+    """An env for --env (hdpg.env.make_env), a BadParameter naming the problem otherwise."""
     from hdpg.env import EnvError, check_spaces, make_env
     try:
-        env = make_env(env_id, num_envs, processes=processes)
+        env = make_env(env_id, num_envs)
     except EnvError as e:
         raise click.BadParameter(str(e), param_hint="--env") from None
     except Exception as e:  # a registered env that fails to build (missing dependency)

@@ -76,25 +76,19 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
     out = out or os.path.join("runs", f"{env_id}-d{dim}-s{seed}")
     from hdpg.runfolder import RunFolder
     run = RunFolder(out)
-
-    if resume:
-        if not run.has_checkpoint():
-            raise click.BadParameter(f"no checkpoint at {run.model_path} to resume",
-                                     param_hint="--resume")
-    elif run.exists():
+    if resume and not run.has_checkpoint():
+        raise click.BadParameter(f"no checkpoint at {run.model_path} to resume",
+                                 param_hint="--resume")
+    if not resume and run.exists():
         raise click.ClickException(f"run folder {out} exists; pass --resume to continue it, "
                                    f"or choose another --out")
-
-    # checks the id and the spaces first; overlap_update collects in worker processes
-    env = make_env_or_fail(env_id, num_envs, processes=cfg.overlap_update)
+    env = make_env_or_fail(env_id, num_envs)  # checks the id and the spaces first
 
     from hdpg import kernels
-    from hdpg.agent import ForcedStop, ObservationError
-
     kernels.set_num_threads(threads)
     try:
         if resume:
-            model, env = _resume(run, env, env_id, num_envs, cfg, overrides)
+            model = _resume(run, env, env_id, cfg, overrides)
             if model.num_timesteps >= steps:
                 click.echo(f"{out} is already trained to {model.num_timesteps} steps "
                            f"(--steps {steps}); nothing to do", err=True)
@@ -105,22 +99,8 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
                          eval={"every": eval_every, "episodes": eval_episodes, "seed": 0})
         resume_cmd = (f"hdpg train --env {env_id} --steps {steps} --out {out} --resume"
                       + (f" --num-envs {num_envs}" if num_envs > 1 else ""))
-        try:
-            run.train(model, steps, checkpoint_every=checkpoint_every, progress_bar=not quiet,
-                      eval_every=eval_every, eval_episodes=eval_episodes)
-        except ForcedStop:
-            click.echo(f"\nstopped by a second interrupt, without a new checkpoint; the last "
-                       f"one is {run.model_path} (if any)\nresume with: {resume_cmd}", err=True)
-            sys.exit(130)
-        except KeyboardInterrupt:  # run.train saved the checkpoint
-            _write_curve(run, say_why=False)
-            click.echo(f"\ninterrupted: checkpoint at {model.num_timesteps} steps saved to "
-                       f"{run.model_path}\nresume with: {resume_cmd}", err=True)
-            sys.exit(130)
-        except ObservationError as e:
-            last = (f"; the last checkpoint is {run.model_path}" if run.has_checkpoint()
-                    else "; no checkpoint was written")
-            raise click.ClickException(f"{e}{last}") from None
+        _train(run, model, steps, resume_cmd, checkpoint_every=checkpoint_every,
+               progress_bar=not quiet, eval_every=eval_every, eval_episodes=eval_episodes)
         _write_curve(run, say_why=not resume)
         click.echo(f"trained {env_id} to {model.num_timesteps} steps: mean return (last 100 "
                    f"episodes) {model.mean_return_100:.1f}; model in {run.model_path}"
@@ -136,6 +116,27 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
             pass
 
 
+def _train(run, model, steps, resume_cmd, **options):
+    """run.train, with Ctrl-C (a checkpoint, then the resume command), a second Ctrl-C
+    (no checkpoint) and a bad observation each said in one line."""
+    from hdpg.errors import ForcedStop, ObservationError
+    try:
+        run.train(model, steps, **options)
+    except ForcedStop:
+        click.echo(f"\nstopped by a second interrupt, without a new checkpoint; the last "
+                   f"one is {run.model_path} (if any)\nresume with: {resume_cmd}", err=True)
+        sys.exit(130)
+    except KeyboardInterrupt:  # run.train saved the checkpoint
+        _write_curve(run, say_why=False)
+        click.echo(f"\ninterrupted: checkpoint at {model.num_timesteps} steps saved to "
+                   f"{run.model_path}\nresume with: {resume_cmd}", err=True)
+        sys.exit(130)
+    except ObservationError as e:
+        last = (f"; the last checkpoint is {run.model_path}" if run.has_checkpoint()
+                else "; no checkpoint was written")
+        raise click.ClickException(f"{e}{last}") from None
+
+
 def _best_text(run):
     """'; best eval ...' for the final line, or '' when no evaluation ran."""
     best = run.best_eval()
@@ -147,34 +148,26 @@ def _best_text(run):
             + f", in {run.best_model_path}")
 
 
-def _resume(run, env, env_id, num_envs, cfg, overrides):
-    """The run's checkpoint on ``env``, with the explicitly given options applied; and
-    the env (made anew in worker processes when the run uses overlap_update)."""
-    from hdpg.agent import EnvError
-    from hdpg.modelio import ModelFormatError
-    from hdpg.workers import WorkerPool
+def _resume(run, env, env_id, cfg, overrides):
+    """The run's checkpoint on ``env``, with the explicitly given options applied."""
+    from hdpg.errors import EnvError, ModelFormatError
     try:
-        model = run.load()
+        model = run.load(overrides={k: v for k, v in overrides.items() if k != "dim"})
     except (ModelFormatError, FileNotFoundError) as e:
         raise click.ClickException(f"cannot resume: {e}") from None
+    except ValueError as e:  # an explicit option that does not fit the stored config
+        raise click.ClickException(str(e)) from None
     if model.env_id != env_id:
         raise click.BadParameter(f"the run in {run.path} trains {model.env_id}, not {env_id}",
                                  param_hint="--env")
     if cfg.dim is not None and cfg.dim != model.dim:
         raise click.BadParameter(f"the run in {run.path} has D={model.dim}; D cannot change",
                                  param_hint="--dim")
-    for k, v in overrides.items():  # explicit options change the rest of the run
-        if k != "dim":
-            setattr(model.config, k, v)
     try:
-        model.config.validate()
-        if model.config.overlap_update and not isinstance(env, WorkerPool):
-            env.close()
-            env = make_env_or_fail(env_id, num_envs, processes=True)
         model.set_env(env)
-    except (ValueError, EnvError) as e:
+    except EnvError as e:
         raise click.ClickException(str(e)) from None
-    return model, env
+    return model
 
 
 def _start(run, env, env_id, cfg, dim, seed, preset, overrides):

@@ -3,8 +3,7 @@
 ``C`` (D x m) is zero-initialised and trained on the PPO clipped loss with the
 analytic gradient of ``kernels.actor_grad`` (no autodiff), by Adam or plain
 gradient descent on the loss (ascent on the objective), written here in NumPy.
-σ is either scheduled (set from outside before each batch; by env steps, or by
-the steps of batches that improved the mean return) or a learned
+σ is either scheduled by env steps (set before each batch) or a learned
 state-independent log σ trained by its own Adam on ∂loss/∂log σ.
 """
 import math
@@ -58,10 +57,6 @@ class Actor:
         b = (cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps)
         self.opt = Adam(self.C.shape, np.float32, *b)
         self.opt_sigma = Adam(self.m, np.float64, *b)
-        self.lr_scale = 1.0  # lr_adapt_kl's multiplier of the rate (hdpg/update.py)
-        # sigma_mode='progress': the steps counted on σ's clock, and the best mean return.
-        self.sigma_clock = 0.0
-        self.best_return = -math.inf
         self._grad = np.zeros_like(self.C)
         self._gls = np.zeros(self.m, np.float32)
 
@@ -84,13 +79,6 @@ class Actor:
             return cfg.sigma_init
         return max(cfg.sigma_min, cfg.sigma_init * 0.5 ** (steps / cfg.sigma_half_life))
 
-    def count_progress(self, steps, mean_return):
-        """sigma_mode='progress': after a batch of ``steps`` env steps, advance σ's clock by
-        them if ``mean_return`` (the 100-episode mean) is a new best (NaN never is)."""
-        if mean_return > self.best_return:
-            self.best_return = float(mean_return)
-            self.sigma_clock += steps
-
     @property
     def sigma(self):
         return np.exp(self.log_sigma)
@@ -107,13 +95,10 @@ class Actor:
         return -0.5 * (z * z).sum(axis=1) - self.log_sigma.sum() - 0.5 * self.m * LOG_2PI
 
     def begin_batch(self, buf, rng, steps):
-        """σ for the batch (scheduled by ``steps``, or by the progress clock, or as
-        learned), and the batch's pre-drawn noise σ·ε and its log-probabilities into
-        ``buf``."""
+        """σ for the batch (scheduled by ``steps``, or as learned), and the batch's
+        pre-drawn noise σ·ε and its log-probabilities into ``buf``."""
         if self.cfg.sigma_mode == "schedule":
             self.set_sigma(self.scheduled_sigma(steps))
-        elif self.cfg.sigma_mode == "progress":
-            self.set_sigma(self.scheduled_sigma(self.sigma_clock))
         eps = rng.standard_normal((buf.N, self.m))
         buf.logp[:] = self.log_prob_of_noise(eps)
         np.multiply(eps, self.sigma, out=eps)
@@ -124,7 +109,7 @@ class Actor:
         """Epochs x minibatches of the clipped objective on one batch.
 
         X (N x D), actions (N x m), logp_old (N), adv (N), all float32; the rate is
-        lr·(σ/σ₀)^lr_sigma_power·``lr_factor`` (annealing, adaptation). Returns a
+        lr·(σ/σ₀)^lr_sigma_power·``lr_factor`` (the annealing). Returns a
         dict of diagnostics (last loss, mean approx KL and clip fraction of the
         last epoch, epochs run).
         """

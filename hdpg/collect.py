@@ -12,23 +12,23 @@ Three collectors run it:
 
 - :class:`SingleEnvCollector`: one gymnasium env, in this process;
 - :class:`VectorEnvCollector`: a gymnasium vector env (or an SB3 VecEnv);
-- :class:`WorkerCollector`: a :class:`hdpg.workers.WorkerPool`, whose worker k
-  runs :func:`collect_env_column` (the single-env loop over column k of a
-  shared-memory buffer) in its own process.
+- hdpg.workers.WorkerCollector: K worker processes, whose worker k runs
+  :func:`collect_env_column` (the single-env loop over column k of a
+  shared-memory buffer).
 
+Each takes one batch with ``collect(buf, model, stop, merge, merge_every)``,
+``model`` being what a backend's ``bind`` returns (hdpg.forward.BoundModel).
 Episode returns are summed after the batch from the stored rewards, in the
 order the steps happened (:func:`episode_returns`).
 """
 import numpy as np
 
-from .env import is_vector_env, num_envs_of, resets_ended_envs
+from .errors import ObservationError
 from .kernels import STATUS_NONFINITE
 from .rollout import RolloutBuffer
-from .workers import WorkerPool, shared_zeros
 
-
-class ObservationError(ValueError):
-    """An observation holds NaN or inf (or has the wrong shape)."""
+__all__ = ["ObservationError", "step_loop", "Collector",
+           "SingleEnvCollector", "VectorEnvCollector", "collect_env_column"]
 
 
 def step_loop(T, obs, sample, step, on_end, env_action, rewards, stop, merge=None,
@@ -99,7 +99,8 @@ def merge_rows(normalizer, buf):
 
 
 class ValueOf:
-    """V of raw observation rows through a forward pass, into scratch rows kept per row count."""
+    """V (or μ) of raw observation rows through a forward pass, into scratch rows kept
+    per row count."""
 
     def __init__(self, n, m, D):
         self.n, self.m, self.D = n, m, D
@@ -119,6 +120,11 @@ class ValueOf:
         forward(o, s, c, si, mu, v)
         return v.astype(np.float64)
 
+    def means(self, forward, rows):
+        """μ (K x m, float64) of raw observation rows (K x n)."""
+        self(forward, rows)
+        return self._scratch[rows.shape[0]][4].astype(np.float64)
+
 
 def nonfinite_error(e, steps):
     """An ObservationError when the kernel error ``e`` (hdpg.kernels.KernelError) says
@@ -133,9 +139,9 @@ class Collector:
     """The env, its current observations (K x n) and the returns of the running
     episodes: what carries over from one batch to the next."""
 
-    def __init__(self, env, n, m, D):
+    def __init__(self, env, K, n, m, D):
         self.env = env
-        self.K = num_envs_of(env)
+        self.K = int(K)
         self.n, self.m, self.D = n, m, D
         self.value_of = ValueOf(n, m, D)
         self.obs = None
@@ -177,7 +183,7 @@ class SingleEnvCollector(Collector):
     """One gymnasium env in this process."""
 
     def __init__(self, env, n, m, D, act_low, act_high):
-        super().__init__(env, n, m, D)
+        super().__init__(env, 1, n, m, D)
         # float32 bounds and action (the Box's dtype), as the samplers take them.
         self.bounds = (act_low.astype(np.float32), act_high.astype(np.float32))
 
@@ -197,14 +203,14 @@ class SingleEnvCollector(Collector):
 class VectorEnvCollector(Collector):
     """A gymnasium vector env with same-step autoreset (its final observations in
     ``info["final_obs"]``; an SB3 VecEnv through hdpg.sb3env.SB3VecEnv), or with
-    autoreset disabled or at the next step (the step's observations are the final
-    ones, and the ended envs are reset here: hdpg.env.resets_ended_envs)."""
+    autoreset disabled or at the next step (``resets_here``: the step's observations
+    are the final ones, and the ended envs are reset here; hdpg.env.resets_ended_envs)."""
 
-    def __init__(self, env, n, m, D, act_low, act_high):
-        super().__init__(env, n, m, D)
+    def __init__(self, env, K, n, m, D, act_low, act_high, resets_here):
+        super().__init__(env, K, n, m, D)
         self.bounds = (act_low.astype(np.float32), act_high.astype(np.float32))
         self._flags = None
-        self.resets_here = resets_ended_envs(env)
+        self.resets_here = resets_here
 
     def step_fn(self):
         env = self.env
@@ -242,62 +248,6 @@ class VectorEnvCollector(Collector):
         return on_end
 
 
-class WorkerCollector(Collector):
-    """A WorkerPool: the workers run the step loop themselves over a shared buffer;
-    the model's arrays are copied into shared memory before each batch.
-
-    With ``buffers=2`` there are two shared buffers, so that one batch can be
-    collected (:meth:`start`, :meth:`wait`) while the other is being updated from
-    (``overlap_update``)."""
-
-    def __init__(self, env, n, m, D, H, B, obs_clip, precision="float32"):
-        super().__init__(env, n, m, D)
-        self.H, self.B, self.obs_clip, self.precision = H, B, obs_clip, precision
-        self.buffers = []
-
-    def make_buffer(self, T):
-        """A shared-memory buffer, and the workers forked anew over it."""
-        return self.make_buffers(T, 1)[0]
-
-    def make_buffers(self, T, count):
-        """``count`` shared-memory buffers of T steps, the workers forked anew over
-        them when they change."""
-        if len(self.buffers) != count or self.buffers[0].T != T:
-            self.buffers = [RolloutBuffer(T, self.K, self.n, self.m, self.D, alloc=shared_zeros)
-                            for _ in range(count)]
-            self.buffer = self.buffers[0]
-            self.env.share_model(self.n, self.m, self.D, self.precision)
-            self.env.start(self.buffers, self.H, self.B, self.obs_clip)
-            self.obs = None
-        return self.buffers
-
-    def _index(self, buf):
-        """Which shared buffer ``buf`` is (or is a truncated view of)."""
-        for i, full in enumerate(self.buffers):
-            if np.may_share_memory(buf.cos, full.cos):
-                return i
-        raise ValueError("the buffer is not one of this collector's shared buffers")
-
-    def start(self, buf, model):
-        """Copy ``model`` into shared memory and start the workers on ``buf``."""
-        self.env.sync(*model.arrays)
-        self.env.collect_start(buf.T, self._index(buf))
-
-    def wait(self, buf):
-        """Wait for the batch :meth:`start` started; the finished episodes' returns."""
-        self.env.collect_wait()
-        self.obs = True  # the workers hold the observations
-        return episode_returns(buf.rewards, buf.terminated | buf.truncated, self.carry,
-                               by_env=True)
-
-    def collect(self, buf, model, stop, merge=None, merge_every=0):
-        if merge_every:
-            raise ValueError("obs_norm_every > 0 is not supported with worker processes "
-                             "(--num-envs K > 1 with vectorization='workers'); use 0")
-        self.start(buf, model)  # the batch always completes (SIGINT waits for it)
-        return self.wait(buf)
-
-
 def single_env_on_end(env, buf, k, value_of, forward):
     """on_end for env k of ``buf`` when that env is a plain gymnasium env: flag the
     end, bootstrap a truncation with V(final observation), reset the env."""
@@ -313,16 +263,6 @@ def single_env_on_end(env, buf, k, value_of, forward):
         obs, _ = env.reset()
         return obs
     return on_end
-
-
-def make_collector(env, n, m, D, act_low, act_high, H, B, obs_clip, precision="float32"):
-    """The collector for ``env``: workers (which run the model's ``precision``), a vector
-    env or a single env."""
-    if isinstance(env, WorkerPool):
-        return WorkerCollector(env, n, m, D, H, B, obs_clip, precision)
-    if not is_vector_env(env):
-        return SingleEnvCollector(env, n, m, D, act_low, act_high)
-    return VectorEnvCollector(env, n, m, D, act_low, act_high)
 
 
 def collect_env_column(env, buf, k, sample, value_of, forward, obs, T, clipped):

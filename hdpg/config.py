@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, Optional, Tuple
 
@@ -183,12 +184,9 @@ class HDPGConfig:
 
     sigma_mode: str = _f(
         "schedule", "How σ evolves: 'schedule' (σ = max(σ_min, σ₀·0.5^(steps/half_life)), "
-                    "the paper's annealing), 'learned' (a state-independent log σ trained "
-                    "by Adam on the same clipped loss) or 'progress' (the schedule on a "
-                    "clock that counts only the steps of batches after which the 100-episode "
-                    "mean return reached a new best: σ stays up on a plateau; "
-                    "docs/algorithm.md, 'σ on a progress clock').",
-        check=one_of("schedule", "learned", "progress"))
+                    "the paper's annealing) or 'learned' (a state-independent log σ trained "
+                    "by Adam on the same clipped loss).",
+        check=one_of("schedule", "learned"))
     sigma_init: float = _f(0.6, "Initial policy standard deviation σ₀.", check=positive_finite)
     sigma_min: float = _f(0.05, "Floor of σ (both modes).", check=positive_finite)
     sigma_half_life: float = _f(
@@ -207,27 +205,6 @@ class HDPGConfig:
     adam_beta1: float = _f(0.9, "Adam β₁.", check=unit_interval_open_above)
     adam_beta2: float = _f(0.999, "Adam β₂.", check=unit_interval_open_above)
     adam_eps: float = _f(1e-8, "Adam ε.", check=positive_finite)
-    policy_step: str = _f(
-        "adam", "How the actor's C moves each batch: 'adam' (epochs x minibatches of the "
-                "clipped loss by --optimizer) or 'natural' (one natural-gradient step of the "
-                "plain policy gradient, normalised so that the batch's exact mean KL between "
-                "the old and new policy is target_kl_step; epochs, minibatch_size, clip_eps, "
-                "optimizer and lr are then unused). docs/algorithm.md, 'Natural policy step'.",
-        check=one_of("adam", "natural"))
-    target_kl_step: float = _f(
-        0.01, "KL radius of each natural step: mean over the batch's states of "
-              "KL(π_old || π_new) (policy_step='natural').", check=positive_finite)
-    natural_damping: float = _f(
-        0.1, "Damping of the natural step's Gram matrix G = XᵀX/N: G + λ·mean(diag G)·I, "
-             "λ relative to G's mean diagonal (policy_step='natural'; with D close to N a "
-             "small λ fits the batch's noise: 1e-3 did not learn Hopper, docs/algorithm.md).",
-        check=positive_finite)
-    lr_adapt_kl: float = _f(
-        0.0, "Adaptive actor rate: after each update, the rate's multiplier is divided by "
-             "1.5 when the batch's exact mean KL of the update exceeds 1.5·this target and "
-             "multiplied by 1.5 when it is below target/1.5 (kept in [0.01, 100], saved "
-             "with the model); 0 = off. docs/algorithm.md, 'Adaptive and annealed rate'.",
-        check=non_negative)
     lr_anneal: bool = _f(
         True, "Decay the actor rate linearly to 0 over the learn() call's target step count "
               "(CleanRL's anneal_lr: factor 1 - steps_before_batch/target; with hdpg train "
@@ -246,36 +223,13 @@ class HDPGConfig:
     critic_beta: float = _f(
         0.05, "Critic step β of paper eq. 6 (moves V(S_t) by β·δ, so 0 < β ≤ 1).",
         check=unit_interval_open_below)
-    critic_solver: str = _f(
-        "eq6", "How the critic is fitted to a batch: 'eq6' (critic_epochs passes of paper eq. 6, "
-               "sample by sample) or 'lstsq' (the ridge problem min ||Z w - R||² + "
-               "λ||w - w_current||² over z = [cos P, sin P]/D solved exactly, Cholesky in "
-               "float64; float32 only). docs/algorithm.md, 'A critic fitted by least squares'.",
-        check=one_of("eq6", "lstsq"))
-    critic_ridge: float = _f(
-        1.0, "λ of critic_solver='lstsq', relative to the mean diagonal of the batch's Gram "
-             "matrix ZᵀZ (= N/(2D²)): the pull toward the current critic (smaller fits the "
-             "batch closer and the next batch worse, docs/algorithm.md).",
-        check=positive_finite)
     critic_epochs: int = _f(10, "Critic epochs over each batch.", check=positive_int)
     critic_shuffle: bool = _f(
         True, "Shuffle the critic's sample order every epoch (in trajectory order the "
               "critic tracks only the latest samples; SPEC.md).", check=boolean)
-    critic_shuffle_block: int = _f(
-        1, "Granularity of that shuffle: 1 shuffles single samples; k > 1 visits blocks of k "
-           "consecutive samples in a fresh random order (an option from before the kernel "
-           "read rows by index; 8 matched 1 on held-out MSE, docs/algorithm.md).",
-        check=positive_int)
     parallel_update: bool = _f(
         True, "Run the critic's update in a second thread while the actor's runs (they are "
               "independent given the advantages; the result is bit-identical either way).",
-        check=boolean)
-    overlap_update: bool = _f(
-        False, "Update the model from one batch while worker processes collect the next (on "
-               "another core), so the update leaves the critical path; the behaviour policy "
-               "lags one update (the clipped ratio uses the collecting policy's "
-               "log-probabilities, as Sample Factory's PPO does). Collection runs in worker "
-               "processes, also for one env, so the env must be given by id.",
         check=boolean)
     precision: str = _f(
         "float32", "Arithmetic of training: 'float32', or 'int16' (every forward pass and the "
@@ -295,16 +249,6 @@ class HDPGConfig:
             f.metadata["check"].check(f.name, value)
         if self.sigma_min > self.sigma_init:
             raise ValueError(f"sigma_min={self.sigma_min!r}: must not exceed sigma_init")
-        if self.precision == "int16" and self.critic_solver != "eq6":
-            raise ValueError(f"critic_solver={self.critic_solver!r}: int16 training has only "
-                             f"the eq6 critic (its int32 master copy is updated by the int16 "
-                             f"kernel); use precision='float32'")
-        if self.policy_step == "natural" and self.lr_adapt_kl > 0:
-            raise ValueError(f"lr_adapt_kl={self.lr_adapt_kl!r}: not with policy_step='natural' "
-                             f"(its step already has the KL target_kl_step); use 0")
-        if self.overlap_update and self.obs_norm_every:
-            raise ValueError(f"obs_norm_every={self.obs_norm_every!r}: not with "
-                             f"overlap_update (worker processes collect whole batches); use 0")
         if self.precision == "int16":
             try:
                 self.check_int16()
@@ -344,6 +288,29 @@ class HDPGConfig:
         return cls(**d).validate()
 
     @classmethod
+    def from_saved(cls, d: Dict[str, Any]) -> "HDPGConfig":
+        """The config stored in a model file, which may hold the fields of variants that
+        were removed (:data:`REMOVED`). A removed field at the value the kept algorithm
+        runs is dropped; at any other value the file was trained by a removed variant,
+        and a UserWarning says that training would continue with the kept one (the
+        model's arrays do not depend on the variant: it predicts as it did)."""
+        d = dict(d)
+        for name, (inert, why) in REMOVED.items():
+            if name not in d:
+                continue
+            value = d.pop(name)
+            if inert is not _ANY and value != inert:
+                warnings.warn(f"this model was trained with {name}={value!r}, which hdpg no "
+                              f"longer has ({why}); it predicts as it did, and further "
+                              f"training runs the default algorithm", UserWarning, stacklevel=3)
+        if d.get("sigma_mode") == "progress":
+            d["sigma_mode"] = "schedule"
+            warnings.warn("this model was trained with sigma_mode='progress', which hdpg no "
+                          f"longer has ({REMOVED_WHY}); further training schedules σ by "
+                          f"env steps", UserWarning, stacklevel=3)
+        return cls.from_dict(d)
+
+    @classmethod
     def preset(cls, name: str = "default", env_id: Optional[str] = None,
                **overrides) -> "HDPGConfig":
         """The named preset, then (for "default") the env's entry of ENV_DEFAULTS, then
@@ -353,6 +320,23 @@ class HDPGConfig:
         per_env = ENV_DEFAULTS.get(env_family(env_id), {}) if name == "default" else {}
         return cls.from_dict({**PRESETS[name], **per_env, **overrides})
 
+
+# Fields of variants that lost on five seeds and were removed (docs/algorithm.md keeps
+# their tables; git keeps their code): name -> (the value at which the kept algorithm
+# ran, or _ANY for a parameter of a removed variant; why it went). Model files that
+# hold them still load (HDPGConfig.from_saved); so does sigma_mode='progress'.
+_ANY = object()
+REMOVED_WHY = "it lost to the defaults on five seeds: docs/algorithm.md"
+REMOVED: Dict[str, Tuple[Any, str]] = {
+    "policy_step": ("adam", REMOVED_WHY),
+    "target_kl_step": (_ANY, REMOVED_WHY),
+    "natural_damping": (_ANY, REMOVED_WHY),
+    "critic_solver": ("eq6", REMOVED_WHY),
+    "critic_ridge": (_ANY, REMOVED_WHY),
+    "lr_adapt_kl": (0.0, REMOVED_WHY),
+    "overlap_update": (False, REMOVED_WHY),
+    "critic_shuffle_block": (1, "a leftover of an older kernel; 1 shuffles single samples"),
+}
 
 # Presets: differences from the defaults.
 PRESETS: Dict[str, Dict[str, Any]] = {

@@ -7,12 +7,12 @@ SB3 VecEnv (hdpg/sb3env.py), or a
 """
 import numpy as np
 
+from .errors import EnvError
 from .sb3env import SB3VecEnv, is_sb3_vec_env
 from .workers import WorkerPool
 
-
-class EnvError(ValueError):
-    """The environment cannot be used: unknown id, not Box spaces, shapes that do not fit."""
+__all__ = ["EnvError", "make_env", "as_training_env", "check_spaces", "check_fits",
+           "env_id_of", "num_envs_of", "is_vector_env", "resets_ended_envs"]
 
 
 def is_vector_env(env):
@@ -81,24 +81,23 @@ def route_mujoco_warnings():
     mujoco.set_mju_user_warning(warning)
 
 
-def make_env(env_id, num_envs=1, vectorization="workers", processes=False):
-    """A gymnasium env (num_envs == 1), or for num_envs > 1: a WorkerPool
-    ("workers", the default: one process per env, one exchange per batch), or a
-    gymnasium AsyncVectorEnv / SyncVectorEnv ("async" / "sync", same-step autoreset).
-    ``processes``: a WorkerPool also for one env (``overlap_update`` collects in
-    worker processes).
+def make_env(env_id, num_envs=1, vectorization="workers"):
+    """The one place an env is made from an id: a gymnasium env (num_envs == 1), or for
+    num_envs > 1 a WorkerPool ("workers", the default: one process per env, one
+    exchange per batch), or a gymnasium AsyncVectorEnv / SyncVectorEnv ("async" /
+    "sync", same-step autoreset).
 
     Raises EnvError for an unknown id.
     """
     import gymnasium as gym
-    route_mujoco_warnings()
+    route_mujoco_warnings()  # before a WorkerPool forks: its workers inherit it
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as e:
         raise EnvError(f"unknown env id {env_id!r} ({e})") from None
-    if num_envs == 1 and not processes:
+    if num_envs == 1:
         return gym.make(spec)
-    if vectorization == "workers" or processes:
+    if vectorization == "workers":
         return WorkerPool(env_id, num_envs)
     mode = gym.vector.AutoresetMode.SAME_STEP
     fns = [lambda: gym.make(spec) for _ in range(num_envs)]

@@ -19,7 +19,7 @@ from typing import Tuple
 
 import numpy as np
 
-from .collect import ObservationError
+from .errors import ObservationError
 
 __all__ = ["EvalResult", "evaluate", "ObservationError"]
 
@@ -66,7 +66,7 @@ def evaluate(policy, env, episodes, seed=0):
     """Play ``episodes`` episodes of ``policy`` (rows -> actions) on ``env`` (one
     gymnasium env, not a vector env); episode i is reset with ``seed + i``.
 
-    Raises ObservationError (hdpg.collect) when the env returns an observation
+    Raises ObservationError (hdpg.errors) when the env returns an observation
     holding NaN or inf. Returns an :class:`EvalResult`.
     """
     if isinstance(episodes, bool) or int(episodes) != episodes or episodes < 1:

@@ -4,10 +4,9 @@ once with :class:`ForcedStop`."""
 import signal
 import threading
 
+from .errors import ForcedStop
 
-class ForcedStop(KeyboardInterrupt):
-    """A second SIGINT during learn(): raised wherever the code was, so the model may be
-    part-way through an update; do not checkpoint it."""
+__all__ = ["ForcedStop", "SigintGuard"]
 
 
 class SigintGuard:

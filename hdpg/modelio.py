@@ -11,7 +11,7 @@ one new row. A row with ``when`` exists only in models whose config passes that
 test: the critic's int32 master copy of ``precision='int16'``
 models, so that such a run resumes exactly (``M_re``/``M_im`` then hold the
 float values it stands for, for the tools that read float models), and the
-state of options that are off by default (reward scaling, the adaptive rate).
+state of options that are off by default (reward scaling, the hash projection's seed).
 A file without such a row (written before it existed, or resumed with the
 option newly switched on) leaves that state as a new model has it; the int16
 master copy is then loaded from ``M_re``/``M_im``.
@@ -24,6 +24,7 @@ from typing import Any, Callable, NamedTuple, Optional, Tuple
 import numpy as np
 
 from .config import HDPGConfig
+from .errors import ModelFormatError
 from .fileio import atomic_write
 
 FORMAT_NAME = "hdpg-model"
@@ -83,8 +84,6 @@ def _when(name, test):
 
 INT16 = _when("precision", lambda v: v == "int16")
 REWARD_SCALE = _when("reward_scale", lambda v: v == "return_std")
-LR_ADAPT = _when("lr_adapt_kl", lambda v: isinstance(v, (int, float)) and v > 0)
-SIGMA_PROGRESS = _when("sigma_mode", lambda v: v == "progress")
 HASH_PROJECTION = _when("projection", lambda v: v == "hash")
 
 
@@ -149,17 +148,6 @@ ARRAYS = (
     Array("reward_ret_mean", (), np.float64, *_scaler_stat(0), finite=True, when=REWARD_SCALE),
     Array("reward_ret_var", (), np.float64, *_scaler_stat(1), finite=True, when=REWARD_SCALE),
     Array("reward_ret_count", (), np.float64, *_scaler_stat(2), finite=True, when=REWARD_SCALE),
-    # lr_adapt_kl > 0: the actor rate's multiplier (hdpg/update.py, adapt_lr).
-    Array("lr_kl_scale", (), np.float64, lambda md: np.array(md.actor.lr_scale, np.float64),
-          lambda md, v: setattr(md.actor, "lr_scale", float(v)), finite=True,
-          when=LR_ADAPT),
-    # sigma_mode='progress': σ's clock and the best 100-episode mean so far (-inf at first).
-    Array("sigma_clock", (), np.float64, lambda md: np.array(md.actor.sigma_clock, np.float64),
-          lambda md, v: setattr(md.actor, "sigma_clock", float(v)), finite=True,
-          when=SIGMA_PROGRESS),
-    Array("sigma_best_return", (), np.float64,
-          lambda md: np.array(md.actor.best_return, np.float64),
-          lambda md, v: setattr(md.actor, "best_return", float(v)), when=SIGMA_PROGRESS),
 )
 
 
@@ -244,10 +232,6 @@ def restore(model, arrays, meta):
     for k in META:
         if k.set is not None:
             k.set(model, meta[k.name])
-
-
-class ModelFormatError(ValueError):
-    """A model file is missing pieces, corrupt, truncated or of another format version."""
 
 
 def save_model(path, arrays, meta):

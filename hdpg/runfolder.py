@@ -128,11 +128,12 @@ class RunFolder:
         """Make the folder (FileExistsError if it exists, unless ``exist_ok``)."""
         os.makedirs(self.path, exist_ok=exist_ok)
 
-    def load(self, env=None, num_envs=None):
-        """The checkpoint as an HDPG model (HDPG.load: FileNotFoundError,
-        ModelFormatError, EnvError for an env that does not fit)."""
+    def load(self, env=None, num_envs=None, overrides=None):
+        """The checkpoint as an HDPG model, with ``overrides`` of its hyperparameters
+        (HDPG.load: FileNotFoundError, ModelFormatError, EnvError for an env that does
+        not fit, ValueError for an override out of its domain)."""
         from .agent import HDPG
-        return HDPG.load(self.model_path, env=env, num_envs=num_envs)
+        return HDPG.load(self.model_path, env=env, num_envs=num_envs, **(overrides or {}))
 
     def write_config(self, model, steps, preset="default", num_envs=None, command=None,
                      **extra):
@@ -185,7 +186,7 @@ class RunFolder:
         re-raises KeyboardInterrupt; a second Ctrl-C (hdpg.agent.ForcedStop)
         re-raises at once without one. Returns the model.
         """
-        from .agent import ForcedStop
+        from .errors import ForcedStop
         if model.num_timesteps >= total_timesteps:
             return model
         self.prepare_resume(model.num_timesteps)

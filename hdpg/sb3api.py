@@ -1,7 +1,7 @@
 """The parts of Stable-Baselines3's model API that apply to HDPG, so that an SB3
 script with ``PPO`` replaced by ``HDPG`` keeps working (issue 12).
 
-- ``HDPG("MlpPolicy", env, ...)``: SB3 passes the policy first. HDPG has one
+- ``HDPG("MlpPolicy", env, ...)``: SB3 passes the policy first (:func:`parse_args`). HDPG has one
   policy (the linear actor over the encoding), so a policy name ending in
   "Policy" is accepted and the env is taken from the next argument.
 - SB3's hyperparameter names are translated (:data:`SB3_NAMES`); ``n_steps``
@@ -34,6 +34,38 @@ SB3_NAMES = {
 def is_policy_name(value):
     """SB3's first argument ("MlpPolicy", "MultiInputPolicy", ...)."""
     return isinstance(value, str) and value.endswith("Policy")
+
+
+def positive_int(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+        raise ValueError(f"{name}={value!r}: must be a positive integer")
+    return int(value)
+
+
+def parse_args(env, sb3_env, dim, num_envs, hyperparameters):
+    """HDPG's constructor arguments as SB3 users write them: ``HDPG("MlpPolicy", env)``
+    or ``HDPG(env, D)``. Returns (env, dim, num_envs, hyperparameters in HDPG's names,
+    tensorboard_log)."""
+    if is_policy_name(env):  # SB3's PPO("MlpPolicy", env, ...): HDPG has one policy
+        if sb3_env is None:
+            raise ValueError(f"HDPG({env!r}, env): pass the env after the policy name")
+        env = sb3_env
+    elif sb3_env is not None:  # HDPG(env, D)
+        if dim is not None or isinstance(sb3_env, bool) or \
+                not isinstance(sb3_env, (int, np.integer)):
+            raise TypeError(f"HDPG(env, {sb3_env!r}): the second argument is D (an "
+                            f"integer), or the env after an SB3 policy name")
+        dim = sb3_env
+    if env is None:
+        raise ValueError("HDPG needs an env (or use HDPG.load)")
+    hyperparameters = dict(hyperparameters)
+    tensorboard_log = hyperparameters.pop("tensorboard_log", None)
+    if tensorboard_log is not None:
+        summary_writer_class()  # a clear error now, not at learn()
+    num_envs = positive_int("num_envs", num_envs)
+    if dim is not None:
+        dim = positive_int("dim", dim)
+    return env, dim, num_envs, translate(hyperparameters, num_envs), tensorboard_log
 
 
 def translate(hyperparameters, num_envs):
@@ -116,9 +148,7 @@ class SB3Methods:
         """Draw everything random from here on from ``seed``: the noise, the shuffles and
         the env resets (the envs restart at the next learn()). H and B are part of the
         model and stay as drawn."""
-        from .agent import fresh_generators
-        self.seed = 0 if seed is None else int(seed)
-        self.rng, self._predict_rng = fresh_generators(self.seed)
+        self._seed_generators(0 if seed is None else seed)
         if self.collector is not None:
             self.collector.obs = None
 
@@ -146,7 +176,6 @@ class SB3Methods:
         arrays.update(given)
         modelio.validate(arrays, meta, where="parameters")
         modelio.restore(self, arrays, meta)
-        self.backend.model_changed()
 
 
 # ---- tensorboard_log -----------------------------------------------------------------
@@ -182,6 +211,38 @@ def run_folder(tensorboard_log, tb_log_name, reset_num_timesteps):
     latest = max(ids, default=0)
     k = latest if (latest and not reset_num_timesteps) else latest + 1
     return os.path.join(tensorboard_log, f"{tb_log_name}_{k}")
+
+
+class VerboseLog(BaseCallback):
+    """verbose >= 1: one printed line every ``every`` updates (SB3's log_interval)."""
+
+    def __init__(self, every):
+        super().__init__()
+        self.every = every
+
+    def _on_update(self):
+        stats, model = self.stats, self.model
+        if stats["updates"] % self.every == 0:
+            print(f"steps {stats['env_steps']}  updates {stats['updates']}  episodes "
+                  f"{stats['episodes']}  mean return (last {len(model.recent_returns)}) "
+                  f"{stats['mean_return_100']:.1f}  sigma {stats['sigma']:.3f}  "
+                  f"{stats['steps_per_s']:.0f} steps/s", flush=True)
+        return True
+
+
+def learn_callbacks(model, callback, log_interval, tb_log_name, reset_num_timesteps):
+    """``callback`` with SB3's own outputs of learn() added: the printed line of
+    ``verbose`` >= 1 every ``log_interval`` updates, and TensorBoard scalars with
+    ``tensorboard_log``."""
+    extra = []
+    if model.verbose >= 1:
+        extra.append(VerboseLog(max(1, int(log_interval or 1))))
+    if model.tensorboard_log:
+        extra.append(TensorBoardCallback(run_folder(model.tensorboard_log, tb_log_name,
+                                                    reset_num_timesteps)))
+    if not extra:
+        return callback
+    return ([] if callback is None else [callback]) + extra
 
 
 class TensorBoardCallback(BaseCallback):

@@ -7,11 +7,14 @@ step itself). Here the exchange happens once per batch instead: each worker
 holds its env and runs the single-env step loop of hdpg/collect.py (one
 ``kernels.act`` call, the pre-drawn noise, the clip, ``env.step``) for T steps,
 writing straight into the rollout buffer, which lives in shared memory.
-The main process copies the current model (C, M, normaliser) into shared
-arrays before a batch, sends "collect T" to every worker and waits. With
-``overlap_update`` it does not wait: it updates the model on the previous
-batch (in a second buffer) while the workers collect this one; see
-hdpg/agent.py, ``HDPG._learn_overlapped``.
+
+Two parts: :class:`WorkerPool` is the env (its spaces and id, the processes),
+:class:`WorkerCollector` collects a batch with it. Before a batch the collector
+copies the model's arrays (a bound model's ``arrays``: C, the normaliser, the
+critic's master copy) into shared memory; each worker holds the main process's
+backend (inherited by fork), with its critic's master copy in that shared
+memory, and binds it over the shared arrays before each batch: the same bind and
+sampler as the main process, in either precision.
 
 Worker k owns rows ``t*K + k`` of the buffer, its env is reset with seed
 ``seed + k`` (as gymnasium's vector envs do), and episodes restart at once
@@ -23,6 +26,9 @@ import multiprocessing
 import signal
 
 import numpy as np
+
+from .collect import Collector, ValueOf, collect_env_column, episode_returns
+from .rollout import RolloutBuffer
 
 
 def shared_zeros(shape, dtype, order="C"):
@@ -38,14 +44,12 @@ class WorkerPool:
 
     It has the attributes the agent reads from a vector env (num_envs,
     single_observation_space, single_action_space, spec); the processes start
-    at the first :meth:`start` (after the buffer and the shared model exist).
+    at :meth:`start` (made by :class:`WorkerCollector`, once the buffer and the
+    shared model exist). Made by hdpg.env.make_env.
     """
 
     def __init__(self, env_id, num_envs):
         import gymnasium as gym
-
-        from .env import route_mujoco_warnings
-        route_mujoco_warnings()  # inherited by the forked workers
         self.env_id = env_id
         self.num_envs = int(num_envs)
         probe = gym.make(env_id)
@@ -54,55 +58,28 @@ class WorkerPool:
         self.single_action_space = probe.action_space
         probe.close()
         self.procs, self.conns = [], []
-        self.shared = None
-        self.precision = "float32"
 
-    # ---- setup -----------------------------------------------------------
-    def share_model(self, n, m, D, precision="float32"):
-        """Shared arrays for what changes between batches: mean, inv_std, C and the
-        critic's master copy (float32 M_re, M_im; int32 W_re, W_im for int16)."""
-        critic = np.float32 if precision == "float32" else np.int32
-        self.precision = precision
-        self.shared = dict(mean=shared_zeros(n, np.float32), inv_std=shared_zeros(n, np.float32),
-                           C=shared_zeros((D, m), np.float32, order="F"),
-                           critic_re=shared_zeros(D, critic), critic_im=shared_zeros(D, critic))
-        return self.shared
-
-    def start(self, buffers, H, B, obs_clip):
-        """Fork the workers over ``buffers`` (a list of rollout buffers allocated with
-        :func:`shared_zeros`; a batch is collected into one of them)."""
+    def start(self, buffers, backend, shared, obs_clip):
+        """Fork the workers over ``buffers`` (rollout buffers allocated with
+        :func:`shared_zeros`), each with ``backend`` bound over the ``shared`` arrays."""
         self.close()
         ctx = multiprocessing.get_context("fork")
         for k in range(self.num_envs):
             parent, child = ctx.Pipe()
             p = ctx.Process(target=_worker_main, name=f"hdpg-env-{k}", daemon=True,
-                            args=(child, k, self.num_envs, self.env_id, buffers, H, B,
-                                  float(obs_clip), self.shared, self.precision))
+                            args=(child, k, self.num_envs, self.env_id, buffers, backend,
+                                  shared, float(obs_clip)))
             p.start()
             child.close()
             self.procs.append(p)
             self.conns.append(parent)
 
-    def sync(self, mean, inv_std, C, critic_re, critic_im):
-        """Copy the current model (a bound model's ``arrays``) into the shared arrays
-        (before a batch)."""
-        sh = self.shared
-        sh["mean"][:] = mean
-        sh["inv_std"][:] = inv_std
-        sh["C"][:] = C
-        sh["critic_re"][:] = critic_re
-        sh["critic_im"][:] = critic_im
-
-    # ---- commands --------------------------------------------------------
-    def _all(self, cmd, arg):
-        self._send(cmd, arg)
-        return self._replies()
-
-    def _send(self, cmd, arg):
+    def send(self, cmd, arg):
         for c in self.conns:
             c.send((cmd, arg))
 
-    def _replies(self):
+    def replies(self):
+        """Every worker's answer to the last command; a worker's error raised here."""
         replies = []
         for k, c in enumerate(self.conns):
             try:
@@ -116,22 +93,8 @@ class WorkerPool:
 
     def reset(self, seed=None):
         """Reset every env (env k with seed + k); returns the observations (K x n)."""
-        obs = self._all("reset", seed)
-        return np.stack(obs), {}
-
-    def collect(self, T, which=0):
-        """Run T steps in every env into buffer ``which`` (the results are in the
-        shared buffer)."""
-        self.collect_start(T, which)
-        self.collect_wait()
-
-    def collect_start(self, T, which=0):
-        """Start T steps in every env into buffer ``which``; returns at once."""
-        self._send("collect", (int(T), int(which)))
-
-    def collect_wait(self):
-        """Wait for the batch :meth:`collect_start` started."""
-        self._replies()
+        self.send("reset", seed)
+        return np.stack(self.replies()), {}
 
     def close(self):
         for c in self.conns:
@@ -148,31 +111,61 @@ class WorkerPool:
         self.procs, self.conns = [], []
 
 
-def _worker_main(conn, k, K, env_id, buffers, H, B, obs_clip, shared, precision):
+class WorkerCollector(Collector):
+    """Collects a batch with a WorkerPool: the workers run the step loop themselves
+    over a shared buffer; the model's arrays are copied into shared memory before
+    each batch."""
+
+    def __init__(self, pool, n, m, D, backend, obs_clip):
+        super().__init__(pool, pool.num_envs, n, m, D)
+        self.backend, self.obs_clip = backend, obs_clip
+        self.shared = None
+
+    def make_buffer(self, T):
+        """A shared-memory buffer of T steps, and the workers forked anew over it when
+        it changes."""
+        if self.buffer is None or self.buffer.T != T:
+            self.buffer = RolloutBuffer(T, self.K, self.n, self.m, self.D, alloc=shared_zeros)
+            re, im = self.backend.critic.master
+            self.shared = dict(mean=shared_zeros(self.n, np.float32),
+                               inv_std=shared_zeros(self.n, np.float32),
+                               C=shared_zeros((self.D, self.m), np.float32, order="F"),
+                               critic_re=shared_zeros(self.D, re.dtype),
+                               critic_im=shared_zeros(self.D, im.dtype))
+            self.env.start([self.buffer], self.backend, self.shared, self.obs_clip)
+            self.obs = None
+        return self.buffer
+
+    def collect(self, buf, model, stop, merge=None, merge_every=0):
+        """One batch: the model into shared memory, every worker's T steps (the batch
+        always completes: SIGINT waits for it); the finished episodes' returns."""
+        if merge_every:
+            raise ValueError("obs_norm_every > 0 is not supported with worker processes "
+                             "(--num-envs K > 1 with vectorization='workers'); use 0")
+        for name, a in zip(("mean", "inv_std", "C", "critic_re", "critic_im"), model.arrays):
+            self.shared[name][...] = a
+        self.env.send("collect", int(buf.T))
+        self.env.replies()
+        self.obs = True  # the workers hold the observations
+        return episode_returns(buf.rewards, buf.terminated | buf.truncated, self.carry,
+                               by_env=True)
+
+
+def _worker_main(conn, k, K, env_id, buffers, backend, shared, obs_clip):
     # Ctrl-C is the main process's business: it finishes the batch, then stops us.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     import gymnasium as gym
 
     from . import kernels
-    from .backend import float32_model
-    from .collect import ValueOf, collect_env_column
     kernels.set_num_threads(1)
     env = gym.make(env_id)
     space = env.action_space
     low, high = space.low.astype(np.float32), space.high.astype(np.float32)
-    clipped = np.zeros((1, buffers[0].m), np.float32)
-    value_of = ValueOf(buffers[0].n, buffers[0].m, buffers[0].D)
-    mean, inv_std, C = shared["mean"], shared["inv_std"], shared["C"]
-    if precision == "float32":
-        # The forward pass reads the shared arrays in place: bound once.
-        model = float32_model(H, B, shared["critic_re"], shared["critic_im"], mean, inv_std,
-                              obs_clip, C)
-        samplers = [model.sampler(buf, low, high, clipped, K, k) for buf in buffers]
-    else:
-        # int16 quantises the model: bound again before each batch, as in the main process.
-        from .q15.backend import Int16Backend
-        backend = Int16Backend(H, B)
-        backend.critic.W_re, backend.critic.W_im = shared["critic_re"], shared["critic_im"]
+    buf = buffers[0]
+    clipped = np.zeros((1, buf.m), np.float32)
+    value_of = ValueOf(buf.n, buf.m, buf.D)
+    # This process's copy of the backend: its critic reads the shared master copy.
+    backend.critic.attach(shared["critic_re"], shared["critic_im"])
     obs = None
     while True:
         try:
@@ -187,15 +180,10 @@ def _worker_main(conn, k, K, env_id, buffers, H, B, obs_clip, shared, precision)
                 obs = np.asarray(obs, np.float64)
                 conn.send(("ok", obs.copy()))
             elif cmd == "collect":
-                T, which = arg
-                if precision == "float32":
-                    sample = samplers[which]
-                else:
-                    backend.model_changed()
-                    model = backend.bind(mean, inv_std, obs_clip, C)
-                    sample = model.sampler(buffers[which], low, high, clipped, K, k)
-                obs = collect_env_column(env, buffers[which], k, sample, value_of,
-                                         model.forward, obs, T, clipped)
+                model = backend.bind(shared["mean"], shared["inv_std"], obs_clip, shared["C"])
+                sample = model.sampler(buf, low, high, clipped, K, k)
+                obs = collect_env_column(env, buf, k, sample, value_of, model.forward, obs,
+                                         arg, clipped)
                 conn.send(("ok", None))
             else:
                 conn.send(("error", RuntimeError(f"unknown command {cmd!r}")))

@@ -22,16 +22,18 @@ statistics, the noise and log-probabilities stay float64, as in float training.
 """
 import numpy as np
 
-from ..backend import BoundModel, ViewSampler
 from ..critic import Critic
+from ..errors import ObservationError
+from ..forward import BoundModel, ViewSampler, float32_model
 from .formats import INT32_MAX, INT32_MIN, OUT_FRAC, W_FRAC
 from .policy import QuantizedPolicy
 from .quantize import quantize_model, quantize_targets, step_q, weights_to_q15
 
 
 class Q15Critic:
-    """The int16 critic: its int32 master copy W = M / D in Q(W_FRAC). ``M_re`` and
-    ``M_im`` are the float32 values W stands for (for saving and the float tools)."""
+    """The int16 critic: its int32 master copy W = M / D in Q(W_FRAC), ``master`` =
+    (W_re, W_im). ``M_re`` and ``M_im`` are the float32 values W stands for, as a copy
+    (as for the float32 Critic)."""
 
     plan = staticmethod(Critic.plan)
 
@@ -43,6 +45,14 @@ class Q15Critic:
             raise ValueError("int16 training supports D <= 32768")
         self.W_re = np.zeros(self.D, np.int32)
         self.W_im = np.zeros(self.D, np.int32)
+
+    @property
+    def master(self):
+        return self.W_re, self.W_im
+
+    def attach(self, W_re, W_im):
+        """Use these arrays as the master copy (a worker process's shared memory)."""
+        self.W_re, self.W_im = W_re, W_im
 
     @property
     def M_re(self):
@@ -73,6 +83,11 @@ class Q15Critic:
         for order in plan:
             self._q15.critic_update(cq, sq, self.W_re, self.W_im, R, st, W_FRAC, rows=order)
 
+    def values(self, cos_P, sin_P):
+        """V of encoded rows by the float values of W (float64), as the float tools see it."""
+        from hdpg import kernels
+        return kernels.critic_value(cos_P, sin_P, self.M_re, self.M_im).astype(np.float64)
+
 
 class Int16Backend:
     """The int16 forward pass (quantised H, B, C and critic) and the Q15Critic."""
@@ -86,15 +101,22 @@ class Int16Backend:
         self.critic = Q15Critic(H.shape[1])
         self.policy = None  # the QuantizedPolicy last bound (its int16 arrays and exponents)
         self._bound = None
-
-    def model_changed(self):
-        """C, the critic or the normaliser changed: quantise again at the next bind."""
-        self._bound = None
+        self._source = None  # copies of what self._bound was quantised from
 
     def bind(self, mean32, inv_std32, obs_clip, C):
-        if self._bound is None:
+        """The quantised model of these arrays and the critic: the one bound last while
+        none of them has changed since (compared with copies), else quantised anew."""
+        source = (mean32, inv_std32, np.float64(obs_clip), C, *self.critic.master)
+        if self._source is None or not all(np.array_equal(a, b)
+                                           for a, b in zip(source, self._source)):
             self._bound = self._quantise(mean32, inv_std32, obs_clip, C)
+            self._source = tuple(np.array(a, copy=True) for a in source)
         return self._bound
+
+    def bind_float32(self, mean32, inv_std32, obs_clip, C):
+        """The float32 forward pass of this model (its critic by the float values of W)."""
+        return float32_model(self.H, self.B, self.critic.M_re, self.critic.M_im, mean32,
+                             inv_std32, obs_clip, C)
 
     def _quantise(self, mean32, inv_std32, obs_clip, C):
         D = self.H.shape[1]
@@ -129,7 +151,6 @@ class Int16Backend:
 
 def int16_policy(arrays, cfg, act_low, act_high):
     """A deterministic int16 policy f(obs_rows) -> clipped actions for a model's arrays."""
-    from ..collect import ObservationError
     cfg.check_int16()
     qp = QuantizedPolicy.from_arrays(arrays, cfg.obs_clip)
 

@@ -1,0 +1,114 @@
+"""One ``learn()`` call, top-down: :func:`learn` -> :func:`collect_rollouts` ->
+:func:`train`, as Stable-Baselines3's ``OnPolicyAlgorithm``.
+
+Each batch: σ for the batch and its Gaussian noise drawn (hdpg/actor.py), the
+batch collected under the model as it stands (hdpg/collect.py, or the worker
+processes of hdpg/workers.py), the callbacks told, then one update
+(hdpg/update.py), after which the observation statistics take the batch in.
+
+The model (hdpg.agent.HDPG) holds all the state; this module holds none.
+"""
+import time
+
+from .callbacks import make_callback
+from .collect import SingleEnvCollector, VectorEnvCollector, merge_rows, nonfinite_error
+from .env import is_vector_env, resets_ended_envs
+from .interrupt import SigintGuard
+from .update import update
+from .workers import WorkerCollector, WorkerPool
+
+
+def make_collector(model, env):
+    """The collector for ``env`` and ``model``'s sizes: worker processes (which run the
+    model's backend), a vector env or a single env."""
+    n, m, D = model.n, model.m, model.dim
+    if isinstance(env, WorkerPool):
+        return WorkerCollector(env, n, m, D, model.backend, model.normalizer.clip)
+    if is_vector_env(env):
+        return VectorEnvCollector(env, env.num_envs, n, m, D, model.act_low, model.act_high,
+                                  resets_ended_envs(env))
+    return SingleEnvCollector(env, n, m, D, model.act_low, model.act_high)
+
+
+def learn(model, total, callback=None, progress_bar=False):
+    """Train ``model`` for ``total`` more env steps, in batches of ``update_every``
+    (the last one shorter if needed), each followed by one update.
+
+    ``callback`` is what hdpg.callbacks.make_callback accepts. SIGINT finishes the
+    running update or drops the partial batch (the model stays at the last update),
+    then raises KeyboardInterrupt; a batch a callback's ``on_rollout_end`` refuses
+    is counted, not trained on, and ends the call.
+    """
+    T_full = -(-model.config.update_every // model.num_envs)
+    full = model.collector.make_buffer(T_full)
+    target = model.num_timesteps + total
+    cb = make_callback(callback, progress_bar)
+    cb.init_callback(model)
+    start_steps, t0 = model.num_timesteps, time.perf_counter()
+    cb.on_training_start(target)
+    with SigintGuard() as stop:
+        try:
+            if model.collector.obs is None:
+                model.collector.reset(int(model.rng.integers(2 ** 31 - 1)))
+                model.reward_scaler.reset_returns(model.num_envs)  # new episodes
+            while model.num_timesteps < target and not stop[0]:
+                remaining = -(-(target - model.num_timesteps) // model.num_envs)
+                buf = full.truncate(min(T_full, remaining))
+                cb.on_rollout_start()
+                progress = model.num_timesteps / target  # lr_anneal's clock
+                if not collect_rollouts(model, buf, stop):
+                    break  # interrupted: the batch is dropped
+                if not cb.on_rollout_end(buf.T * buf.K):
+                    break  # a callback stopped training: this batch is not trained on
+                stats = train(model, buf, progress)
+                elapsed = max(time.perf_counter() - t0, 1e-9)
+                stats["steps_per_s"] = (model.num_timesteps - start_steps) / elapsed
+                model.last_stats = stats
+                if not cb.on_update(stats):
+                    break
+        finally:
+            cb.on_training_end()
+    if stop[0]:
+        model.collector.obs = None  # the envs are mid-episode; start afresh next time
+        raise KeyboardInterrupt
+
+
+def collect_rollouts(model, buf, stop):
+    """Fill ``buf`` with one batch and count its steps and finished episodes; True, or
+    False when interrupted (``stop``), with the RNG and the normaliser then as before
+    the batch. An observation holding NaN or inf raises ObservationError."""
+    cfg, norm = model.config, model.normalizer
+    rng_state = model.rng.bit_generator.state
+    norm_state = norm.state() if cfg.obs_norm_every else None
+    model.actor.begin_batch(buf, model.rng, model.num_timesteps)
+    buf.reset()
+    every = cfg.obs_norm_every if norm.enabled else 0
+    try:
+        finished = model.collector.collect(buf, model.bound(), stop, merge_rows(norm, buf),
+                                           every)
+    except ValueError as e:
+        err = nonfinite_error(e, model.num_timesteps)
+        if err is not None:
+            raise err from None
+        raise
+    if finished is None:
+        model.rng.bit_generator.state = rng_state
+        if norm_state is not None:
+            norm.set_state(*norm_state.values())
+        return False
+    model.recent_returns.extend(finished)
+    model.episodes += len(finished)
+    model.num_timesteps += buf.T * buf.K
+    return True
+
+
+def train(model, buf, progress):
+    """One update from the complete batch ``buf`` (``progress``: the fraction of the
+    learn() call's target done before it); the update's stats."""
+    stats = update(buf, model.actor, model.critic, model.normalizer, model.config, model.rng,
+                   model.reward_scaler, progress)
+    model.num_updates += 1
+    stats.update(env_steps=model.num_timesteps, updates=model.num_updates,
+                 episodes=model.episodes, mean_return_100=model.mean_return_100,
+                 sigma=float(model.actor.sigma.mean()))
+    return stats
