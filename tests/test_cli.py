@@ -110,23 +110,6 @@ def test_resume_appends(tmp_path):
     assert_one_line_error(r, 2, "no checkpoint")
 
 
-def test_overlap_update_trains_and_resumes_without_the_flag(tmp_path):
-    """--overlap-update collects in a worker process; the run resumes with it (its
-    config) without the flag being repeated."""
-    out = tmp_path / "ov"
-    r = run("train", "--env", ENV, "--steps", 1000, "--out", out, "--overlap-update",
-            "--eval-every", 0, *FAST)
-    assert r.exit_code == 0, r.output
-    cfg = json.loads((out / "config.json").read_text())
-    assert cfg["hyperparameters"]["overlap_update"] is True
-    r = run("train", "--env", ENV, "--steps", 2000, "--out", out, "--resume", "--eval-every", 0,
-            *FAST)
-    assert r.exit_code == 0, r.output
-    r = run("info", out / "model.npz", "--json")
-    info = json.loads(r.output)
-    assert info["steps_trained"] == 2000
-
-
 def test_obs_norm_every_zero_is_accepted(tmp_path):
     """0 (merge once per batch) is the default; the CLI used to refuse it (IntRange(min=1))."""
     out = tmp_path / "o"
@@ -216,10 +199,8 @@ def test_predict_bad_lines(trained):
     (["train", "--env", ENV, "--obs-norm-every", "-1"], 2, "--obs-norm-every"),
     (["train", "--env", ENV, "--lr", "inf"], 2, "--lr"),
     (["train", "--env", ENV, "--precision", "int16", "--no-normalize-obs"], 2, "normalisation"),
-    (["train", "--env", ENV, "--precision", "int16", "--critic-solver", "lstsq"], 2,
-     "--critic-solver"),
-    (["train", "--env", ENV, "--policy-step", "natural", "--lr-adapt-kl", "0.01"], 2,
-     "--lr-adapt-kl"),
+    (["train", "--env", ENV, "--sigma-mode", "progress"], 2, "--sigma-mode"),  # removed
+    (["train", "--env", ENV, "--policy-step", "natural"], 2, "--policy-step"),  # removed
     (["train", "--env", ENV, "--reward-scale", "yes"], 2, "--reward-scale"),
     (["eval", "/nonexistent/model.npz"], 2, "does not exist"),
     (["info", "/nonexistent/model.npz"], 2, "does not exist"),

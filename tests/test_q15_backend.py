@@ -109,7 +109,7 @@ def test_int16_training_end_to_end():
         return m
     m = run()
     assert np.abs(m.critic.W_re).max() > 0 and m.num_updates == 2
-    forward = m._bound().forward
+    forward = m.bound().forward
     policy = m.backend.policy
     rng = np.random.default_rng(0)
     obs = rng.standard_normal((5, m.n))
@@ -129,3 +129,26 @@ def test_int16_training_end_to_end():
     m2 = run()
     np.testing.assert_array_equal(m2.critic.W_re, m.critic.W_re)
     np.testing.assert_array_equal(m2.actor.C, m.actor.C)
+
+
+def test_the_int16_backend_quantises_again_when_what_it_was_bound_to_changes():
+    """No caller tells the int16 backend that the model changed: bind() compares what it
+    was quantised from (C, the normaliser, the critic's master copy) and re-quantises
+    when any of it differs, so predict after an update, a load or set_parameters sees
+    the new model."""
+    from hdpg.agent import HDPG
+    m = HDPG("InvertedPendulum-v4", seed=3, precision="int16", update_every=500, dim=64)
+    m.learn(500)
+    obs = np.random.default_rng(1).standard_normal((4, m.n))
+    first = m.bound()
+    assert m.bound() is first  # nothing changed: the same quantised model
+    before = m.action_mean(obs)
+    m.actor.C *= 2.0
+    assert m.bound() is not first
+    after = m.action_mean(obs)
+    assert not np.array_equal(before, after)
+    m.actor.C /= 2.0  # back: quantised again, to the same integers as at first
+    np.testing.assert_array_equal(m.action_mean(obs), before)
+    m.critic.W_re[:] += 1000
+    assert m.bound() is not first
+    m.close()

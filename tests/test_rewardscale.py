@@ -1,0 +1,76 @@
+"""hdpg/rewardscale.py: the running return statistics against NumPy, raw episode
+returns, the returns restarting with the envs."""
+import numpy as np
+import pytest
+
+from hdpg import HDPG, kernels
+from hdpg.rewardscale import RewardScaler
+from toy_envs import SMALL, pendulumish
+
+kernels.set_num_threads(1)
+
+
+def train(steps=600, seed=0, **kw):
+    return HDPG(pendulumish(), seed=seed, **SMALL, **kw).learn(steps)
+
+# ------------------------------------------------------------------------ reward scaling
+def naive_running_returns(rewards, ends, gamma):
+    """The running discounted return per env after every step, by the definition."""
+    T, K = rewards.shape
+    out = np.zeros((T, K))
+    for k in range(K):
+        ret = 0.0
+        for t in range(T):
+            ret = ret * gamma + rewards[t, k]
+            out[t, k] = ret
+            if ends[t, k]:
+                ret = 0.0
+    return out
+
+
+def test_reward_scaling_statistics_match_numpy_over_batches():
+    rng = np.random.default_rng(0)
+    T, K, gamma = 900, 2, 0.9
+    rewards = rng.normal(3.0, 2.0, (T, K))
+    ends = rng.random((T, K)) < 0.03
+    ref = naive_running_returns(rewards, ends, gamma)
+    sc = RewardScaler()
+    sc.reset_returns(K)
+    scaled = []
+    for part in np.array_split(np.arange(T), [250, 600]):  # batches of 250, 350, 300 steps
+        scaled.append(sc.scale(rewards[part], ends[part], gamma, clip=0.8))
+    mean, var, count = sc.stats()
+    assert count == T * K
+    assert mean == pytest.approx(ref.mean(), rel=1e-12)
+    assert var == pytest.approx(ref.var(), rel=1e-10)
+    assert sc.returns[0] == (0.0 if ends[-1, 0] else pytest.approx(ref[-1, 0], rel=1e-12))
+    # the last batch is divided by the std of everything up to and including it
+    last = np.clip(rewards[600:] / np.sqrt(ref.var() + 1e-8), -0.8, 0.8)
+    np.testing.assert_allclose(scaled[-1], last, rtol=1e-10)
+    assert np.abs(np.concatenate(scaled)).max() == 0.8  # the clip is reached
+
+
+def test_reward_scaling_keeps_raw_episode_returns():
+    """The first batch is collected identically with and without scaling (C = 0): the
+    episode returns, hence mean_return_100, are the raw ones."""
+    raw = HDPG(pendulumish(), seed=1, **SMALL).learn(200)
+    scaled = HDPG(pendulumish(), seed=1, reward_scale="return_std", **SMALL).learn(200)
+    assert list(scaled.recent_returns) == list(raw.recent_returns)
+    assert scaled.mean_return_100 > 100
+    assert scaled.last_stats["reward_std"] > 10
+    assert np.abs(scaled.critic.M_re).max() < np.abs(raw.critic.M_re).max() / 5
+
+
+def test_reward_scaler_restarts_returns_when_the_envs_reset(tmp_path):
+    model = train(400, reward_scale="return_std")
+    model.save(tmp_path / "m.npz")
+    loaded = HDPG.load(tmp_path / "m.npz")
+    np.testing.assert_array_equal(loaded.reward_scaler.returns, model.reward_scaler.returns)
+    assert loaded.reward_scaler.stats() == model.reward_scaler.stats()
+    loaded.set_env(pendulumish())
+    loaded.learn(200)  # the envs are reset: the running returns start again from 0
+    assert loaded.reward_scaler.stats()[2] == 600
+    buf = loaded.collector.buffer
+    ends = buf.terminated | buf.truncated
+    fresh = naive_running_returns(buf.rewards, ends, loaded.config.gamma)[-1]
+    assert loaded.reward_scaler.returns[0] == pytest.approx(0.0 if ends[-1, 0] else fresh[0])
