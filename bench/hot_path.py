@@ -49,7 +49,7 @@ def main():
         model.actor.begin_batch(buf, model.rng, model.num_timesteps)
         buf.reset()
         t = time.perf_counter()
-        model.collector.collect(buf, model._bound(), [False])
+        model.collector.collect(buf, model.bound(), [False])
         best = min(best, time.perf_counter() - t)
     actions = np.zeros((a.batch, a.act_dim), np.float32)
     bare = float("inf")

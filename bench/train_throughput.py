@@ -16,7 +16,6 @@ DEFAULT_EVAL_EVERY training steps.
 
     python bench/train_throughput.py --env Walker2d-v4 --dim 1500 --steps 30000
     python bench/train_throughput.py --env HalfCheetah-v4 --dim 1000 --num-envs 2
-    python bench/train_throughput.py --overlap-update          # the update beside collection
     python bench/train_throughput.py --api-vs-cli [--busy]     # HDPG(...).learn() against hdpg train
 
 ``--busy`` keeps a busy loop running on one core for the whole measurement (a
@@ -148,8 +147,6 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--num-envs", type=int, default=1)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--overlap-update", action="store_true",
-                    help="train with overlap_update (the update beside the next collection)")
     ap.add_argument("--api-vs-cli", action="store_true",
                     help="hdpg train against HDPG(...).learn(), each at its defaults")
     ap.add_argument("--busy", action="store_true", help="a busy loop on one core throughout")
@@ -177,7 +174,7 @@ def measure(envs, dims, args):
     kernels.set_num_threads(args.threads)
     for env_id, dim in zip(envs, dims):
         rr = RandomRunner(env_id)
-        tr = TrainRunner(env_id, dim, args.num_envs, overlap_update=args.overlap_update)
+        tr = TrainRunner(env_id, dim, args.num_envs)
         rnds, trns, upds = [], [], []
         for _ in range(args.rounds):
             rnds.append(rr.steps_per_s(args.steps))
@@ -190,7 +187,7 @@ def measure(envs, dims, args):
         trn_eval = with_eval(trn, eval_us, limit)
         per_step_total = 1e6 / trn
         row = dict(env=env_id, dim=dim, num_envs=args.num_envs,
-                   overlap_update=args.overlap_update, steps=args.steps,
+                   steps=args.steps,
                    rounds=args.rounds, threads=args.threads,
                    random_steps_per_s=round(rnd, 1), train_steps_per_s=round(trn, 1),
                    ratio=round(trn / rnd, 3), eval_us_per_step=round(eval_us, 2),

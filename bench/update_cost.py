@@ -1,12 +1,12 @@
-"""Time per update of each critic solver and policy step (docs/algorithm.md), at N = 3000.
+"""Time per update of the critic (paper eq. 6) and the actor (Adam on the clipped
+loss), at N = 3000 (docs/algorithm.md).
 
     OPENBLAS_NUM_THREADS=1 python bench/update_cost.py --dim 1000 1500
 
 The encodings are of random normalised observations (n = 17, m = 6: Walker2d's and
 HalfCheetah's sizes); the costs do not depend on the data. Each is the median of
-``--repeat`` runs, single-threaded kernels; the dense solvers run in NumPy/SciPy's BLAS,
-whose threads OPENBLAS_NUM_THREADS sets. Also checks each result (finite, and the natural
-step's KL equal to its target), so a broken solver does not time well.
+``--repeat`` runs, single-threaded kernels. Also checks each result is finite, so a
+broken kernel does not time well.
 """
 import argparse
 import statistics
@@ -17,7 +17,6 @@ import numpy as np
 from hdpg import HDPGConfig, kernels
 from hdpg.actor import Actor
 from hdpg.critic import Critic
-from hdpg.natural import natural_step
 
 
 def batch(N, n, m, D, rng):
@@ -54,21 +53,12 @@ def main():
         critic = Critic(D)
         plan = Critic.plan(N, cfg.critic_epochs, rng)
         t_eq6, _ = timed(lambda: critic.update(c, s, R.astype(np.float32), 0.05, plan), a.repeat)
-        t_ls, _ = timed(lambda: critic.fit(c, s, R, cfg.critic_ridge), a.repeat)
         assert np.all(np.isfinite(critic.M_re))
         actor = Actor(D, m, cfg)
         t_adam, _ = timed(lambda: actor.update(c, actions, logp, adv, rng), a.repeat)
-
-        def nat():
-            actor.C[:] = 0
-            return natural_step(actor, c, actions, logp, adv, cfg.target_kl_step,
-                                cfg.natural_damping)
-        t_nat, st = timed(nat, a.repeat)
-        assert abs(st["kl"] / cfg.target_kl_step - 1) < 1e-2, st
-        print(f"D={D} N={N}: critic eq6 ({cfg.critic_epochs} epochs) {t_eq6:.3f} s, "
-              f"lstsq (Cholesky, {'primal' if 2 * D <= N else 'dual'} {min(N, 2 * D)}^2) "
-              f"{t_ls:.3f} s; actor adam ({cfg.epochs} epochs x 12) {t_adam:.3f} s, "
-              f"natural (Cholesky {D}^2) {t_nat:.3f} s")
+        assert np.all(np.isfinite(actor.C))
+        print(f"D={D} N={N}: critic eq6 ({cfg.critic_epochs} epochs) {t_eq6:.3f} s; "
+              f"actor adam ({cfg.epochs} epochs x 12) {t_adam:.3f} s")
 
 
 if __name__ == "__main__":

@@ -113,8 +113,8 @@ class BaseCallback:
     def on_rollout_end(self, batch_steps) -> bool:
         """Called by learn() when a batch of ``batch_steps`` env steps is collected (the
         model's num_timesteps counts them), before its update; False stops training
-        without that update. (SB3's per-step callbacks are replayed here,
-        hdpg/sb3callbacks.py.)"""
+        without that update. (SB3's per-step callbacks are replayed here:
+        :class:`SB3Callback`.)"""
         return bool(self._on_rollout_end(batch_steps))
 
     def on_update(self, stats) -> bool:

@@ -208,8 +208,8 @@ class HDPGConfig:
     lr_anneal: bool = _f(
         True, "Decay the actor rate linearly to 0 over the learn() call's target step count "
               "(CleanRL's anneal_lr: factor 1 - steps_before_batch/target; with hdpg train "
-              "the target is --steps, so a resumed run continues the same decay); with "
-              "policy_step='natural' it scales target_kl_step. On by default: on five seeds "
+              "the target is --steps, so a resumed run continues the same decay). On by "
+              "default: on five seeds "
               "it ended no run below 92% of its best (docs/algorithm.md, 'Five seeds').",
         check=boolean)
     epochs: int = _f(10, "Actor epochs over each batch.", check=positive_int)
