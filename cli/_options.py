@@ -66,7 +66,26 @@ def build_config(preset, overrides, env_id=None):
         raise click.BadParameter(str(e), param_hint="--" + name.replace("_", "-")) from None
 
 
-model_argument = click.argument("model", type=click.Path(exists=True, dir_okay=False))
+class ModelPath(click.Path):
+    """A model file, or a run folder (``hdpg train --out``), which stands for its
+    model.npz."""
+
+    def __init__(self):
+        super().__init__(exists=True, dir_okay=True)
+
+    def convert(self, value, param, ctx):
+        import os
+        path = super().convert(value, param, ctx)
+        if os.path.isdir(path):
+            inner = os.path.join(path, "model.npz")
+            if not os.path.isfile(inner):
+                self.fail(f"{path} is a folder without a model.npz; pass a model file "
+                          f"(a run folder holds model.npz and best_model.npz)", param, ctx)
+            return inner
+        return path
+
+
+model_argument = click.argument("model", type=ModelPath())
 seed_option = click.option("--seed", type=int, default=0, show_default=True,
                            help="Seed of every random draw.")
 precision_option = click.option(

@@ -11,12 +11,16 @@ from ._options import (json_option, load_model_or_fail, make_env_or_fail, model_
 @click.command("eval")
 @model_argument
 @click.option("--env", "env_id", default=None, help="Env id [default: the model's].")
+@click.option("--other-env", is_flag=True,
+              help="Evaluate on an --env other than the one the model was trained on (its "
+                   "shapes must still fit): without it, that is refused, since a policy run on "
+                   "another task gives a number that means nothing.")
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True,
               help="Episodes to run.")
 @seed_option
 @precision_option
 @json_option
-def eval_cmd(model, env_id, episodes, seed, precision, as_json):
+def eval_cmd(model, env_id, episodes, seed, precision, as_json, other_env):
     """Evaluate MODEL's deterministic policy (the mean action, clipped).
 
     Episode i is reset with seed SEED+i, so a given seed always plays the same
@@ -26,13 +30,16 @@ def eval_cmd(model, env_id, episodes, seed, precision, as_json):
 
     \b
     Examples:
-      hdpg eval runs/Walker2d-v4-d1500-s0/model.npz
+      hdpg eval runs/Walker2d-v4-d1500-s0            # the run folder's model.npz
       hdpg eval model.npz --episodes 100 --json
-      hdpg eval model.npz --env Walker2d-v5 --seed 7
+      hdpg eval model.npz --env Walker2d-v5 --other-env --seed 7
     """
     from hdpg.agent import EnvError, ObservationError
     from hdpg.evaluate import evaluate
     m = load_model_or_fail(model)
+    if env_id and m.env_id and env_id != m.env_id and not other_env:
+        raise click.BadParameter(f"{model} was trained on {m.env_id}, not {env_id}; pass "
+                                 f"--other-env to evaluate it there anyway", param_hint="--env")
     env_id = env_id or m.env_id
     if not env_id:
         raise click.BadParameter("the model names no env; pass one", param_hint="--env")

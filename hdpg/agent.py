@@ -32,7 +32,7 @@ from .env import as_training_env, check_fits, check_spaces, env_id_of, make_env,
 from .errors import EnvError, ForcedStop, ModelFormatError, ObservationError
 from .normalizer import RunningNormalizer
 from .rewardscale import RewardScaler
-from .sb3api import SB3Methods, learn_callbacks, parse_args
+from .sb3api import SB3Methods, learn_callbacks, load_path, parse_args, save_path
 
 __all__ = ["HDPG", "EnvError", "ObservationError", "ForcedStop", "make_env"]
 
@@ -102,6 +102,8 @@ class HDPG(SB3Methods):
         self.num_envs = 1
         self.num_timesteps = self.num_updates = self.episodes = 0
         self.recent_returns = collections.deque(maxlen=100)
+        # SB3's: {"r", "l"} of the last 100 episodes, the env's own when a Monitor says
+        self.ep_info_buffer = collections.deque(maxlen=100)
         self.last_stats = {}
 
     def _seed_generators(self, seed):
@@ -246,8 +248,9 @@ class HDPG(SB3Methods):
 
     # ------------------------------------------------------------ save/load
     def save(self, path):
-        """Write the model to ``path`` (model.npz format, atomically)."""
-        modelio.save_model(path, *modelio.state_of(self))
+        """Write the model to ``path`` (model.npz format, atomically); a path without a
+        suffix gets ".zip", as in SB3."""
+        modelio.save_model(save_path(path), *modelio.state_of(self))
 
     @classmethod
     def load(cls, path, env=None, num_envs=None, **overrides):
@@ -255,9 +258,11 @@ class HDPG(SB3Methods):
 
         ``env`` (an env, an id, or None) is attached when given; its shapes must
         fit the model (EnvError otherwise). Without one the model predicts, and
-        ``learn`` makes the env from the stored id. Raises FileNotFoundError or
+        ``learn`` makes the env from the stored id. ``path`` may leave out the ".zip"
+        that :meth:`save` added. Raises FileNotFoundError or
         hdpg.errors.ModelFormatError for a missing or bad file.
         """
+        path = load_path(path)
         arrays, meta = modelio.load_model(path)
         try:
             cfg = HDPGConfig.from_saved(meta["config"])

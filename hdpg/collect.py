@@ -19,7 +19,8 @@ Three collectors run it:
 Each takes one batch with ``collect(buf, model, stop, merge, merge_every)``,
 ``model`` being what a backend's ``bind`` returns (hdpg.forward.BoundModel).
 Episode returns are summed after the batch from the stored rewards, in the
-order the steps happened (:func:`episode_returns`).
+order the steps happened (:func:`finished_episodes`), or taken from the env's
+own reports where a Monitor wrapper gives them (:func:`monitor_info`).
 """
 import numpy as np
 
@@ -64,27 +65,54 @@ def step_loop(T, obs, sample, step, on_end, env_action, rewards, stop, merge=Non
     return obs
 
 
-def episode_returns(rewards, ends, carry, by_env=False):
-    """The returns of the episodes that ended in this batch (a list), in step order
-    (env order within a step), or env by env with ``by_env``.
+def finished_episodes(rewards, ends, carry, lengths, monitored=None, by_env=False):
+    """The episodes that ended in this batch, as SB3's ``ep_info_buffer`` holds them:
+    a list of ``{"r": return, "l": length}``, in step order (env order within a step),
+    or env by env with ``by_env``.
 
-    rewards, ends: (T, K); carry (K, float64): the partial returns of the episodes
-    running at the batch's start, updated in place to those running at its end.
-    Each return is summed in step order, one addition per step.
+    rewards, ends: (T, K); carry (K, float64) and lengths (K, int64): the partial
+    returns and lengths of the episodes running at the batch's start, updated in place
+    to those running at its end. Each return is summed in step order, one addition per
+    step. ``monitored`` maps (t, k) to the episode statistics the env itself reported
+    at that end (a Monitor's or RecordEpisodeStatistics' ``info["episode"]``), which
+    then stand for the episode: the env's own return, not the one of the rewards HDPG
+    trains on (VecNormalize's, a reward wrapper's).
     """
     T, K = rewards.shape
     done = []
     for k in range(K):
-        acc = float(carry[k])
+        acc, length = float(carry[k]), int(lengths[k])
         for t, (r, end) in enumerate(zip(rewards[:, k].tolist(), ends[:, k].tolist())):
             acc += r
+            length += 1
             if end:
-                done.append((t, acc))
-                acc = 0.0
-        carry[k] = acc
+                info = (monitored or {}).get((t, k)) or {"r": acc, "l": length}
+                done.append((t, info))
+                acc, length = 0.0, 0
+        carry[k], lengths[k] = acc, length
     if not by_env:
         done.sort(key=lambda item: item[0])  # stable: env order within a step
-    return [ret for _, ret in done]
+    return [info for _, info in done]
+
+
+def monitor_info(info, k=None):
+    """``{"r", "l"}`` of the episode that env k (None: a single env) ended, as the env
+    reported it in ``info["episode"]`` (SB3's Monitor; gymnasium's
+    RecordEpisodeStatistics, whose vector form masks it with ``info["_episode"]``), or
+    None when it reported none."""
+    ep = info.get("episode") if isinstance(info, dict) else None
+    if ep is None:
+        return None
+    if k is not None:
+        mask = info.get("_episode")
+        if mask is not None and not mask[k]:
+            return None
+        ep = {key: np.asarray(v).reshape(-1)[k] if np.ndim(v) else v for key, v in ep.items()}
+    if "r" not in ep:
+        return None
+    out = {"r": float(np.asarray(ep["r"]).reshape(-1)[0]),
+           "l": int(np.asarray(ep.get("l", 0)).reshape(-1)[0])}
+    return out
 
 
 def merge_rows(normalizer, buf):
@@ -146,6 +174,8 @@ class Collector:
         self.value_of = ValueOf(n, m, D)
         self.obs = None
         self.carry = np.zeros(self.K, np.float64)
+        self.lengths = np.zeros(self.K, np.int64)
+        self.monitored = {}  # (t, k) -> the env's own statistics of the episode ended there
         self.buffer = None
 
     def make_buffer(self, T):
@@ -159,12 +189,15 @@ class Collector:
         obs, _ = self.env.reset(seed=seed)
         self.obs = np.array(obs, np.float64).reshape(self.K, self.n)
         self.carry[:] = 0.0
+        self.lengths[:] = 0
 
     def collect(self, buf, model, stop, merge=None, merge_every=0):
         """Fill ``buf`` with one batch under ``model`` (a backend's BoundModel).
 
-        Returns the finished episodes' returns, or None when interrupted (``stop``).
+        Returns the finished episodes (:func:`finished_episodes`), or None when
+        interrupted (``stop``).
         """
+        self.monitored.clear()
         clipped = np.zeros((self.K, self.m), np.float32)
         sample = model.sampler(buf, *self.bounds, clipped, self.K, 0)
         K = self.K
@@ -176,7 +209,8 @@ class Collector:
             return None
         self.obs = np.array(obs, np.float64).reshape(self.K, self.n)
         buf.last_values[:] = self.value_of(model.forward, self.obs)
-        return episode_returns(buf.rewards, buf.terminated | buf.truncated, self.carry)
+        return finished_episodes(buf.rewards, buf.terminated | buf.truncated, self.carry,
+                                 self.lengths, self.monitored)
 
 
 class SingleEnvCollector(Collector):
@@ -197,7 +231,7 @@ class SingleEnvCollector(Collector):
         return buf.rewards[:, 0]
 
     def on_end_fn(self, buf, forward):
-        return single_env_on_end(self.env, buf, 0, self.value_of, forward)
+        return single_env_on_end(self.env, buf, 0, self.value_of, forward, self.monitored)
 
 
 class VectorEnvCollector(Collector):
@@ -232,6 +266,10 @@ class VectorEnvCollector(Collector):
 
         def on_end(t, obs, any_end, _, info):
             term, trunc = self._flags
+            for k in np.flatnonzero(np.logical_or(term, trunc)):
+                ep = monitor_info(info, k)
+                if ep is not None:
+                    self.monitored[(t, int(k))] = ep
             tr = np.logical_and(trunc, np.logical_not(term))
             buf.terminated[t] = term
             buf.truncated[t] = tr
@@ -248,13 +286,18 @@ class VectorEnvCollector(Collector):
         return on_end
 
 
-def single_env_on_end(env, buf, k, value_of, forward):
+def single_env_on_end(env, buf, k, value_of, forward, monitored=None):
     """on_end for env k of ``buf`` when that env is a plain gymnasium env: flag the
-    end, bootstrap a truncation with V(final observation), reset the env."""
+    end, bootstrap a truncation with V(final observation), note the env's own
+    statistics of the episode into ``monitored`` (when it gives them), reset the env."""
     terminated, truncated = buf.terminated[:, k], buf.truncated[:, k]
     trunc_values = buf.trunc_values[:, k]
 
     def on_end(t, obs, term, trunc, info):
+        if monitored is not None:
+            ep = monitor_info(info)
+            if ep is not None:
+                monitored[(t, k)] = ep
         if term:
             terminated[t] = True
         else:

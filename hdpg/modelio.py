@@ -251,6 +251,16 @@ def load_model(path):
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no model file at {path}")
+    with open(path, "rb") as f:
+        head = f.read(8)
+    if head == b"HDPGMODL":  # hdpg.export.MAGIC
+        raise ModelFormatError(f"{path} is a policy exported for a board (hdpg export), not a "
+                               f"model.npz: `hdpg info {path}` describes it, csrc's hdpg_run "
+                               f"runs it; predict and eval take the model.npz it came from")
+    if not zipfile.is_zipfile(path):
+        raise ModelFormatError(f"{path}: not a readable model file (corrupt or truncated, "
+                               f"or another kind of file: a model.npz is a zip archive, and "
+                               f"this is none)")
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}

@@ -68,6 +68,22 @@ def parse_args(env, sb3_env, dim, num_envs, hyperparameters):
     return env, dim, num_envs, translate(hyperparameters, num_envs), tensorboard_log
 
 
+def save_path(path):
+    """Where ``save(path)`` writes: ``path``, with ".zip" added when it has no suffix, as
+    SB3's save does (a model file is a zip archive whatever its name)."""
+    path = os.fspath(path)
+    return path if os.path.splitext(path)[1] else path + ".zip"
+
+
+def load_path(path):
+    """The file ``load(path)`` reads: ``path``, or ``path + ".zip"`` when only that exists
+    (SB3 loads "final" and "final.zip" alike)."""
+    path = os.fspath(path)
+    if not os.path.exists(path) and not path.endswith(".zip") and os.path.isfile(path + ".zip"):
+        return path + ".zip"
+    return path
+
+
 def translate(hyperparameters, num_envs):
     """HDPG's hyperparameters from a dict that may use SB3's names (a new dict);
     raises ValueError for an SB3 option HDPG cannot honour."""

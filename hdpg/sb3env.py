@@ -54,6 +54,11 @@ class SB3VecEnv:
         for k in np.flatnonzero(dones):
             final[k] = infos[k].get("terminal_observation")
         info = {"final_obs": final, "_final_obs": dones}
+        episodes = [infos[k].get("episode") if dones[k] else None for k in range(self.num_envs)]
+        if any(ep is not None for ep in episodes):  # SB3's Monitor, under any VecEnv wrapper
+            info["episode"] = {key: np.array([ep[key] if ep is not None else 0
+                                              for ep in episodes]) for key in ("r", "l")}
+            info["_episode"] = np.array([ep is not None for ep in episodes])
         return obs, np.asarray(rewards, np.float64), terminated, truncated, info
 
     def close(self):

@@ -96,7 +96,8 @@ def collect_rollouts(model, buf, stop):
         if norm_state is not None:
             norm.set_state(*norm_state.values())
         return False
-    model.recent_returns.extend(finished)
+    model.ep_info_buffer.extend(finished)
+    model.recent_returns.extend(ep["r"] for ep in finished)
     model.episodes += len(finished)
     model.num_timesteps += buf.T * buf.K
     return True

@@ -27,7 +27,7 @@ import signal
 
 import numpy as np
 
-from .collect import Collector, ValueOf, collect_env_column, episode_returns
+from .collect import Collector, ValueOf, collect_env_column, finished_episodes
 from .rollout import RolloutBuffer
 
 
@@ -138,7 +138,7 @@ class WorkerCollector(Collector):
 
     def collect(self, buf, model, stop, merge=None, merge_every=0):
         """One batch: the model into shared memory, every worker's T steps (the batch
-        always completes: SIGINT waits for it); the finished episodes' returns."""
+        always completes: SIGINT waits for it); the finished episodes (hdpg.collect.finished_episodes)."""
         if merge_every:
             raise ValueError("obs_norm_every > 0 is not supported with worker processes "
                              "(--num-envs K > 1 with vectorization='workers'); use 0")
@@ -147,8 +147,8 @@ class WorkerCollector(Collector):
         self.env.send("collect", int(buf.T))
         self.env.replies()
         self.obs = True  # the workers hold the observations
-        return episode_returns(buf.rewards, buf.terminated | buf.truncated, self.carry,
-                               by_env=True)
+        return finished_episodes(buf.rewards, buf.terminated | buf.truncated, self.carry,
+                                 self.lengths, by_env=True)
 
 
 def _worker_main(conn, k, K, env_id, buffers, backend, shared, obs_clip):

@@ -224,10 +224,41 @@ def test_bad_model_files(tmp_path, trained):
 
 
 def test_model_that_does_not_fit_env(trained):
-    r = run("eval", trained / "model.npz", "--env", "HalfCheetah-v4", "--episodes", 1)
+    r = run("eval", trained / "model.npz", "--env", "HalfCheetah-v4", "--episodes", 1,
+            "--other-env")
     assert_one_line_error(r, 1, "does not fit")
-    r = run("eval", trained / "model.npz", "--env", "Nope-v0")
+    r = run("eval", trained / "model.npz", "--env", "Nope-v0", "--other-env")
     assert_one_line_error(r, 2, "unknown env id")
+
+
+def test_eval_on_another_env_than_the_models_is_refused(trained):
+    """A model evaluated on a task it was not trained on gives a number that means
+    nothing, even where the shapes fit: refused unless asked for."""
+    r = run("eval", trained / "model.npz", "--env", "InvertedPendulum-v5", "--episodes", 1)
+    assert_one_line_error(r, 2, "trained on InvertedPendulum-v4, not InvertedPendulum-v5")
+    r = run("eval", trained / "model.npz", "--env", "InvertedPendulum-v5", "--episodes", 1,
+            "--other-env")
+    assert r.exit_code == 0, r.output
+    assert r.output.startswith("InvertedPendulum-v5: mean return")
+
+
+def test_a_run_folder_stands_for_its_model(trained, tmp_path):
+    r = run("eval", trained, "--episodes", 1, "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["model"].endswith("model.npz")
+    assert run("info", trained).exit_code == 0
+    (tmp_path / "empty").mkdir()
+    r = run("eval", tmp_path / "empty")
+    assert_one_line_error(r, 2, "without a model.npz")
+
+
+def test_predict_on_an_exported_blob_says_what_it_is(trained, tmp_path):
+    blob = tmp_path / "policy.bin"
+    r = run("export", trained / "model.npz", "--output", blob)
+    assert r.exit_code == 0, r.output
+    r = run("predict", blob, input="0 0 0 0\n")
+    assert_one_line_error(r, 1, "exported for a board")
+    assert "pickle" not in r.output
 
 
 def test_eval_json_has_lengths_and_falls(trained):

@@ -161,3 +161,19 @@ def test_worker_nan_observation():
     with pytest.raises(ObservationError, match="NaN"):
         model.learn(400)
     pool.close()
+
+
+def test_episode_returns_are_the_envs_own_under_a_reward_wrapper():
+    """With gymnasium's RecordEpisodeStatistics inside a reward wrapper, the returns HDPG
+    logs are the wrapper's record of the env's rewards, not the sums of the scaled
+    rewards it trains on; without such a wrapper, its own sums (the same numbers)."""
+    def wrapped():
+        inner = gym.wrappers.RecordEpisodeStatistics(toy(max_steps=30))
+        return inner, gym.wrappers.TransformReward(inner, lambda r: 100.0 * r)
+    inner, env = wrapped()
+    model = HDPG(env, seed=0, **SMALL).learn(400)
+    assert [ep["r"] for ep in model.ep_info_buffer] == pytest.approx(list(inner.return_queue))
+    assert [ep["l"] for ep in model.ep_info_buffer] == list(inner.length_queue) == [30] * 13
+    plain = HDPG(toy(max_steps=30), seed=0, **SMALL).learn(400)
+    assert [ep["l"] for ep in plain.ep_info_buffer] == [30] * 13
+    assert list(model.recent_returns) == [ep["r"] for ep in model.ep_info_buffer]

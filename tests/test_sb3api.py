@@ -248,3 +248,34 @@ def test_sb3_vec_envs_train(kind):
     assert (model.get_vec_normalize_env() is venv) == (kind == "vecnormalize")
     assert np.isfinite(model.mean_return_100)
     venv.close()
+
+
+def test_save_without_a_suffix_adds_zip_and_load_takes_either(tmp_path):
+    """SB3's file names: save("final") writes final.zip; load("final") and
+    load("final.zip") read it."""
+    m = HDPG(ENV, update_every=500, **SMALL)
+    m.save(tmp_path / "final")
+    assert (tmp_path / "final.zip").is_file() and not (tmp_path / "final").exists()
+    for name in ("final", "final.zip"):
+        assert HDPG.load(tmp_path / name).dim == m.dim
+    m.save(tmp_path / "model.npz")  # a suffix is kept as given
+    assert (tmp_path / "model.npz").is_file()
+    m.close()
+
+
+@needs_sb3
+def test_under_vecnormalize_the_logged_returns_are_the_monitors():
+    """SB3 logs ep_rew_mean from the Monitor's episodes; so does HDPG (ep_info_buffer and
+    mean_return_100), not from the normalised rewards it trains on."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+    venv = VecNormalize(make_vec_env("Pendulum-v1", n_envs=2, seed=0))
+    m = HDPG("MlpPolicy", venv, **KW)
+    m.learn(2000)  # 1000 steps of each env: 5 episodes of 200 steps each
+    monitor = sorted(r for rs in venv.env_method("get_episode_rewards") for r in rs)
+    assert len(monitor) == 10
+    assert sorted(ep["r"] for ep in m.ep_info_buffer) == pytest.approx(monitor)
+    assert [ep["l"] for ep in m.ep_info_buffer] == [200] * 10
+    assert m.mean_return_100 == pytest.approx(np.mean(monitor))
+    assert m.mean_return_100 < -500  # Pendulum's own scale, not VecNormalize's
+    venv.close()
