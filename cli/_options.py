@@ -108,11 +108,11 @@ def load_model_or_fail(path, env=None, num_envs=None):
         raise click.ClickException(f"{path} does not fit the env: {e}") from None
 
 
-def make_env_or_fail(env_id, num_envs=1):
+def make_env_or_fail(env_id, num_envs=1, env_kwargs=None):
     """An env for --env (hdpg.env.make_env), a BadParameter naming the problem otherwise."""
     from hdpg.env import EnvError, check_spaces, make_env
     try:
-        env = make_env(env_id, num_envs)
+        env = make_env(env_id, num_envs, env_kwargs=env_kwargs)
     except EnvError as e:
         raise click.BadParameter(str(e), param_hint="--env") from None
     except Exception as e:  # a registered env that fails to build (missing dependency)
@@ -124,3 +124,42 @@ def make_env_or_fail(env_id, num_envs=1):
         env.close()
         raise click.BadParameter(f"{env_id}: {e}", param_hint="--env") from None
     return env
+
+
+def _env_kwargs(ctx, param, items):
+    """rl-zoo3's --env-kwargs: "key:value" items, each value a Python literal (a number,
+    True, None, a quoted string, a list...) where it parses as one, else the text."""
+    import ast
+    out = {}
+    for item in items:
+        key, sep, text = item.partition(":")
+        if not sep or not key:
+            raise click.BadParameter(f"{item!r}: expected key:value", param=param)
+        try:
+            out[key] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            out[key] = text
+    return out
+
+
+def _gym_packages(ctx, param, names):
+    """Import each package that registers envs (rl-zoo3's --gym-packages)."""
+    from hdpg.env import EnvError, import_env_module
+    for name in names:
+        try:
+            import_env_module(name)
+        except EnvError as e:
+            raise click.BadParameter(str(e), param=param) from None
+    return list(names)
+
+
+def env_options(func):
+    """--env-kwargs and --gym-packages (rl-zoo3's), for the commands that make an env."""
+    func = click.option("--gym-packages", multiple=True, callback=_gym_packages,
+                        is_eager=True, metavar="MODULE",
+                        help="Import this package first (it registers envs); repeat for "
+                             "more. --env module:EnvId does the same for one env.")(func)
+    return click.option("--env-kwargs", multiple=True, callback=_env_kwargs, metavar="KEY:VALUE",
+                        help="Keyword argument of the env's constructor, as rl-zoo3 takes "
+                             "them (e.g. --env-kwargs forward_reward_weight:2.0 "
+                             "--env-kwargs render_mode:None); saved with the model.")(func)

@@ -4,13 +4,14 @@ import json
 
 import click
 
-from ._options import (json_option, load_model_or_fail, make_env_or_fail, model_argument,
-                       precision_option, seed_option)
+from ._options import (env_options, json_option, load_model_or_fail, make_env_or_fail,
+                       model_argument, precision_option, seed_option)
 
 
 @click.command("eval")
 @model_argument
 @click.option("--env", "env_id", default=None, help="Env id [default: the model's].")
+@env_options
 @click.option("--other-env", is_flag=True,
               help="Evaluate on an --env other than the one the model was trained on (its "
                    "shapes must still fit): without it, that is refused, since a policy run on "
@@ -20,7 +21,8 @@ from ._options import (json_option, load_model_or_fail, make_env_or_fail, model_
 @seed_option
 @precision_option
 @json_option
-def eval_cmd(model, env_id, episodes, seed, precision, as_json, other_env):
+def eval_cmd(model, env_id, env_kwargs, gym_packages, episodes, seed, precision, as_json,
+             other_env):
     """Evaluate MODEL's deterministic policy (the mean action, clipped).
 
     Episode i is reset with seed SEED+i, so a given seed always plays the same
@@ -40,10 +42,12 @@ def eval_cmd(model, env_id, episodes, seed, precision, as_json, other_env):
     if env_id and m.env_id and env_id != m.env_id and not other_env:
         raise click.BadParameter(f"{model} was trained on {m.env_id}, not {env_id}; pass "
                                  f"--other-env to evaluate it there anyway", param_hint="--env")
+    if not env_kwargs and not env_id:
+        env_kwargs = m.env_kwargs  # the model's env as it was trained
     env_id = env_id or m.env_id
     if not env_id:
         raise click.BadParameter("the model names no env; pass one", param_hint="--env")
-    env = make_env_or_fail(env_id)
+    env = make_env_or_fail(env_id, env_kwargs=env_kwargs)
     try:
         try:
             m.set_env(env)

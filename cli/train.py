@@ -11,7 +11,8 @@ import click
 
 from hdpg.callbacks import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_EVERY
 
-from ._options import build_config, config_options, config_overrides, make_env_or_fail, seed_option
+from ._options import (build_config, config_options, config_overrides, env_options,
+                       make_env_or_fail, seed_option)
 
 
 def _write_curve(run, say_why=True):
@@ -24,7 +25,9 @@ def _write_curve(run, say_why=True):
 
 @click.command("train")
 @click.option("--env", "env_id", required=True, help="gymnasium env id with Box spaces, "
-              "e.g. Walker2d-v4.")
+              "e.g. Walker2d-v4, or module:EnvId for an env a module of yours registers "
+              "(docs/custom-envs.md).")
+@env_options
 @click.option("--steps", type=click.IntRange(min=1), default=1_000_000, show_default=True,
               help="Total env steps to train to (over all envs).")
 @seed_option
@@ -52,8 +55,8 @@ def _write_curve(run, say_why=True):
                    "--episodes K` plays).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @config_options
-def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads, eval_every,
-          eval_episodes, quiet, preset, **kwargs):
+def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
+          checkpoint_every, threads, eval_every, eval_episodes, quiet, preset, **kwargs):
     """Train HDPG on ENV and write a run folder.
 
     The folder gets model.npz (atomically, every --checkpoint-every updates and at
@@ -69,11 +72,13 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
       hdpg train --env Walker2d-v4 --preset paper --num-envs 2
       hdpg train --env Hopper-v4 --eval-every 50000 --eval-episodes 10
       hdpg train --env HalfCheetah-v4 --eval-every 0     # no evaluation
+      hdpg train --env my_envs:Reach-v0 --env-kwargs target:0.5   # an env of yours
     """
     overrides = config_overrides(kwargs)
     cfg = build_config(preset, overrides, env_id)
     dim = cfg.dim_for(env_id)
-    out = out or os.path.join("runs", f"{env_id}-d{dim}-s{seed}")
+    name = env_id.rpartition(":")[2]  # without the module of "module:EnvId"
+    out = out or os.path.join("runs", f"{name}-d{dim}-s{seed}")
     from hdpg.runfolder import RunFolder
     run = RunFolder(out)
     if resume and not run.has_checkpoint():
@@ -82,7 +87,9 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
     if not resume and run.exists():
         raise click.ClickException(f"run folder {out} exists; pass --resume to continue it, "
                                    f"or choose another --out")
-    env = make_env_or_fail(env_id, num_envs)  # checks the id and the spaces first
+    if resume and not env_kwargs:
+        env_kwargs = run.env_kwargs()  # the run's env, as it was started
+    env = make_env_or_fail(env_id, num_envs, env_kwargs)  # checks the id and the spaces first
 
     from hdpg import kernels
     kernels.set_num_threads(threads)
@@ -95,8 +102,10 @@ def train(env_id, steps, seed, out, num_envs, resume, checkpoint_every, threads,
                 return
         else:
             model = _start(run, env, env_id, cfg, dim, seed, preset, overrides)
+        model.env_kwargs = env_kwargs  # the env's own: evaluation and resume make the same
         run.write_config(model, steps, preset=preset, num_envs=num_envs, command=sys.argv,
-                         eval={"every": eval_every, "episodes": eval_episodes, "seed": 0})
+                         eval={"every": eval_every, "episodes": eval_episodes, "seed": 0},
+                         env_kwargs=env_kwargs, gym_packages=gym_packages)
         resume_cmd = (f"hdpg train --env {env_id} --steps {steps} --out {out} --resume"
                       + (f" --num-envs {num_envs}" if num_envs > 1 else ""))
         _train(run, model, steps, resume_cmd, checkpoint_every=checkpoint_every,

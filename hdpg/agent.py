@@ -62,13 +62,16 @@ class HDPG(SB3Methods):
     config : an HDPGConfig (then ``preset`` and ``hyperparameters`` must be empty).
     vectorization : with num_envs > 1, "workers" (processes, one exchange per
         batch), "sync" or "async" (gymnasium's vector envs).
+    env_kwargs : with an env id, the env's keyword arguments (saved with the model, so
+        that evaluation and resuming make the same env).
     verbose : 1 prints a line of progress every ``log_interval`` updates of learn().
     **hyperparameters : any HDPGConfig field, or SB3 PPO's name for it
         (hdpg.sb3api.SB3_NAMES; SB3's ``HDPG("MlpPolicy", env, ...)`` works too).
     """
 
     def __init__(self, env, sb3_env=None, dim=None, seed=0, num_envs=1, preset="default",
-                 config=None, vectorization="workers", verbose=0, **hyperparameters):
+                 config=None, vectorization="workers", verbose=0, env_kwargs=None,
+                 **hyperparameters):
         env, dim, num_envs, hyperparameters, tensorboard_log = parse_args(
             env, sb3_env, dim, num_envs, hyperparameters)
         env_id = env if isinstance(env, str) else env_id_of(env)
@@ -82,9 +85,10 @@ class HDPG(SB3Methods):
             cfg.dim = dim
         self._setup(cfg, seed, env_id, verbose)
         self.tensorboard_log = tensorboard_log
+        self.env_kwargs = dict(env_kwargs or {})
         owns = isinstance(env, str)
         if owns:
-            env = make_env(env, num_envs, vectorization)
+            env = make_env(env, num_envs, vectorization, self.env_kwargs)
         env = as_training_env(env)
         obs_space, act_space = check_spaces(env)
         self._build(obs_space, act_space, cfg.dim_for(env_id), self.rng)
@@ -95,6 +99,7 @@ class HDPG(SB3Methods):
         self.config = cfg
         self.tensorboard_log = None
         self.env_id = env_id
+        self.env_kwargs = {}
         self.verbose = verbose
         self._seed_generators(seed)
         self.env = self.collector = None
@@ -152,7 +157,7 @@ class HDPG(SB3Methods):
         """Attach an env (or an env id) to this model; its shapes and bounds must fit."""
         owns = isinstance(env, str)
         if owns:
-            env = make_env(env)
+            env = make_env(env, env_kwargs=self.env_kwargs)
         env = as_training_env(env)
         obs_space, act_space = check_fits(env, self.n, self.m, self.act_low, self.act_high)
         self.observation_space, self.action_space = obs_space, act_space
@@ -281,7 +286,7 @@ class HDPG(SB3Methods):
             raise ModelFormatError(f"{path}: {e}") from None
         self.meta = meta
         if isinstance(env, str):
-            env = make_env(env, num_envs or 1)
+            env = make_env(env, num_envs or 1, env_kwargs=self.env_kwargs)
             self.set_env(env)
             self._owns_env = True
         elif env is not None:

@@ -606,10 +606,11 @@ class EvalCallback(BaseCallback):
         from .env import make_env
         if self.eval_env is not None and not isinstance(self.eval_env, str):
             return self.eval_env, False
-        env_id = self.eval_env or self.model.env_id
-        if not env_id:
+        if self.eval_env is not None:
+            return make_env(self.eval_env, 1), True
+        if not self.model.env_id:
             raise ValueError("EvalCallback: the model names no env id; pass eval_env")
-        return make_env(env_id, 1), True
+        return make_env(self.model.env_id, 1, env_kwargs=self.model.env_kwargs), True
 
     def _on_update(self):
         passed = self.num_timesteps // self.eval_every

@@ -46,10 +46,11 @@ ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {
 
 
 def env_family(env_id: Optional[str]) -> Optional[str]:
-    """'Walker2d' for 'Walker2d-v4' (and for 'gymnasium/Walker2d-v5')."""
+    """'Walker2d' for 'Walker2d-v4' (and for 'gymnasium/Walker2d-v5' and
+    'module:Walker2d-v4')."""
     if not env_id:
         return None
-    return env_id.split("/")[-1].split("-v")[0]
+    return env_id.rpartition(":")[2].split("/")[-1].split("-v")[0]
 
 
 class Constraint:
@@ -271,7 +272,7 @@ class HDPGConfig:
         if self.dim is not None:
             return self.dim
         for family, d in DIM_BY_ENV.items():
-            if env_id and env_id.split("/")[-1].startswith(family):
+            if env_family(env_id) and env_family(env_id).startswith(family):
                 return d
         return DEFAULT_DIM
 

@@ -81,31 +81,59 @@ def route_mujoco_warnings():
     mujoco.set_mju_user_warning(warning)
 
 
-def make_env(env_id, num_envs=1, vectorization="workers"):
+def make_env(env_id, num_envs=1, vectorization="workers", env_kwargs=None):
     """The one place an env is made from an id: a gymnasium env (num_envs == 1), or for
     num_envs > 1 a WorkerPool ("workers", the default: one process per env, one
     exchange per batch), or a gymnasium AsyncVectorEnv / SyncVectorEnv ("async" /
     "sync", same-step autoreset).
 
-    Raises EnvError for an unknown id.
+    ``env_id`` may be gymnasium's "module:EnvId" (the module, which registers the env,
+    is imported first; see docs/custom-envs.md); ``env_kwargs`` go to the env's
+    constructor (gym.make's keyword arguments). Raises EnvError for an unknown id or a
+    module that cannot be imported.
     """
     import gymnasium as gym
     route_mujoco_warnings()  # before a WorkerPool forks: its workers inherit it
-    try:
-        spec = gym.spec(env_id)
-    except gym.error.Error as e:
-        raise EnvError(f"unknown env id {env_id!r} ({e})") from None
+    spec = env_spec(env_id)
+    kwargs = dict(env_kwargs or {})
     if num_envs == 1:
-        return gym.make(spec)
+        return gym.make(spec, **kwargs)
     if vectorization == "workers":
-        return WorkerPool(env_id, num_envs)
+        return WorkerPool(spec, num_envs, kwargs)
     mode = gym.vector.AutoresetMode.SAME_STEP
-    fns = [lambda: gym.make(spec) for _ in range(num_envs)]
+    fns = [lambda: gym.make(spec, **kwargs) for _ in range(num_envs)]
     if vectorization == "async":
         return gym.vector.AsyncVectorEnv(fns, autoreset_mode=mode)
     if vectorization == "sync":
         return gym.vector.SyncVectorEnv(fns, autoreset_mode=mode)
     raise ValueError(f"vectorization={vectorization!r}: must be workers, async or sync")
+
+
+def import_env_module(name):
+    """Import a module that registers envs (``--gym-packages``, the "module:" of an id);
+    EnvError when it cannot be imported."""
+    import importlib
+    try:
+        importlib.import_module(name)
+    except ImportError as e:
+        raise EnvError(f"cannot import {name!r}, the module that should register the env "
+                       f"({e}); is it installed, or on PYTHONPATH?") from None
+
+
+def env_spec(env_id):
+    """gymnasium's EnvSpec of ``env_id`` ("EnvId" or "module:EnvId"); EnvError if unknown."""
+    import gymnasium as gym
+    if not isinstance(env_id, str) or not env_id:
+        raise EnvError(f"env id {env_id!r}: must be a non-empty string")
+    module, _, name = env_id.rpartition(":")
+    if module:
+        import_env_module(module)
+    try:
+        return gym.spec(name)
+    except gym.error.Error as e:
+        hint = ("" if module else "; an env of your own: --env module:EnvId, with the module "
+                "that registers it importable (docs/custom-envs.md)")
+        raise EnvError(f"unknown env id {env_id!r} ({e}){hint}") from None
 
 
 def check_spaces(env):

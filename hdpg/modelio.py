@@ -190,9 +190,14 @@ META = (
     Meta("adam_sigma_t", lambda md: md.actor.opt_sigma.t,
          lambda md, v: setattr(md.actor.opt_sigma, "t", int(v))),
     _meta("num_envs"),
+    # the env's keyword arguments (HDPG(env_kwargs=...), --env-kwargs)
+    Meta("env_kwargs", lambda md: md.env_kwargs,
+         lambda md, v: setattr(md, "env_kwargs", dict(v or {}))),
 )
-# Keys every file must have ("num_envs" came later and is informative only).
-META_KEYS = tuple(k.name for k in META if k.name != "num_envs")
+# Keys a file may lack: written by later versions only ("num_envs" is informative).
+OPTIONAL_META = ("num_envs", "env_kwargs")
+# Keys every file must have.
+META_KEYS = tuple(k.name for k in META if k.name not in OPTIONAL_META)
 
 
 def _version():
@@ -230,7 +235,7 @@ def restore(model, arrays, meta):
         if _present(a, config) and a.name in arrays:
             a.set(model, arrays[a.name])
     for k in META:
-        if k.set is not None:
+        if k.set is not None and k.name in meta:
             k.set(model, meta[k.name])
 
 
@@ -317,6 +322,8 @@ def validate(arrays, meta, where="model"):
                                    f"expected {np.dtype(spec.dtype)}")
         if spec.finite and not np.all(np.isfinite(a)):
             raise ModelFormatError(f"{where}: array {spec.name} holds NaN or inf")
+    if not isinstance(meta.get("env_kwargs", {}), dict):
+        raise ModelFormatError(f"{where}: env_kwargs is not a JSON object")
     if np.any(arrays["obs_var"] < 0):
         raise ModelFormatError(f"{where}: negative normaliser variance")
     for name in ("reward_ret_var", "reward_ret_count"):

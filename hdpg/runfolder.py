@@ -151,6 +151,15 @@ class RunFolder:
             "hdpg_version": __version__,
         })
 
+    def env_kwargs(self):
+        """The env's keyword arguments config.json records ({} when it records none)."""
+        import json
+        try:
+            with open(self.config_path) as f:
+                return dict(json.load(f).get("env_kwargs") or {})
+        except (OSError, ValueError, TypeError):
+            return {}
+
     def prepare_resume(self, num_timesteps):
         """Make the folder agree with a model at ``num_timesteps``: drop the progress
         rows past it and the temporaries of killed writes."""

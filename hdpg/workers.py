@@ -48,11 +48,11 @@ class WorkerPool:
     shared model exist). Made by hdpg.env.make_env.
     """
 
-    def __init__(self, env_id, num_envs):
+    def __init__(self, spec, num_envs, env_kwargs=None):
         import gymnasium as gym
-        self.env_id = env_id
+        self.env_spec, self.env_kwargs = spec, dict(env_kwargs or {})
         self.num_envs = int(num_envs)
-        probe = gym.make(env_id)
+        probe = gym.make(spec, **self.env_kwargs)
         self.spec = probe.spec
         self.single_observation_space = probe.observation_space
         self.single_action_space = probe.action_space
@@ -67,8 +67,8 @@ class WorkerPool:
         for k in range(self.num_envs):
             parent, child = ctx.Pipe()
             p = ctx.Process(target=_worker_main, name=f"hdpg-env-{k}", daemon=True,
-                            args=(child, k, self.num_envs, self.env_id, buffers, backend,
-                                  shared, float(obs_clip)))
+                            args=(child, k, self.num_envs, self.env_spec, self.env_kwargs,
+                                  buffers, backend, shared, float(obs_clip)))
             p.start()
             child.close()
             self.procs.append(p)
@@ -151,14 +151,14 @@ class WorkerCollector(Collector):
                                  self.lengths, by_env=True)
 
 
-def _worker_main(conn, k, K, env_id, buffers, backend, shared, obs_clip):
+def _worker_main(conn, k, K, env_spec, env_kwargs, buffers, backend, shared, obs_clip):
     # Ctrl-C is the main process's business: it finishes the batch, then stops us.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     import gymnasium as gym
 
     from . import kernels
     kernels.set_num_threads(1)
-    env = gym.make(env_id)
+    env = gym.make(env_spec, **env_kwargs)
     space = env.action_space
     low, high = space.low.astype(np.float32), space.high.astype(np.float32)
     buf = buffers[0]
