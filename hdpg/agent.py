@@ -187,7 +187,7 @@ class HDPG(SB3Methods):
             self.num_timesteps = self.episodes = 0
             self.recent_returns.clear()
         callback = learn_callbacks(self, callback, log_interval, tb_log_name,
-                                   reset_num_timesteps)
+                                   reset_num_timesteps, progress_bar)
         if self.env is None:
             if not self.env_id:
                 raise ValueError("this model has no env; pass one with set_env()")

@@ -312,11 +312,17 @@ class ProgressBarCallback(BaseCallback):
     :class:`EvalCallback` before it has run, the last evaluation's mean return and
     its falls.
 
-    On a terminal it is click's progress bar, redrawn after every update. Elsewhere
-    (a CI log, a file) it writes a plain line when another 10% of this call's steps
-    are done or a minute has passed since the last line, whichever comes first,
-    and a last line at the end.
+    On a terminal it is click's progress bar, redrawn after every update, its status
+    shortened to fit the terminal's width (:meth:`short_text`; a line that wraps
+    prints a new row at every redraw). Elsewhere (a CI log, a file) it writes a plain
+    line when another 10% of this call's steps are done or a minute has passed since
+    the last line, whichever comes first, and a last line at the end. A call that
+    starts part-way (a resumed run) first says where.
     """
+
+    BAR_WIDTH = 10
+    # click's line around the status: "  [bar]  pos/total  pct%  "
+    BAR_FIXED = 2 + 1 + BAR_WIDTH + 1 + 2 + 2 + 4 + 2
 
     EVERY_FRACTION = 0.1
     EVERY_SECONDS = 60.0
@@ -332,15 +338,20 @@ class ProgressBarCallback(BaseCallback):
         self._t0 = self._last_t = time.perf_counter()
         self._last_steps = self.start_timesteps
         self._written = True  # nothing new to write yet
+        if self.start_timesteps:
+            self._out.write(f"resuming at {self.start_timesteps} of {self.total_timesteps} "
+                            f"steps\n")
         if getattr(self._out, "isatty", lambda: False)():
             import click
             # The ETA is ours (of this call's rate): click's divides this call's time
             # by the absolute position, which is wrong for a resumed run.
             self._stack = contextlib.ExitStack()
-            self._bar = self._stack.enter_context(click.progressbar(
-                length=self.total_timesteps, file=self._out, width=20, show_pos=True,
-                show_percent=True, show_eta=False, item_show_func=lambda text: text))
-            self._bar.update(self.start_timesteps)
+            bar = click.progressbar(
+                length=self.total_timesteps, file=self._out, width=self.BAR_WIDTH,
+                show_pos=True, show_percent=True, show_eta=False,
+                item_show_func=lambda text: text)
+            bar.pos = self.start_timesteps  # drawn from there, not from 0
+            self._bar = self._stack.enter_context(bar)
 
     def text(self):
         """The status after the last update (without the bar and the position)."""
@@ -362,6 +373,25 @@ class ProgressBarCallback(BaseCallback):
                                                      else "")
         return text
 
+    def short_text(self, columns):
+        """The status in at most ``columns`` characters: the mean return, the last
+        evaluation, σ, the ETA and the speed, the last ones left out first."""
+        elapsed = time.perf_counter() - self._t0
+        done = self.num_timesteps - self.start_timesteps
+        rate = done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total_timesteps - self.num_timesteps) / rate if rate > 0 else math.inf
+        s = self.stats
+        parts = [f"ret {s.get('mean_return_100', math.nan):.1f}"
+                 if s.get("episodes") else "no episode yet"]
+        if self._eval is not None:
+            parts.append(f"eval {self._eval[0]:.1f}" + (f" {self._eval[1]} fell"
+                                                        if self._eval[1] else ""))
+        parts += [f"σ {s.get('sigma', math.nan):.3f}", f"ETA {_hms(eta)}",
+                  f"{rate:.0f} steps/s"]
+        while len(parts) > 1 and len("  ".join(parts)) > columns:
+            parts.pop()
+        return "  ".join(parts)[:max(columns, 0)]
+
     def line(self):
         """The plain line written where there is no terminal."""
         pct = 100 * self.num_timesteps // max(1, self.total_timesteps)  # floor, as click
@@ -371,7 +401,10 @@ class ProgressBarCallback(BaseCallback):
         if self.stats.get("eval_return") is not None:
             self._eval = (self.stats["eval_return"], self.stats.get("eval_falls"))
         if self._bar is not None:
-            self._bar.update(self.num_timesteps - self._last_steps, self.text())
+            import shutil
+            digits = 2 * len(str(self.total_timesteps)) + 1  # "pos/total"
+            columns = shutil.get_terminal_size((80, 24)).columns - self.BAR_FIXED - digits - 1
+            self._bar.update(self.num_timesteps - self._last_steps, self.short_text(columns))
             self._last_steps = self.num_timesteps
             return True
         now = time.perf_counter()

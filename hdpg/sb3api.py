@@ -246,12 +246,13 @@ class VerboseLog(BaseCallback):
         return True
 
 
-def learn_callbacks(model, callback, log_interval, tb_log_name, reset_num_timesteps):
+def learn_callbacks(model, callback, log_interval, tb_log_name, reset_num_timesteps,
+                    progress_bar=False):
     """``callback`` with SB3's own outputs of learn() added: the printed line of
-    ``verbose`` >= 1 every ``log_interval`` updates, and TensorBoard scalars with
-    ``tensorboard_log``."""
+    ``verbose`` >= 1 every ``log_interval`` updates (not beside a progress bar, which
+    shows the same), and TensorBoard scalars with ``tensorboard_log``."""
     extra = []
-    if model.verbose >= 1:
+    if model.verbose >= 1 and not progress_bar:
         extra.append(VerboseLog(max(1, int(log_interval or 1))))
     if model.tensorboard_log:
         extra.append(TensorBoardCallback(run_folder(model.tensorboard_log, tb_log_name,

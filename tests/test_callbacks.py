@@ -20,8 +20,8 @@ ENV = "InvertedPendulum-v4"
 TINY = dict(dim=32, update_every=200, epochs=1, critic_epochs=1, minibatch_size=100)
 
 
-def tiny_model(seed=0):
-    return HDPG(ENV, seed=seed, **TINY)
+def tiny_model(seed=0, **kw):
+    return HDPG(ENV, seed=seed, **TINY, **kw)
 
 
 class Recorder(BaseCallback):
@@ -206,13 +206,14 @@ def test_progress_bar_shows_absolute_counts_of_a_resumed_run():
     out = io.StringIO()
     drive(ProgressBarCallback(out), 321000, 1000000, [324000, 327000], stats)
     lines = out.getvalue().splitlines()
-    assert len(lines) == 1  # off a terminal: not every update; the last state at the end
-    assert lines[0].startswith("327000/1000000 (32%)")
-    assert "mean return (last 40 episodes) 12.5" in lines[0] and "ETA" in lines[0]
+    assert lines[0] == "resuming at 321000 of 1000000 steps"
+    assert len(lines) == 2  # off a terminal: not every update; the last state at the end
+    assert lines[1].startswith("327000/1000000 (32%)")
+    assert "mean return (last 40 episodes) 12.5" in lines[1] and "ETA" in lines[1]
     assert "3000/" not in out.getvalue() and "/679000" not in out.getvalue()
     tty = TTY()
     drive(ProgressBarCallback(tty), 321000, 1000000, [324000], stats)
-    assert "324000/1000000" in tty.getvalue() and "elapsed" in tty.getvalue()
+    assert "324000/1000000" in tty.getvalue() and "ETA" in tty.getvalue()
     assert "/679000" not in tty.getvalue()
 
 
@@ -347,3 +348,31 @@ def test_int16_needs_normalize_obs():
     with pytest.raises(ValueError, match="^int16 needs observation normalisation"):
         cfg.check_int16()
     assert HDPGConfig().check_int16().normalize_obs
+
+
+def test_progress_bar_fits_80_columns_and_starts_where_a_resume_starts(monkeypatch):
+    """On an 80-column terminal every redraw fits in the line (one that wraps prints a
+    new row per update); a resumed call says where it resumes and draws from there."""
+    import os
+    import shutil
+    monkeypatch.setattr(shutil, "get_terminal_size", lambda fallback=None: os.terminal_size((80, 24)))
+    tty = TTY()
+    stats = dict(episodes=500, mean_return_100=-1234.5, sigma=0.123)
+    updates = list(range(324000, 1_000_001, 3000))
+    drive(ProgressBarCallback(tty), 321000, 1_000_000, updates,
+          dict(stats, eval_return=-999.9, eval_falls=3))
+    text = tty.getvalue()
+    assert text.startswith("resuming at 321000 of 1000000 steps\n")
+    draws = [d.rstrip() for d in text.split("\n", 1)[1].replace("\x1b[?25l", "")
+             .replace("\x1b[?25h", "").split("\r") if d.strip()]
+    assert draws and all(len(d) <= 80 for d in draws), max(draws, key=len)
+    assert "0/1000000" not in text.replace("00/1000000", "")  # never drawn from 0
+    assert "ret -1234.5" in draws[-1] and "σ 0.123" in draws[-1]
+    assert "eval -999.9 3 fell" in draws[-1]
+
+
+def test_verbose_beside_a_progress_bar_prints_no_second_line(capsys):
+    tiny_model(verbose=1).learn(400, progress_bar=True)
+    assert "steps 200  updates 1" not in capsys.readouterr().out
+    tiny_model(verbose=1).learn(400)
+    assert "steps 200  updates 1" in capsys.readouterr().out
