@@ -35,6 +35,31 @@ def _option_for(f):
     return click.option(name, f.name, type=check.click_type(), default=None, help=help_text)
 
 
+# --help's sections of a command with hyperparameters: option name -> section; the
+# other hyperparameters are "Algorithm", the other options "Run".
+SECTIONS = ("Run", "Evaluation", "Algorithm", "Precision")
+SECTION_OF = {"eval_every": "Evaluation", "eval_episodes": "Evaluation",
+              "precision": "Precision", "projection": "Precision", "preset": "Algorithm",
+              **{name: "Algorithm" for name in HDPG_FIELDS if name not in ("precision",
+                                                                            "projection")}}
+
+
+class SectionedCommand(click.Command):
+    """A command whose --help lists its options in SECTIONS (run, evaluation, the
+    algorithm's hyperparameters, precision) instead of one flat list."""
+
+    def format_options(self, ctx, formatter):
+        rows = {name: [] for name in SECTIONS}
+        for param in self.get_params(ctx):
+            record = param.get_help_record(ctx)
+            if record is not None:
+                rows[SECTION_OF.get(param.name, "Run")].append(record)
+        for name in SECTIONS:
+            if rows[name]:
+                with formatter.section(f"{name} options"):
+                    formatter.write_dl(rows[name])
+
+
 def config_options(func):
     """Decorate a command with one option per HDPGConfig field (plus --preset)."""
     for f in reversed(dataclasses.fields(HDPGConfig)):

@@ -11,8 +11,8 @@ import click
 
 from hdpg.callbacks import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_EVERY
 
-from ._options import (build_config, config_options, config_overrides, env_options,
-                       make_env_or_fail, seed_option)
+from ._options import (SectionedCommand, build_config, config_options, config_overrides,
+                       env_options, make_env_or_fail, seed_option)
 
 
 def _write_curve(run, say_why=True):
@@ -23,7 +23,7 @@ def _write_curve(run, say_why=True):
                    err=True)
 
 
-@click.command("train")
+@click.command("train", cls=SectionedCommand)
 @click.option("--env", "env_id", required=True, help="gymnasium env id with Box spaces, "
               "e.g. Walker2d-v4, or module:EnvId for an env a module of yours registers "
               "(docs/custom-envs.md).")
@@ -54,9 +54,14 @@ def _write_curve(run, say_why=True):
               help="Episodes per evaluation, reset with seeds 0..K-1 (the episodes `hdpg eval "
                    "--episodes K` plays).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--tensorboard-log", type=click.Path(file_okay=False), default=None,
+              help="Write each update's figures as TensorBoard scalars (SB3's tags) to "
+                   "DIR/HDPG_k; a resumed run continues the last k. Needs a writer: pip "
+                   "install 'hdpg[tensorboard]'.")
 @config_options
 def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
-          checkpoint_every, threads, eval_every, eval_episodes, quiet, preset, **kwargs):
+          checkpoint_every, threads, eval_every, eval_episodes, quiet, tensorboard_log, preset,
+          **kwargs):
     """Train HDPG on ENV and write a run folder.
 
     The folder gets model.npz (atomically, every --checkpoint-every updates and at
@@ -87,6 +92,12 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
     if not resume and run.exists():
         raise click.ClickException(f"run folder {out} exists; pass --resume to continue it, "
                                    f"or choose another --out")
+    if tensorboard_log:
+        from hdpg.sb3api import summary_writer_class
+        try:
+            summary_writer_class()
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint="--tensorboard-log") from None
     if resume and not env_kwargs:
         env_kwargs = run.env_kwargs()  # the run's env, as it was started
     env = make_env_or_fail(env_id, num_envs, env_kwargs)  # checks the id and the spaces first
@@ -103,6 +114,7 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
         else:
             model = _start(run, env, env_id, cfg, dim, seed, preset, overrides)
         model.env_kwargs = env_kwargs  # the env's own: evaluation and resume make the same
+        model.tensorboard_log = tensorboard_log
         run.write_config(model, steps, preset=preset, num_envs=num_envs, command=sys.argv,
                          eval={"every": eval_every, "episodes": eval_episodes, "seed": 0},
                          env_kwargs=env_kwargs, gym_packages=gym_packages)

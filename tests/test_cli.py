@@ -447,3 +447,37 @@ def test_info_describes_an_exported_blob(tmp_path):
     assert r.exit_code == 0 and "exported blob" in r.output and "Q" in r.output
     (tmp_path / "cut.bin").write_bytes(data[:100])
     assert_one_line_error(run("info", tmp_path / "cut.bin"), 1, "not a valid one")
+
+
+def test_train_help_is_in_sections():
+    out = run("train", "--help").output
+    heads = [line for line in out.splitlines() if line.endswith("options:")]
+    assert heads == ["Run options:", "Evaluation options:", "Algorithm options:",
+                     "Precision options:"]
+    algorithm = out.split("Algorithm options:")[1].split("Precision options:")[0]
+    assert "--gamma" in algorithm and "--preset" in algorithm
+    assert "--steps INTEGER" not in algorithm and "--steps INTEGER" in out
+    assert "--tensorboard-log" in out.split("Evaluation options:")[0]
+
+
+def test_train_writes_tensorboard_scalars(tmp_path):
+    pytest.importorskip("tensorboardX")
+    out, tb = tmp_path / "run", tmp_path / "tb"
+    r = run("train", "--env", ENV, "--steps", 1000, "--out", out, "--tensorboard-log", tb,
+            "--eval-every", 0, *FAST)
+    assert r.exit_code == 0, r.output
+    assert [p.name for p in tb.iterdir()] == ["HDPG_1"]
+    assert any(f.name.startswith("events.out.tfevents") for f in (tb / "HDPG_1").iterdir())
+
+
+def test_tensorboard_log_without_a_writer_is_a_one_line_error(tmp_path, monkeypatch):
+    import builtins
+    real = builtins.__import__
+
+    def no_writer(name, *args, **kw):
+        if name in ("tensorboardX", "torch.utils.tensorboard") or name.startswith("torch"):
+            raise ImportError(name)
+        return real(name, *args, **kw)
+    monkeypatch.setattr(builtins, "__import__", no_writer)
+    r = run("train", "--env", ENV, "--out", tmp_path / "x", "--tensorboard-log", tmp_path / "tb")
+    assert_one_line_error(r, 2, "hdpg[tensorboard]")
