@@ -334,8 +334,29 @@ def _import_ray():
     return ray, tune
 
 
+def _reachable(address, timeout=3.0):
+    """None when a TCP connection to ``address`` ("host:port", "ray://host:port") opens
+    within ``timeout`` seconds, else why not: Ray itself retries an unreachable
+    address for minutes before it gives up."""
+    import socket
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        return None  # "auto" and the like: Ray finds the address itself
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout).close()
+    except OSError as e:
+        return f"{type(e).__name__}: {e.strerror or e}" if not isinstance(
+            e, socket.timeout) else f"no answer within {timeout:g} s"
+    return None
+
+
 def _init_ray(ray, address, workers):
     """Join the cluster at ``address``, or start a local instance of ``workers`` CPUs.
+
+    A local instance listens on the loopback address only, and Ray's usage statistics
+    are off unless the user turned them on (RAY_USAGE_STATS_ENABLED=1); an address that
+    does not answer within seconds is refused before Ray's own minutes of retries.
 
     Ray puts the driver's current folder first on every worker's import path unless
     the job has a working_dir. Run from a checkout of hdpg, the workers then imported
@@ -343,11 +364,16 @@ def _init_ray(ray, address, workers):
     hdpg this driver imported, and every trial failed (issue 12). An empty working_dir
     leaves each worker the import path of its own Python.
     """
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=True,
               logging_level="ERROR")
     with tempfile.TemporaryDirectory(prefix="hdpg-ray-") as empty:  # uploaded by ray.init
         kw["runtime_env"] = {"working_dir": empty}
         if address:
+            why = _reachable(address)
+            if why is not None:
+                raise SweepError(f"cannot reach the Ray cluster at {address} ({why}); is "
+                                 f"`ray start --head` running there, and the port open?")
             try:
                 ray.init(address=address, **kw)
             except ConnectionError as e:  # Ray's AuthenticationError (no token) is one too
@@ -355,7 +381,8 @@ def _init_ray(ray, address, workers):
         else:
             # address="local": a new instance even when `ray start` left one running
             # on this machine (a bare ray.init() would join it and refuse num_cpus).
-            ray.init(address="local", num_cpus=max(1, int(workers or os.cpu_count() or 1)), **kw)
+            ray.init(address="local", num_cpus=max(1, int(workers or os.cpu_count() or 1)),
+                     _node_ip_address="127.0.0.1", **kw)
 
 
 def _ray_spec_trainable(config):
