@@ -21,8 +21,17 @@ from ._options import (env_options, json_option, load_model_or_fail, make_env_or
 @seed_option
 @precision_option
 @json_option
+@click.option("--video", type=click.Path(dir_okay=False), default=None,
+              help="Also render the first --video-episodes episodes to FILE, an MP4 or a GIF "
+                   "by its extension (pip install 'hdpg[video]'; headless, MuJoCo renders "
+                   "with MUJOCO_GL=egl unless you set it).")
+@click.option("--video-episodes", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Episodes in the video.")
+@click.option("--video-fps", type=click.IntRange(min=1, max=100), default=30,
+              show_default=True, help="Frames per second of simulated time, at most.")
+@click.option("--force", is_flag=True, help="Overwrite --video's file if it exists.")
 def eval_cmd(model, env_id, env_kwargs, gym_packages, episodes, seed, precision, as_json,
-             other_env):
+             other_env, video, video_episodes, video_fps, force):
     """Evaluate MODEL's deterministic policy (the mean action, clipped).
 
     Episode i is reset with seed SEED+i, so a given seed always plays the same
@@ -35,7 +44,15 @@ def eval_cmd(model, env_id, env_kwargs, gym_packages, episodes, seed, precision,
       hdpg eval runs/Walker2d-v4-d1500-s0            # the run folder's model.npz
       hdpg eval model.npz --episodes 100 --json
       hdpg eval model.npz --env Walker2d-v5 --other-env --seed 7
+      hdpg eval runs/Walker2d-v5-d1500-s0 --episodes 1 --video walker.mp4
     """
+    if video:
+        from hdpg import video as vid
+        try:
+            vid.check_path(video, force)
+        except vid.VideoError as e:
+            raise click.BadParameter(str(e), param_hint="--video") from None
+        vid.headless_gl()  # before MuJoCo is imported
     from hdpg.agent import EnvError, ObservationError
     from hdpg.evaluate import evaluate
     m = load_model_or_fail(model)
@@ -47,6 +64,8 @@ def eval_cmd(model, env_id, env_kwargs, gym_packages, episodes, seed, precision,
     env_id = env_id or m.env_id
     if not env_id:
         raise click.BadParameter("the model names no env; pass one", param_hint="--env")
+    if video:
+        env_kwargs = dict(env_kwargs, render_mode="rgb_array")
     env = make_env_or_fail(env_id, env_kwargs=env_kwargs)
     try:
         try:
@@ -57,9 +76,12 @@ def eval_cmd(model, env_id, env_kwargs, gym_packages, episodes, seed, precision,
             policy = m.policy(precision)
         except ValueError as e:
             raise click.BadParameter(str(e), param_hint="--precision") from None
+        played = vid.FrameRecorder(env, video_episodes, video_fps) if video else env
         try:
-            res = evaluate(policy, env, episodes, seed)
-        except ObservationError as e:
+            res = evaluate(policy, played, episodes, seed)
+            if video:
+                vid.write(video, played.frames, played.fps)
+        except (ObservationError, ValueError) as e:  # vid.VideoError is a ValueError
             raise click.ClickException(str(e)) from None
     finally:
         env.close()
