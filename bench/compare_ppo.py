@@ -8,7 +8,7 @@ after the other (never at the same time, so they do not share the CPU).
 
 PPO: SB3's defaults otherwise (lr 3e-4, 10 epochs, minibatch 64, GAE 0.95,
 clip 0.2), with VecNormalize (observations and rewards) by default, since
-SB3 PPO learns far better with it here (SPEC.md); ``--ppo-no-normalize``
+SB3 PPO learns far better with it here (docs/algorithm.md); ``--ppo-no-normalize``
 turns it off. Episode returns are the raw env's (a Monitor under the
 normalisation), 100-episode means from SB3's 100-episode buffer.
 

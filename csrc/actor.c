@@ -1,6 +1,6 @@
 /*
  * actor.c -- the linear Gaussian actor: mean mu = X.C and the clipped policy
- * loss with its analytic gradient (SPEC.md, "Actor update").
+ * loss with its analytic gradient (docs/algorithm.md, "The actor and its gradient").
  *
  * C is held as Ct (m x D): row j is the model hypervector C_j, so every
  * product with it is a contiguous dot product over D.

@@ -1,6 +1,6 @@
 /*
  * critic.c -- HDC regression critic: V = real(Z . conj(M)) / D and the
- * sequential update of paper eq. 6 (SPEC.md, "Critic").
+ * sequential update of paper eq. 6 (docs/algorithm.md, "The critic (paper eq. 6)").
  */
 #include "hdpg_internal.h"
 

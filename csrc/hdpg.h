@@ -1,7 +1,7 @@
 /*
  * hdpg.h -- C99 kernels of HDPG, hyperdimensional policy-based RL.
  *
- * The math follows ../shared/SPEC.md (see docs/algorithm.md). Symbols:
+ * The math follows docs/algorithm.md ("The contract"). Symbols:
  *   n  observation size      m  action size
  *   D  hypervector dimension N  samples in a batch
  *   S  observations (N x n)  H  base hypervectors (n x D)  B  bias (D)
@@ -98,7 +98,7 @@ hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
                                    const float *targets, const int64_t *rows,
                                    float beta, int N, int D, int count);
 
-/* Clipped policy loss and its analytic gradient w.r.t. C (SPEC.md):
+/* Clipped policy loss and its analytic gradient w.r.t. C (docs/algorithm.md):
  *   mu = X.C;  logp_t = sum_j -(a_tj-mu_tj)^2/(2 sigma_j^2) - log sigma_j - log(2 pi)/2
  *   r_t = exp(logp_t - logp_old_t)
  *   l_t = min(r_t A_t, clip(r_t, 1-eps, 1+eps) A_t);  loss = -(1/N) sum_t l_t

@@ -218,7 +218,7 @@ def critic_update(cos_P, sin_P, M_re, M_im, targets, double beta, rows=None):
 
 def actor_grad(X, actions, logp_old, adv, C, sigma, double clip_eps,
                grad_out=None, logp_out=None, grad_log_sigma_out=None, rows=None):
-    """Clipped policy loss L and its analytic gradient w.r.t. C (SPEC.md).
+    """Clipped policy loss L and its analytic gradient w.r.t. C (docs/algorithm.md, "The contract").
 
     X (N, D), actions (N, m), logp_old (N,), adv (N,), C (D, m), sigma (m,) > 0.
     L = -(1/N) sum_t min(r_t A_t, clip(r_t, 1-eps, 1+eps) A_t),

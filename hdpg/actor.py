@@ -1,4 +1,4 @@
-"""Linear Gaussian actor over X = cos P: μ = X·C, A ~ N(μ, diag σ²) (SPEC.md).
+"""Linear Gaussian actor over X = cos P: μ = X·C, A ~ N(μ, diag σ²) (docs/algorithm.md).
 
 ``C`` (D x m) is zero-initialised and trained on the PPO clipped loss with the
 analytic gradient of ``kernels.actor_grad`` (no autodiff), by Adam or plain

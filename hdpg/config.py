@@ -9,7 +9,7 @@ a domain is stated once, beside its field. Rules that tie two fields together
 live in :meth:`HDPGConfig.validate`.
 
 The defaults are the settings that learned best in the measurements recorded in
-``shared/SPEC.md`` ("What is already known") and ``docs/algorithm.md``: bandwidth 3,
+``docs/algorithm.md`` ("The reference measurements" and after): bandwidth 3,
 Adam at 1e-4·σ/σ₀, σ₀ = 0.6 halving every 300k steps to 0.05, GAE λ = 0.95,
 per-batch advantage normalisation, a critic trained for 10 shuffled epochs at
 β = 0.05. ``preset="paper"`` gives the settings the paper states or implies
@@ -135,7 +135,7 @@ def _f(default, help, check: Constraint):
 
 @dataclass
 class HDPGConfig:
-    """Hyperparameters of HDPG (symbols as in SPEC.md)."""
+    """Hyperparameters of HDPG (symbols as in docs/algorithm.md, "The contract")."""
 
     dim: Optional[int] = _f(
         None, "Hypervector dimension D. Default by env id: HalfCheetah 1000, Walker2d 1500, "
@@ -148,7 +148,7 @@ class HDPGConfig:
         0.95, "GAE λ for advantages and critic targets; 1.0 is the paper's Monte Carlo "
               "return R_t - V(S_t).", check=unit_interval)
     critic_target: str = _f(
-        "gae", "What the critic regresses on: 'gae' (the λ-return Â_t + V(S_t)) or 'mc' (SPEC's "
+        "gae", "What the critic regresses on: 'gae' (λ-return Â_t + V(S_t)) or 'mc' (the paper's "
                "R_t: the discounted return to go plus γ^k·V at a truncation or batch end, "
                "whatever λ the advantages use).", check=one_of("gae", "mc"))
     clip_eps: float = _f(0.2, "PPO clip range ε of the probability ratio.", check=positive_finite)
@@ -168,7 +168,7 @@ class HDPGConfig:
     obs_norm_every: int = _f(
         0, "Merge the observations collected so far into the normaliser's statistics every "
            "k env steps while a batch is collected (k = 1: per step, as SB3's VecNormalize); "
-           "0 merges the batch once, after its update (SPEC: frozen during an update). Not "
+           "0 merges the batch once, after its update (as docs/algorithm.md says). Not "
            "with --num-envs worker processes.", check=non_negative_int)
     obs_clip: float = _f(10.0, "Clip normalised observations to ±obs_clip.",
                          check=positive_finite)
@@ -199,7 +199,7 @@ class HDPGConfig:
         check=one_of("adam", "sgd"))
     lr: float = _f(1e-4, "Actor learning rate at σ = σ₀.", check=positive_finite)
     lr_sigma_power: float = _f(
-        1.0, "The actor rate is lr·(σ/σ₀)^p: 1 for Adam (SPEC.md: a fixed rate with a "
+        1.0, "The actor rate is lr·(σ/σ₀)^p: 1 for Adam (docs/algorithm.md: fixed rate with a "
              "shrinking σ diverges), 2 suits plain gradient ascent, 0 keeps it fixed.",
         check=finite)
     adam_beta1: float = _f(0.9, "Adam β₁.", check=unit_interval_open_above)
@@ -226,7 +226,7 @@ class HDPGConfig:
     critic_epochs: int = _f(10, "Critic epochs over each batch.", check=positive_int)
     critic_shuffle: bool = _f(
         True, "Shuffle the critic's sample order every epoch (in trajectory order the "
-              "critic tracks only the latest samples; SPEC.md).", check=boolean)
+              "critic tracks only the latest samples; docs/algorithm.md).", check=boolean)
     parallel_update: bool = _f(
         True, "Run the critic's update in a second thread while the actor's runs (they are "
               "independent given the advantages; the result is bit-identical either way).",

@@ -51,7 +51,7 @@ class Critic:
     def update(self, cos_P, sin_P, targets, beta, plan):
         """Passes of paper eq. 6 over the batch, one per entry of ``plan``.
 
-        Order matters (SPEC.md): in trajectory order the critic tracks only the
+        Order matters (docs/algorithm.md): in trajectory order the critic tracks only the
         latest samples, so the default plan reshuffles every epoch. The kernel
         visits the rows in the plan's order without copying them (``rows=``).
         """

@@ -3,7 +3,7 @@
 The statistics are float64 and merged with the parallel form of Welford's
 algorithm (Chan et al.), so merging a batch gives the same mean and variance as
 one pass over all samples. They are frozen while a batch is collected and while
-the model is updated (SPEC.md), so the act kernel reads a fixed ``mean`` and
+the model is updated (docs/algorithm.md), so the act kernel reads a fixed ``mean`` and
 ``inv_std`` (float32 copies kept in step with the float64 state).
 """
 import numpy as np

@@ -58,7 +58,7 @@ class RolloutBuffer:
 
 def compute_returns(rewards, values, terminated, truncated, trunc_values, last_values,
                     gamma, lam):
-    """Critic targets R_t and advantages Â_t, GAE(λ) with SPEC.md's bootstrapping.
+    """Critic targets R_t and advantages Â_t, GAE(λ), bootstrapped as in docs/algorithm.md.
 
     All arrays are (T, K) except ``last_values`` (K). At step t of env k the next
     value is:

@@ -4,7 +4,7 @@ the critic, then the observation statistics (docs/algorithm.md):
 - the rewards trained on: raw, or scaled by the running std of the discounted
   return (``reward_scale``, hdpg/rewardscale.py);
 - the advantages: GAE(λ), normalised per batch; the critic's targets: the
-  λ-return, or SPEC's Monte Carlo R_t (``critic_target``; hdpg/rollout.py);
+  λ-return, or the paper's Monte Carlo R_t (``critic_target``; hdpg/rollout.py);
 - the actor: epochs of minibatch Adam (or SGD) on the clipped loss, the rate
   annealed linearly over the run (``lr_anneal``; hdpg/actor.py);
 - the critic: ``critic_epochs`` shuffled passes of paper eq. 6 (hdpg/critic.py,
@@ -30,7 +30,7 @@ def targets_and_advantages(buf, cfg, rewards=None):
     """(critic targets, advantages, explained variance) of a batch, float64, per sample.
 
     Advantages are GAE(λ); the targets are the λ-return, or with
-    ``critic_target='mc'`` SPEC's Monte Carlo R_t (λ = 1). ``rewards`` (T x K)
+    ``critic_target='mc'`` the paper's Monte Carlo R_t (λ = 1). ``rewards`` (T x K)
     replaces the buffer's raw rewards (reward scaling). The explained variance is
     that of the targets by the values the batch was collected with: those of the
     critic as the previous update left it, on samples it was not fitted to (see

@@ -1,4 +1,4 @@
-"""Independent float64 NumPy reference of the kernel math (SPEC.md), for tests.
+"""Independent float64 NumPy reference of the kernel math (docs/algorithm.md), for tests.
 
 Written from the spec, not from csrc: plain loops or direct formulas in
 float64, no shared code with the kernels.
@@ -53,7 +53,7 @@ def policy_loss(X, actions, logp_old, adv, C, sigma, eps):
 
 
 def policy_grad(X, actions, logp_old, adv, C, sigma, eps):
-    """SPEC.md's analytic gradient: (dL/dC, dL/dlog sigma, ratios)."""
+    """The contract's analytic gradient (docs/algorithm.md): (dL/dC, dL/dlog sigma, ratios)."""
     X, actions, C, sigma = (np.asarray(a, np.float64) for a in (X, actions, C, sigma))
     mu = X @ C
     r = np.exp(log_prob(actions, mu, sigma) - np.asarray(logp_old, np.float64))

@@ -129,7 +129,7 @@ def test_critic_update_is_eq6_in_order(N, D):
 
 
 def test_critic_update_beta_one_reaches_target():
-    """|e^{iP}|^2 = 1 per component, so beta = 1 moves V(S_t) onto R_t exactly (SPEC)."""
+    """|e^{iP}|^2 = 1 per component, so beta = 1 puts V(S_t) on R_t exactly (docs/algorithm.md)."""
     p = make(1, 5, 700, 1)
     c, s = K.encode(p["S"], p["H"], p["B"])
     M_re, M_im = p["M_re"].copy(), p["M_im"].copy()

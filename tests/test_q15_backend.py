@@ -49,7 +49,7 @@ def test_critic_update_saturates_like_golden():
 
 def test_critic_update_moves_value_by_beta_delta():
     """|e^{iP}|^2 = 1 per component, so one update moves V(S_t) by beta * delta
-    (SPEC.md); in fixed point up to the rounding of the steps and of cos^2 + sin^2."""
+    (docs/algorithm.md); in fixed point up to the rounding of the steps and of cos^2 + sin^2."""
     rng = np.random.default_rng(1)
     D = 1000
     c, s = encodings(rng, 1, D)

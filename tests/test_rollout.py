@@ -1,4 +1,4 @@
-"""Returns and advantages against hand-computed values (SPEC.md bootstrapping)."""
+"""Returns and advantages against hand-computed values (docs/algorithm.md, "The contract")."""
 import numpy as np
 import pytest
 
