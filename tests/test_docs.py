@@ -1,0 +1,331 @@
+"""The docs stay true: docs/api.md against the code, and README.md and docs/ against files
+a user does not have.
+
+docs/api.md has one ``## <dotted path>`` section per object. In a section, a line
+`` `Name(a, b=1)` `` gives the constructor's or the function's signature; a bullet
+``- `name(a, b=1)`, `other`: text`` names methods (with their parameters) and attributes;
+a table row ``| `field` | `default` | ... |`` names a dataclass field and its default.
+The tests check both ways: every public method and attribute of each object is named in
+its section (or in the section of a documented base class it inherits from), and every
+name the page gives exists, with the parameters and defaults shown.
+"""
+import ast
+import dataclasses
+import importlib
+import inspect
+import math
+import os
+import re
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+API = os.path.join(ROOT, "docs", "api.md")
+# Sections of api.md that describe no single object (and are not checked).
+NOT_OBJECTS = {"The kernels"}
+# The objects the page must cover.
+REQUIRED_SECTIONS = {
+    "hdpg.HDPG", "hdpg.HDPGConfig", "hdpg.callbacks", "hdpg.callbacks.BaseCallback",
+    "hdpg.callbacks.CallbackList", "hdpg.callbacks.FunctionCallback",
+    "hdpg.callbacks.SB3Callback", "hdpg.callbacks.ProgressBarCallback",
+    "hdpg.callbacks.CSVLogger", "hdpg.callbacks.CheckpointCallback",
+    "hdpg.callbacks.EvalCallback", "hdpg.evaluate.evaluate", "hdpg.evaluate.EvalResult",
+    "hdpg.errors", "hdpg.env.make_env",
+}
+CODE_SPAN = re.compile(r"`([A-Za-z_]\w*)(?:\((.*?)\))?`")
+
+
+# ---------------------------------------------------------------- the page
+def _resolve(path):
+    """The object a dotted path names (a module, or an attribute of one)."""
+    parts = path.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for name in parts[i:]:
+            obj = getattr(obj, name)
+        return obj
+    raise ImportError(path)
+
+
+def _bullet_heads(lines):
+    """The text of each bullet up to its first ': ' outside backticks (the names it
+    defines), joined over continuation lines."""
+    heads, current = [], None
+    for line in lines + [""]:
+        if line.startswith("- "):
+            if current is not None:
+                heads.append(current)
+            current = line[2:]
+        elif current is not None and line.startswith("  ") and line.strip():
+            current += " " + line.strip()
+        else:
+            if current is not None:
+                heads.append(current)
+            current = None
+    out = []
+    for text in heads:
+        ticks = 0
+        for i, ch in enumerate(text):
+            ticks += ch == "`"
+            if ch == ":" and ticks % 2 == 0 and text[i + 1:i + 2] in (" ", ""):
+                out.append(text[:i])
+                break
+        else:
+            out.append(text)
+    return out
+
+
+def parse_api():
+    """{section title: {"signature": params text or None, "names": {name: params text
+    or None}, "fields": {name: default text}}}."""
+    with open(API, encoding="utf-8") as f:
+        text = f.read()
+    sections = {}
+    for chunk in re.split(r"^## ", text, flags=re.M)[1:]:
+        title, _, body = chunk.partition("\n")
+        title = title.strip()
+        lines = body.split("\n")
+        last = title.split(".")[-1]
+        sig = None
+        for line in lines:
+            m = re.fullmatch(r"`" + re.escape(last) + r"\((.*)\)`", line.strip())
+            if m:
+                sig = m.group(1)
+                break
+        names = {}
+        for head in _bullet_heads(lines):
+            for m in CODE_SPAN.finditer(head):
+                names[m.group(1)] = m.group(2)
+        fields = {}
+        for line in lines:
+            m = re.match(r"\| `(\w+)` \| `(.*?)` \|", line)
+            if m:
+                fields[m.group(1)] = m.group(2)
+        sections[title] = dict(signature=sig, names=names, fields=fields)
+    return sections
+
+
+SECTIONS = parse_api()
+OBJECT_SECTIONS = {t: s for t, s in SECTIONS.items() if t not in NOT_OBJECTS}
+
+
+# ------------------------------------------------------------ the objects
+def _sample_instances(tmp_path):
+    """One instance of each documented class, for its instance attributes."""
+    from hdpg import HDPG, HDPGConfig, callbacks
+    from hdpg.evaluate import EvalResult
+    model = HDPG("Pendulum-v1", dim=16, update_every=64)
+    path = os.path.join(str(tmp_path), "m.npz")
+    model.save(path)
+    loaded = HDPG.load(path)
+    model.close()
+    return {
+        "hdpg.HDPG": [model, loaded],
+        "hdpg.HDPGConfig": [HDPGConfig()],
+        "hdpg.callbacks.BaseCallback": [callbacks.BaseCallback()],
+        "hdpg.callbacks.CallbackList": [callbacks.CallbackList([])],
+        "hdpg.callbacks.FunctionCallback": [callbacks.FunctionCallback(lambda m, s: None)],
+        "hdpg.callbacks.SB3Callback": [callbacks.SB3Callback(None)],
+        "hdpg.callbacks.ProgressBarCallback": [callbacks.ProgressBarCallback()],
+        "hdpg.callbacks.CSVLogger": [callbacks.CSVLogger(None)],
+        "hdpg.callbacks.CheckpointCallback": [callbacks.CheckpointCallback("x.npz")],
+        "hdpg.callbacks.EvalCallback": [callbacks.EvalCallback()],
+        "hdpg.evaluate.EvalResult": [EvalResult((1.0,), (1,), (False,))],
+    }
+
+
+def _public(names):
+    return {n for n in names if not n.startswith("_")}
+
+
+def _class_names(cls, instances):
+    """Public names of a class and of its instances."""
+    names = _public(dir(cls))
+    for obj in instances:
+        names |= _public(vars(obj))
+    return names
+
+
+def _inherited_from_documented(title, cls, instances, all_instances):
+    """Names ``cls`` gets unchanged from a base class that has a section of its own."""
+    out = set()
+    for base in cls.__mro__[1:]:
+        base_title = f"{base.__module__}.{base.__qualname__}"
+        if base_title not in OBJECT_SECTIONS:
+            continue
+        for n in _class_names(base, all_instances.get(base_title, [])):
+            if getattr(base, n, None) is getattr(cls, n, None):
+                out.add(n)
+    return out
+
+
+def _module_names(module):
+    """Public names a module defines: its functions, classes and constants (not what it
+    imports)."""
+    out = set()
+    for n, obj in vars(module).items():
+        if n.startswith("_") or inspect.ismodule(obj):
+            continue
+        if (inspect.isclass(obj) or inspect.isroutine(obj)) \
+                and getattr(obj, "__module__", None) != module.__name__:
+            continue
+        out.add(n)
+    return out
+
+
+def _documented(title):
+    s = OBJECT_SECTIONS[title]
+    return set(s["names"]) | set(s["fields"])
+
+
+def test_api_page_has_a_section_for_every_object():
+    missing = sorted(REQUIRED_SECTIONS - set(OBJECT_SECTIONS))
+    assert not missing, f"docs/api.md has no section for {missing}"
+    for title in OBJECT_SECTIONS:
+        _resolve(title)  # every section names an object that exists
+
+
+def test_api_page_names_every_public_method_and_attribute(tmp_path):
+    instances = _sample_instances(tmp_path)
+    problems = []
+    for title in sorted(OBJECT_SECTIONS):
+        obj = _resolve(title)
+        if inspect.ismodule(obj):
+            own = {n for n in _module_names(obj) if f"{title}.{n}" not in OBJECT_SECTIONS}
+        elif inspect.isclass(obj):
+            own = _class_names(obj, instances.get(title, [])) \
+                - _inherited_from_documented(title, obj, instances.get(title, []), instances)
+        else:
+            continue  # a function: its signature is checked below
+        missing = sorted(own - _documented(title))
+        if missing:
+            problems.append(f"{title}: {', '.join(missing)}")
+    assert not problems, "not named in docs/api.md (add them): " + "; ".join(problems)
+
+
+def _split_params(text):
+    """'a, b=1, **kw' -> [('a', None), ('b', '1'), ('**kw', None)]."""
+    out, depth, cur = [], 0, ""
+    for ch in text + ",":
+        if ch == "," and depth == 0:
+            if cur.strip():
+                name, eq, default = cur.strip().partition("=")
+                out.append((name.strip(), default.strip() if eq else None))
+            cur = ""
+            continue
+        depth += ch in "([{"
+        depth -= ch in ")]}"
+        cur += ch
+    return out
+
+
+def _value(text):
+    try:
+        return ast.literal_eval(text)
+    except ValueError:
+        return eval(text, {"__builtins__": {}}, {"inf": math.inf})  # e.g. -inf
+
+
+def _check_signature(where, func, text):
+    """Problems between a documented parameter list and the code's."""
+    try:
+        sig = inspect.signature(func)
+    except (TypeError, ValueError):
+        return [f"{where}: documented with parameters but not callable"]
+    actual = []
+    for p in sig.parameters.values():
+        if p.name in ("self", "cls"):
+            continue
+        star = {p.VAR_POSITIONAL: "*", p.VAR_KEYWORD: "**"}.get(p.kind, "")
+        actual.append((star + p.name, p.default))
+    shown = _split_params(text)
+    if [n for n, _ in shown] != [n for n, _ in actual]:
+        return [f"{where}: documented ({', '.join(n for n, _ in shown)}), "
+                f"code ({', '.join(n for n, _ in actual)})"]
+    problems = []
+    for (name, doc_default), (_, default) in zip(shown, actual):
+        has_default = default is not inspect.Parameter.empty
+        if (doc_default is not None) != has_default:
+            problems.append(f"{where}: {name} default shown {doc_default!r}, code "
+                            f"{default if has_default else 'none'!r}")
+        elif has_default and _value(doc_default) != default:
+            problems.append(f"{where}: {name}={doc_default} documented, code {default!r}")
+    return problems
+
+
+def test_every_name_on_the_api_page_exists_with_its_parameters(tmp_path):
+    instances = _sample_instances(tmp_path)
+    problems = []
+    for title, section in sorted(OBJECT_SECTIONS.items()):
+        obj = _resolve(title)
+        if section["signature"] is not None:
+            problems += _check_signature(title, obj, section["signature"])
+        elif not inspect.ismodule(obj):
+            problems.append(f"{title}: no signature line")
+        for name, params in section["names"].items():
+            found = hasattr(obj, name) or any(name in vars(i)
+                                               for i in instances.get(title, []))
+            if not found:
+                problems.append(f"{title}.{name}: does not exist")
+            elif params is not None:
+                problems += _check_signature(f"{title}.{name}", getattr(obj, name), params)
+    assert not problems, "docs/api.md is wrong: " + "; ".join(problems)
+
+
+def test_api_page_gives_every_config_field_with_its_default():
+    from hdpg import HDPGConfig
+    shown = OBJECT_SECTIONS["hdpg.HDPGConfig"]["fields"]
+    fields = {f.name: f.default for f in dataclasses.fields(HDPGConfig)}
+    assert sorted(shown) == sorted(fields)
+    wrong = {k: v for k, v in shown.items() if _value(v) != fields[k]}
+    assert not wrong, f"defaults in docs/api.md differ from HDPGConfig: {wrong}"
+
+
+# ------------------------------------------------ README.md and docs/
+def _doc_files():
+    files = [os.path.join(ROOT, "README.md")]
+    for folder, _, names in os.walk(os.path.join(ROOT, "docs")):
+        files += [os.path.join(folder, n) for n in sorted(names) if n.endswith(".md")]
+    return files
+
+
+@pytest.mark.parametrize("path", _doc_files(), ids=lambda p: os.path.relpath(p, ROOT))
+def test_docs_cite_no_spec_and_no_issue_number(path):
+    """SPEC.md is not in the repository and a user has no issue tracker: the docs state
+    what they mean (docs/algorithm.md, "The contract")."""
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    bad = []
+    for pattern in (r"\bSPEC\b", r"\bissues?\s*#?\s*\d+", r"(?<![\w&])#\d+\b"):
+        for m in re.finditer(pattern, text, flags=re.I if "issue" in pattern else 0):
+            line = text.count("\n", 0, m.start()) + 1
+            bad.append(f"line {line}: {m.group(0)!r}")
+    assert not bad, f"{os.path.relpath(path, ROOT)} cites " + ", ".join(bad)
+
+
+@pytest.mark.parametrize("path", _doc_files(), ids=lambda p: os.path.relpath(p, ROOT))
+def test_relative_links_in_docs_resolve(path):
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    broken = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", text):
+        if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            continue
+        if not os.path.exists(os.path.join(os.path.dirname(path), target.split("#")[0])):
+            broken.append(target)
+    assert not broken, f"{os.path.relpath(path, ROOT)}: broken links {broken}"
+
+
+def test_readme_starts_with_the_two_setup_commands():
+    """CI runs the second command; both stay exactly as they are, first in the README."""
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as f:
+        text = f.read()
+    blocks = re.findall(r"```sh\n(.*?)```", text, flags=re.S)
+    assert blocks[:2] == [
+        "python3 -m venv .venv && . .venv/bin/activate && pip install -e . && "
+        "hdpg train --env Walker2d-v4 --dim 1500\n",
+        'python3 -m venv .venv && . .venv/bin/activate && pip install ".[test]" && pytest\n',
+    ]
