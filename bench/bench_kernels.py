@@ -2,7 +2,7 @@
 and how far each is from this machine's own limits.
 
     python bench/bench_kernels.py                    # D=1500 n=17 m=6, batch 250 and 3000, 1 and 2 threads
-    python bench/bench_kernels.py --markdown         # the README table
+    python bench/bench_kernels.py --markdown         # the table of docs/performance.md
 
 Each timing is the median of repeated calls (after a warm-up); each C result
 is checked against the NumPy one before it is timed. Each thread count runs in

@@ -525,7 +525,7 @@ class CheckpointCallback(BaseCallback):
 # --------------------------------------------------------------- evaluation
 # hdpg train's defaults (--eval-every, --eval-episodes): ten points on a 1M-step
 # curve and ~5% more env steps (at most 5 x 1000 steps per 100k); what that costs
-# in time is in the README ("Using it").
+# in time is in docs/performance.md.
 DEFAULT_EVAL_EVERY = 100_000
 DEFAULT_EVAL_EPISODES = 5
 
