@@ -32,7 +32,7 @@ from .env import as_training_env, check_fits, check_spaces, env_id_of, make_env,
 from .errors import EnvError, ForcedStop, ModelFormatError, ObservationError
 from .normalizer import RunningNormalizer
 from .rewardscale import RewardScaler
-from .sb3api import SB3Methods, learn_callbacks, parse_args
+from .sb3api import SB3Methods, learn_callbacks, load_path, parse_args, save_path
 
 __all__ = ["HDPG", "EnvError", "ObservationError", "ForcedStop", "make_env"]
 
@@ -62,13 +62,16 @@ class HDPG(SB3Methods):
     config : an HDPGConfig (then ``preset`` and ``hyperparameters`` must be empty).
     vectorization : with num_envs > 1, "workers" (processes, one exchange per
         batch), "sync" or "async" (gymnasium's vector envs).
+    env_kwargs : with an env id, the env's keyword arguments (saved with the model, so
+        that evaluation and resuming make the same env).
     verbose : 1 prints a line of progress every ``log_interval`` updates of learn().
     **hyperparameters : any HDPGConfig field, or SB3 PPO's name for it
         (hdpg.sb3api.SB3_NAMES; SB3's ``HDPG("MlpPolicy", env, ...)`` works too).
     """
 
     def __init__(self, env, sb3_env=None, dim=None, seed=0, num_envs=1, preset="default",
-                 config=None, vectorization="workers", verbose=0, **hyperparameters):
+                 config=None, vectorization="workers", verbose=0, env_kwargs=None,
+                 **hyperparameters):
         env, dim, num_envs, hyperparameters, tensorboard_log = parse_args(
             env, sb3_env, dim, num_envs, hyperparameters)
         env_id = env if isinstance(env, str) else env_id_of(env)
@@ -82,9 +85,10 @@ class HDPG(SB3Methods):
             cfg.dim = dim
         self._setup(cfg, seed, env_id, verbose)
         self.tensorboard_log = tensorboard_log
+        self.env_kwargs = dict(env_kwargs or {})
         owns = isinstance(env, str)
         if owns:
-            env = make_env(env, num_envs, vectorization)
+            env = make_env(env, num_envs, vectorization, self.env_kwargs)
         env = as_training_env(env)
         obs_space, act_space = check_spaces(env)
         self._build(obs_space, act_space, cfg.dim_for(env_id), self.rng)
@@ -95,6 +99,7 @@ class HDPG(SB3Methods):
         self.config = cfg
         self.tensorboard_log = None
         self.env_id = env_id
+        self.env_kwargs = {}
         self.verbose = verbose
         self._seed_generators(seed)
         self.env = self.collector = None
@@ -102,6 +107,8 @@ class HDPG(SB3Methods):
         self.num_envs = 1
         self.num_timesteps = self.num_updates = self.episodes = 0
         self.recent_returns = collections.deque(maxlen=100)
+        # SB3's: {"r", "l"} of the last 100 episodes, the env's own when a Monitor says
+        self.ep_info_buffer = collections.deque(maxlen=100)
         self.last_stats = {}
 
     def _seed_generators(self, seed):
@@ -150,7 +157,7 @@ class HDPG(SB3Methods):
         """Attach an env (or an env id) to this model; its shapes and bounds must fit."""
         owns = isinstance(env, str)
         if owns:
-            env = make_env(env)
+            env = make_env(env, env_kwargs=self.env_kwargs)
         env = as_training_env(env)
         obs_space, act_space = check_fits(env, self.n, self.m, self.act_low, self.act_high)
         self.observation_space, self.action_space = obs_space, act_space
@@ -180,7 +187,7 @@ class HDPG(SB3Methods):
             self.num_timesteps = self.episodes = 0
             self.recent_returns.clear()
         callback = learn_callbacks(self, callback, log_interval, tb_log_name,
-                                   reset_num_timesteps)
+                                   reset_num_timesteps, progress_bar)
         if self.env is None:
             if not self.env_id:
                 raise ValueError("this model has no env; pass one with set_env()")
@@ -246,8 +253,9 @@ class HDPG(SB3Methods):
 
     # ------------------------------------------------------------ save/load
     def save(self, path):
-        """Write the model to ``path`` (model.npz format, atomically)."""
-        modelio.save_model(path, *modelio.state_of(self))
+        """Write the model to ``path`` (model.npz format, atomically); a path without a
+        suffix gets ".zip", as in SB3."""
+        modelio.save_model(save_path(path), *modelio.state_of(self))
 
     @classmethod
     def load(cls, path, env=None, num_envs=None, **overrides):
@@ -255,9 +263,11 @@ class HDPG(SB3Methods):
 
         ``env`` (an env, an id, or None) is attached when given; its shapes must
         fit the model (EnvError otherwise). Without one the model predicts, and
-        ``learn`` makes the env from the stored id. Raises FileNotFoundError or
+        ``learn`` makes the env from the stored id. ``path`` may leave out the ".zip"
+        that :meth:`save` added. Raises FileNotFoundError or
         hdpg.errors.ModelFormatError for a missing or bad file.
         """
+        path = load_path(path)
         arrays, meta = modelio.load_model(path)
         try:
             cfg = HDPGConfig.from_saved(meta["config"])
@@ -276,7 +286,7 @@ class HDPG(SB3Methods):
             raise ModelFormatError(f"{path}: {e}") from None
         self.meta = meta
         if isinstance(env, str):
-            env = make_env(env, num_envs or 1)
+            env = make_env(env, num_envs or 1, env_kwargs=self.env_kwargs)
             self.set_env(env)
             self._owns_env = True
         elif env is not None:

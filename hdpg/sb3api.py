@@ -68,6 +68,22 @@ def parse_args(env, sb3_env, dim, num_envs, hyperparameters):
     return env, dim, num_envs, translate(hyperparameters, num_envs), tensorboard_log
 
 
+def save_path(path):
+    """Where ``save(path)`` writes: ``path``, with ".zip" added when it has no suffix, as
+    SB3's save does (a model file is a zip archive whatever its name)."""
+    path = os.fspath(path)
+    return path if os.path.splitext(path)[1] else path + ".zip"
+
+
+def load_path(path):
+    """The file ``load(path)`` reads: ``path``, or ``path + ".zip"`` when only that exists
+    (SB3 loads "final" and "final.zip" alike)."""
+    path = os.fspath(path)
+    if not os.path.exists(path) and not path.endswith(".zip") and os.path.isfile(path + ".zip"):
+        return path + ".zip"
+    return path
+
+
 def translate(hyperparameters, num_envs):
     """HDPG's hyperparameters from a dict that may use SB3's names (a new dict);
     raises ValueError for an SB3 option HDPG cannot honour."""
@@ -230,12 +246,13 @@ class VerboseLog(BaseCallback):
         return True
 
 
-def learn_callbacks(model, callback, log_interval, tb_log_name, reset_num_timesteps):
+def learn_callbacks(model, callback, log_interval, tb_log_name, reset_num_timesteps,
+                    progress_bar=False):
     """``callback`` with SB3's own outputs of learn() added: the printed line of
-    ``verbose`` >= 1 every ``log_interval`` updates, and TensorBoard scalars with
-    ``tensorboard_log``."""
+    ``verbose`` >= 1 every ``log_interval`` updates (not beside a progress bar, which
+    shows the same), and TensorBoard scalars with ``tensorboard_log``."""
     extra = []
-    if model.verbose >= 1:
+    if model.verbose >= 1 and not progress_bar:
         extra.append(VerboseLog(max(1, int(log_interval or 1))))
     if model.tensorboard_log:
         extra.append(TensorBoardCallback(run_folder(model.tensorboard_log, tb_log_name,
