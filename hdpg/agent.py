@@ -45,6 +45,20 @@ def _count(name, value):
     return int(value)
 
 
+def _observation_rows(observation, n):
+    """(rows (K x n) float64, whether one observation was given) of what predict() takes;
+    ObservationError for a shape that does not fit or a NaN/inf."""
+    obs = np.asarray(observation, np.float64)
+    single = obs.ndim == 1
+    rows = obs.reshape(1, -1) if single else obs
+    if rows.ndim != 2 or rows.shape[1] != n:
+        raise ObservationError(f"observation of shape {obs.shape} does not fit this model "
+                               f"(observation size {n})")
+    if not np.all(np.isfinite(rows)):
+        raise ObservationError("observation holds NaN or inf")
+    return rows, single
+
+
 class HDPG(SB3Methods):
     """Hyperdimensional policy-based RL agent (see the module docstring).
 
@@ -112,8 +126,7 @@ class HDPG(SB3Methods):
         self.last_stats = {}
 
     def _seed_generators(self, seed):
-        """The training generator of ``seed``, and predict's, so that predicting never
-        draws from training's stream."""
+        """The training generator of ``seed``, and predict's (never training's stream)."""
         self.seed = int(seed)
         self.rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(self.seed)))
         self._predict_rng = np.random.default_rng([self.seed, 1])
@@ -215,14 +228,7 @@ class HDPG(SB3Methods):
         (HDPG has no recurrent state). Stochastic actions draw from a generator
         of their own, so predicting never changes training's random stream.
         """
-        obs = np.asarray(observation, np.float64)
-        single = obs.ndim == 1
-        rows = obs.reshape(1, -1) if single else obs
-        if rows.ndim != 2 or rows.shape[1] != self.n:
-            raise ObservationError(f"observation of shape {obs.shape} does not fit this model "
-                                   f"(observation size {self.n})")
-        if not np.all(np.isfinite(rows)):
-            raise ObservationError("observation holds NaN or inf")
+        rows, single = _observation_rows(observation, self.n)
         mu = self.action_mean(rows)
         if not deterministic:
             mu = mu + self.actor.sigma * self._predict_rng.standard_normal(mu.shape)
@@ -273,12 +279,8 @@ class HDPG(SB3Methods):
             cfg = HDPGConfig.from_saved(meta["config"])
         except (TypeError, ValueError) as e:
             raise ModelFormatError(f"{path}: bad hyperparameters ({e})") from None
-        for k, v in overrides.items():  # e.g. a longer run with another setting
-            if not hasattr(cfg, k):
-                raise ValueError(f"unknown hyperparameter {k!r}")
-            setattr(cfg, k, v)
-        self = cls.__new__(cls)
-        self._setup(cfg.validate(), meta["seed"], meta["env_id"])
+        self = cls.__new__(cls)  # overrides: e.g. a longer run with another setting
+        self._setup(cfg.with_overrides(**overrides), meta["seed"], meta["env_id"])
         self._build(*modelio.spaces_of(arrays), meta["dim"])
         try:
             modelio.restore(self, arrays, meta)

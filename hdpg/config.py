@@ -267,6 +267,16 @@ class HDPGConfig:
             raise ValueError(INT16_NEEDS_NORMALIZATION)
         return self
 
+    def with_overrides(self, **overrides) -> "HDPGConfig":
+        """This config with ``overrides`` set in place (an unknown name is a ValueError),
+        then validated."""
+        names = {f.name for f in dataclasses.fields(self)}
+        for k, v in overrides.items():
+            if k not in names:
+                raise ValueError(f"unknown hyperparameter {k!r}")
+            setattr(self, k, v)
+        return self.validate()
+
     def dim_for(self, env_id: Optional[str]) -> int:
         """D for this env: the explicit ``dim``, else the per-env default."""
         if self.dim is not None:
