@@ -32,19 +32,18 @@ summary from the seed folders without training.
 """
 import argparse
 import csv
-import inspect
 import io
 import json
-import math
 import os
 import sys
 import time
 
-import numpy as np
+# The statistics over seeds and the table are the library's (hdpg report prints the same).
+from hdpg.report import (BOOTSTRAP, EVAL_SEED, MD_HEADER, format_table, iqm_ci,  # noqa: F401
+                         json_safe, markdown_row, notes, over_seeds, seed_summary,
+                         task_summary)
 
-EVAL_SEED = 100           # the final evaluation's episode i is reset with seed 100 + i
 CHECKPOINT_EVERY = 10     # updates between checkpoints (a killed seed resumes from one)
-BOOTSTRAP = dict(method="percentile", confidence=0.95, n_resamples=10_000, random_state=0)
 SEED_COLUMNS = ["env", "dim", "seed", "steps", "final_mean_100", "best_mean_100", "best_step",
                 "final_over_best", "eval_mean", "eval_std", "eval_falls", "eval_episodes",
                 "eval_mean_length", "best_periodic_eval", "best_periodic_eval_step", "wall_s"]
@@ -160,128 +159,7 @@ def check_out(out, settings):
     write_json(path, settings)
 
 
-# --------------------------------------------------------------- statistics
-def iqm_ci(values, confidence=BOOTSTRAP["confidence"], n_resamples=BOOTSTRAP["n_resamples"],
-           random_state=BOOTSTRAP["random_state"]):
-    """(IQM, low, high): ``scipy.stats.trim_mean(x, 0.25)`` and its percentile bootstrap
-    interval over the values (NaN bounds for fewer than 2 values)."""
-    from scipy import stats
-    x = np.asarray(values, np.float64)
-    iqm = float(stats.trim_mean(x, 0.25))
-    if x.size < 2:
-        return iqm, math.nan, math.nan
-    # scipy >= 1.15 takes rng=, older releases random_state=
-    params = inspect.signature(stats.bootstrap).parameters
-    rng = ({"rng": np.random.default_rng(random_state)} if "rng" in params
-           else {"random_state": random_state})
-    res = stats.bootstrap((x,), lambda s, axis=-1: stats.trim_mean(s, 0.25, axis=axis),
-                          n_resamples=n_resamples, confidence_level=confidence,
-                          method="percentile", vectorized=True, **rng)
-    return iqm, float(res.confidence_interval.low), float(res.confidence_interval.high)
-
-
-def over_seeds(seeds, values):
-    """IQM with its interval, mean, and the worst seed of one number per seed."""
-    iqm, lo, hi = iqm_ci(values)
-    worst = int(np.argmin(values))
-    return dict(iqm=iqm, ci=[lo, hi], mean=float(np.mean(values)), min=float(values[worst]),
-                min_seed=seeds[worst], per_seed=[float(v) for v in values])
-
-
-def _num(v):
-    return math.nan if v is None else float(v)
-
-
-def seed_summary(rows, run, report=()):
-    """One seeds.csv row from a seed's progress rows and its run.json."""
-    curve = [r for r in rows if not math.isnan(_num(r.get("mean_return_100")))]
-    full = [r for r in curve if (r.get("episodes") or 0) >= 100] or curve
-    best = max(full, key=lambda r: r["mean_return_100"], default=None)
-    final = _num(curve[-1]["mean_return_100"]) if curve else math.nan
-    best_v = _num(best["mean_return_100"]) if best else math.nan
-    evals = [r for r in rows if not math.isnan(_num(r.get("eval_return")))]
-    best_eval = max(evals, key=lambda r: r["eval_return"], default=None)
-    ev = run["eval"]
-    out = dict(env=run["env"], dim=run["dim"], seed=run["seed"], steps=run["steps"],
-               final_mean_100=final, best_mean_100=best_v,
-               best_step=best["env_steps"] if best else None,
-               final_over_best=final / best_v if best_v > 0 else math.nan,
-               eval_mean=ev["mean_return"], eval_std=ev["std_return"], eval_falls=ev["falls"],
-               eval_episodes=ev["episodes"], eval_mean_length=ev["mean_length"],
-               best_periodic_eval=best_eval["eval_return"] if best_eval else None,
-               best_periodic_eval_step=best_eval["env_steps"] if best_eval else None,
-               wall_s=run["wall_s"])
-    for step in report:
-        at = next((r for r in curve if r["env_steps"] >= step), None)
-        out[f"at_{step}"] = _num(at["mean_return_100"]) if at else math.nan
-    return out
-
-
-def task_summary(settings, seed_rows):
-    """summary.json's contents from the settings and the seeds.csv rows."""
-    seeds = [r["seed"] for r in seed_rows]
-    n = len(seeds)
-    ratio = [r["final_over_best"] for r in seed_rows]
-    worst_ratio = min(range(n), key=lambda i: (math.isnan(ratio[i]), ratio[i]))
-    falls = sum(r["eval_falls"] for r in seed_rows)
-    episodes = sum(r["eval_episodes"] for r in seed_rows)
-    return dict(
-        env=settings["env"], dim=seed_rows[0]["dim"], steps=settings["steps"],
-        preset=settings["preset"], overrides=settings["overrides"], seeds=seeds, n_seeds=n,
-        iqm_trimmed_per_side=int(0.25 * n),
-        bootstrap=dict(BOOTSTRAP, resampled="seeds (rliable's stratified bootstrap for one "
-                                            "task)"),
-        train=over_seeds(seeds, [r["final_mean_100"] for r in seed_rows]),
-        best_train=over_seeds(seeds, [r["best_mean_100"] for r in seed_rows]),
-        final_over_best=dict(min=ratio[worst_ratio], min_seed=seeds[worst_ratio],
-                             per_seed=ratio),
-        eval=dict(over_seeds(seeds, [r["eval_mean"] for r in seed_rows]),
-                  episodes_per_seed=settings["eval_episodes"],
-                  reset_seeds=f"{EVAL_SEED}..{EVAL_SEED + settings['eval_episodes'] - 1}"),
-        falls=falls, eval_episodes=episodes, fall_rate=falls / episodes if episodes else math.nan)
-
-
 # ------------------------------------------------------------------ outputs
-MD_HEADER = ("| env | seeds × steps | training mean: IQM [95% CI] | worst seed | final / best "
-             "(worst) | deterministic eval: IQM [95% CI] | worst seed | falls |\n"
-             "|---|---|---|---|---|---|---|---|")
-
-
-def _steps_text(steps):
-    return f"{steps // 1_000_000}M" if steps % 1_000_000 == 0 else (
-        f"{steps // 1000}k" if steps % 1000 == 0 else str(steps))
-
-
-def _r(x):
-    """A return for the table: whole numbers from 100 up, one decimal below."""
-    return f"{x:.0f}" if abs(x) >= 100 else f"{x:.1f}"
-
-
-def markdown_row(s):
-    """summary.md's table row for one task."""
-    def ci(d):
-        return f"**{_r(d['iqm'])}** [{_r(d['ci'][0])}, {_r(d['ci'][1])}]"
-    fob = s["final_over_best"]
-    return (f"| {s['env']}, D = {s['dim']} | {s['n_seeds']} × {_steps_text(s['steps'])} | "
-            f"{ci(s['train'])} | {_r(s['train']['min'])} (s{s['train']['min_seed']}) | "
-            f"{fob['min']:.2f} (s{fob['min_seed']}) | {ci(s['eval'])} | "
-            f"{_r(s['eval']['min'])} (s{s['eval']['min_seed']}) | "
-            f"{s['falls']}/{s['eval_episodes']} ({100 * s['fall_rate']:.0f}%) |")
-
-
-def notes(s):
-    """What the numbers are, for under the table."""
-    b = s["bootstrap"]
-    return (f"IQM = scipy.stats.trim_mean(x, 0.25) over {s['n_seeds']} seeds: "
-            f"int(0.25 × {s['n_seeds']}) = {s['iqm_trimmed_per_side']} trimmed from each end; "
-            f"{100 * b['confidence']:.0f}% {b['method']} bootstrap over seeds "
-            f"({b['n_resamples']} resamples, random_state {b['random_state']}). Training mean: "
-            f"the last 100 episodes at {s['steps']} steps; final / best: against the best "
-            f"100-episode mean of the run. Eval: {s['eval']['episodes_per_seed']} deterministic "
-            f"episodes of each final model, reset with seeds {s['eval']['reset_seeds']}; falls: "
-            f"episodes the env ended before its time limit.")
-
-
 def _csv_text(columns, rows):
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
@@ -290,16 +168,6 @@ def _csv_text(columns, rows):
         w.writerow({k: ("" if v is None else f"{v:.6g}" if isinstance(v, float) else v)
                     for k, v in row.items()})
     return buf.getvalue()
-
-
-def _json_safe(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _json_safe(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_json_safe(x) for x in v]
-    return v
 
 
 def summarise(out, report=()):
@@ -328,7 +196,7 @@ def summarise(out, report=()):
     columns = SEED_COLUMNS + [k for k in seed_rows[0] if k.startswith("at_")]
     write_text(os.path.join(out, "seeds.csv"), _csv_text(columns, seed_rows))
     write_text(os.path.join(out, "curves.csv"), _csv_text(CURVE_COLUMNS, curves))
-    write_json(os.path.join(out, "summary.json"), _json_safe(summary))
+    write_json(os.path.join(out, "summary.json"), json_safe(summary))
     write_text(os.path.join(out, "summary.md"),
                f"{MD_HEADER}\n{markdown_row(summary)}\n\n{notes(summary)}\n")
     return summary, seed_rows
@@ -336,19 +204,7 @@ def summarise(out, report=()):
 
 def print_summary(results, file=None):
     """The table of every task, its notes and one line per seed."""
-    file = file or sys.stdout
-    print(MD_HEADER, file=file)
-    for summary, _ in results:
-        print(markdown_row(summary), file=file)
-    for summary, seed_rows in results:
-        print(f"\n{notes(summary)}\n\n{summary['env']}, per seed:", file=file)
-        for r in seed_rows:
-            best_step = "-" if r["best_step"] is None else r["best_step"]
-            print(f"  seed {r['seed']}: final {r['final_mean_100']:.1f}, best "
-                  f"{r['best_mean_100']:.1f} at {best_step} (final/best "
-                  f"{r['final_over_best']:.2f}); eval {r['eval_mean']:.1f} ± {r['eval_std']:.1f}, "
-                  f"{r['eval_falls']}/{r['eval_episodes']} fell, mean length "
-                  f"{r['eval_mean_length']:.0f}; training {r['wall_s']:.1f} s", file=file)
+    print(format_table(results), end="", file=file or sys.stdout)
 
 
 # --------------------------------------------------------------------- main
