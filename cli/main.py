@@ -15,6 +15,7 @@ COMMANDS = {
     "eval": ("eval", "eval_cmd", "Mean and std of a model's return over episodes."),
     "predict": ("predict", "predict", "Observations on stdin -> deterministic actions on stdout."),
     "info": ("info", "info", "What a model file is: env, sizes, D, steps trained."),
+    "report": ("report", "report", "Several run folders (seeds) in one table: IQM, CI, falls."),
     "export": ("export", "export", "A model -> the embeddable C runtime's binary or C array."),
     "bench": ("bench", "bench", "Speed, int16-vs-float32 accuracy and cost of the kernels."),
     "sweep": ("sweep", "sweep", "Train over a grid of envs, D, seeds, hyperparameters; Ray."),
