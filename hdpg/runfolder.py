@@ -7,7 +7,8 @@ Layout::
     progress.csv   one row per update (hdpg.callbacks.PROGRESS_COLUMNS; the eval_*
                    columns filled in the rows of updates that evaluated)
     config.json    what was run: env, steps, seed, D, hyperparameters, command, version
-    curve.png      the learning curve (when matplotlib is installed)
+    curve.png      the learning curve and the periodic evaluations, titled with env,
+                   D and seed (when matplotlib is installed)
 
 ::
 
@@ -78,24 +79,63 @@ def trim_progress(path, max_steps):
     write_text(path, out.getvalue())
 
 
+def curve_series(rows):
+    """What a learning curve plots from progress rows: ``(steps, means, eval_steps,
+    eval_returns)``, the 100-episode training mean against env steps and the periodic
+    deterministic evaluations (the rows with an ``eval_return``)."""
+    train = [r for r in rows
+             if r.get("env_steps") is not None and r.get("mean_return_100") is not None]
+    evals = [r for r in rows if r.get("env_steps") is not None
+             and r.get("eval_return") is not None and r["eval_return"] == r["eval_return"]]
+    return ([r["env_steps"] for r in train], [r["mean_return_100"] for r in train],
+            [r["env_steps"] for r in evals], [r["eval_return"] for r in evals])
+
+
+def curve_title(config, fallback=""):
+    """A curve's title from a run's config.json contents: "env, D = dim, seed s" (the
+    parts it records); ``fallback`` when it records none."""
+    config = config or {}
+    parts = [str(config["env"])] if config.get("env") is not None else []
+    if config.get("dim") is not None:
+        parts.append(f"D = {config['dim']}")
+    if config.get("seed") is not None:
+        parts.append(f"seed {config['seed']}")
+    return ", ".join(parts) or fallback
+
+
+def draw_curve(ax, rows, color=None, label=None):
+    """Draw :func:`curve_series` of ``rows`` on a matplotlib Axes: the training curve as
+    a line and the evaluations as markers of the same colour. Returns (line, markers)."""
+    steps, means, eval_steps, eval_returns = curve_series(rows)
+    line, = ax.plot(steps, means, color=color,
+                    label=f"{label}: training mean (100 episodes)" if label else
+                    "training mean (last 100 episodes)")
+    markers, = ax.plot(eval_steps, eval_returns, linestyle="none", marker="o",
+                       markersize=5, color=line.get_color(),
+                       label=f"{label}: deterministic eval" if label else "deterministic eval")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("return")
+    ax.grid(alpha=0.3)
+    return line, markers
+
+
 def write_curve(progress_path, png_path, title=""):
-    """``png_path`` (mean return against env steps) from a progress CSV, atomically.
-    Returns False, writing nothing, when matplotlib is missing."""
+    """``png_path`` from a progress CSV, atomically: the training mean (the last 100
+    episodes) against env steps and the periodic evaluations as markers
+    (:func:`draw_curve`). Returns False, writing nothing, when matplotlib is missing."""
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
         return False
-    rows = [r for r in read_progress(progress_path)
-            if r.get("env_steps") is not None and r.get("mean_return_100") is not None]
+    rows = read_progress(progress_path)
     fig, ax = plt.subplots(figsize=(6, 4))
     try:
-        ax.plot([r["env_steps"] for r in rows], [r["mean_return_100"] for r in rows])
-        ax.set_xlabel("env steps")
-        ax.set_ylabel("mean return (last 100 episodes)")
+        draw_curve(ax, rows)
+        if curve_series(rows)[2]:
+            ax.legend(fontsize="small")
         ax.set_title(title)
-        ax.grid(alpha=0.3)
         fig.tight_layout()
         with atomic_write(png_path, "wb") as f:
             fig.savefig(f, format="png", dpi=100)
@@ -222,7 +262,19 @@ class RunFolder:
         model.save(self.model_path)
         return model
 
+    def curve_title(self):
+        """curve.png's title: env, D and seed from config.json (:func:`curve_title`); the
+        folder's name when config.json is missing or records none of them."""
+        import json
+        try:
+            with open(self.config_path) as f:
+                config = json.load(f)
+        except (OSError, ValueError):
+            config = None
+        return curve_title(config if isinstance(config, dict) else None,
+                           fallback=os.path.basename(os.path.abspath(self.path)))
+
     def write_curve(self):
-        """curve.png from progress.csv; False when matplotlib is missing."""
-        return write_curve(self.progress_path, self.curve_path,
-                           title=os.path.basename(os.path.abspath(self.path)))
+        """curve.png from progress.csv (the training curve and the evaluations), titled
+        :meth:`curve_title`; False when matplotlib is missing."""
+        return write_curve(self.progress_path, self.curve_path, title=self.curve_title())
