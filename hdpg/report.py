@@ -437,6 +437,10 @@ def write_figure(runs, path):
         for ax, ((env, dim), group) in zip(axes[0], groups):
             for i, r in enumerate(group):
                 draw_curve(ax, r.rows, color=f"C{i % 10}", label=f"seed {r.seed}")
+            # one legend entry for every seed's lines and one for their markers
+            ax.plot([], [], color="gray", label="training mean (last 100 episodes)")
+            ax.plot([], [], linestyle="none", marker="o", color="gray",
+                    label="deterministic eval")
             ax.set_title(f"{env}, D = {dim}")
             ax.legend(fontsize="small")
         fig.tight_layout()

@@ -105,14 +105,15 @@ def curve_title(config, fallback=""):
 
 def draw_curve(ax, rows, color=None, label=None):
     """Draw :func:`curve_series` of ``rows`` on a matplotlib Axes: the training curve as
-    a line and the evaluations as markers of the same colour. Returns (line, markers)."""
+    a line and the evaluations as markers of the same colour. With a ``label`` (one run
+    among several) the line takes it and the markers stay out of the legend. Returns
+    (line, markers)."""
     steps, means, eval_steps, eval_returns = curve_series(rows)
     line, = ax.plot(steps, means, color=color,
-                    label=f"{label}: training mean (100 episodes)" if label else
-                    "training mean (last 100 episodes)")
+                    label=label if label else "training mean (last 100 episodes)")
     markers, = ax.plot(eval_steps, eval_returns, linestyle="none", marker="o",
                        markersize=5, color=line.get_color(),
-                       label=f"{label}: deterministic eval" if label else "deterministic eval")
+                       label=f"_{label}: deterministic eval" if label else "deterministic eval")
     ax.set_xlabel("env steps")
     ax.set_ylabel("return")
     ax.grid(alpha=0.3)

@@ -84,7 +84,7 @@ def test_draw_curve_without_evaluations(run):
     try:
         line, markers = draw_curve(ax, rows, color="C3", label="seed 3")
         assert len(markers.get_xdata()) == 0 and len(line.get_xdata()) == 2
-        assert line.get_label() == "seed 3: training mean (100 episodes)"
+        assert line.get_label() == "seed 3" and markers.get_label().startswith("_")
     finally:
         plt.close(fig)
 

@@ -207,8 +207,10 @@ def test_report_figure_draws_every_seed_and_its_evaluations(runs, tmp_path, monk
     assert [ax.get_title() for ax in axes[0]] == [f"{ENV}, D = 32", f"{ENV}, D = 16"]
     lines = axes[0][0].get_lines()
     assert [l.get_label() for l in lines] == [
-        "seed 0: training mean (100 episodes)", "seed 0: deterministic eval",
-        "seed 1: training mean (100 episodes)", "seed 1: deterministic eval"]
+        "seed 0", "_seed 0: deterministic eval", "seed 1", "_seed 1: deterministic eval",
+        "training mean (last 100 episodes)", "deterministic eval"]
+    assert [t.get_text() for t in axes[0][0].get_legend().get_texts()] == [
+        "seed 0", "seed 1", "training mean (last 100 episodes)", "deterministic eval"]
     evals = [(float(row["env_steps"]), float(row["eval_return"])) for row in progress(runs["a0"])
              if row["eval_return"]]
     assert len(evals) == 2  # at 500 and at the end
