@@ -30,7 +30,8 @@ import os
 
 import numpy as np
 
-__all__ = ["BOOTSTRAP", "EVAL_SEED", "EVAL_EPISODES", "MD_HEADER", "ReportError", "Run",
+__all__ = ["BOOTSTRAP", "EVAL_SEED", "EVAL_EPISODES", "MD_HEADER", "RUN_EVAL_KEYS",
+           "ReportError", "Run",
            "iqm_ci", "over_seeds", "seed_summary", "task_summary", "markdown_row", "notes",
            "seed_line", "format_table", "json_safe", "load_run", "evaluate_run", "group_runs",
            "summarise_runs", "report", "write_figure"]
@@ -38,6 +39,10 @@ __all__ = ["BOOTSTRAP", "EVAL_SEED", "EVAL_EPISODES", "MD_HEADER", "ReportError"
 EVAL_SEED = 100           # the final evaluation's episode i is reset with seed 100 + i
 EVAL_EPISODES = 10        # and bench/learning.py plays 10 of them
 BOOTSTRAP = dict(method="percentile", confidence=0.95, n_resamples=10_000, random_state=0)
+
+
+# what a run.json's final evaluation holds (EvalResult.to_dict())
+RUN_EVAL_KEYS = ("episodes", "mean_return", "std_return", "falls", "mean_length")
 
 
 class ReportError(ValueError):
@@ -291,12 +296,22 @@ def load_run(path):
         rows = read_progress(progress)
     except (OSError, ValueError, KeyError) as e:
         raise ReportError(f"{progress}: cannot read it ({type(e).__name__}: {e})") from None
+    missing = [c for c in ("env_steps", "mean_return_100") if rows and c not in rows[0]]
+    if missing:
+        raise ReportError(f"{progress}: no {', '.join(missing)} column; not hdpg's progress.csv")
+    rows = [r for r in rows if r.get("env_steps") is not None]
     if not any(r.get("mean_return_100") is not None for r in rows):
         raise ReportError(f"{progress}: no update with a training mean yet")
     run_json = os.path.join(path, "run.json")
     run = _read_json(run_json, "run.json") if os.path.isfile(run_json) else None
-    if run is not None and not isinstance(run.get("eval"), dict):
-        raise ReportError(f"{run_json}: no final evaluation (eval)")
+    if run is not None:
+        ev = run.get("eval")
+        missing = [k for k in ("steps", "wall_s") if k not in run] + (
+            [f"eval.{k}" for k in RUN_EVAL_KEYS if k not in ev] if isinstance(ev, dict)
+            else ["eval"])
+        if missing:
+            raise ReportError(f"{run_json}: no {', '.join(missing)} (bench/learning.py's "
+                              f"run.json holds the final evaluation)")
     if run is None and not os.path.isfile(os.path.join(path, MODEL)):
         raise ReportError(f"{path}: no {MODEL} to evaluate (and no run.json)")
     return Run(path, config, rows, run)
@@ -380,10 +395,9 @@ def summarise_runs(runs, evaluated):
             e = by_path[id(r)]["eval"]
             protocols.setdefault((e["episodes"], e.get("seed", EVAL_SEED)), []).append(r.seed)
         settings = dict(env=env, steps=steps[0] if len(steps) == 1 else [steps[0], steps[-1]])
-        for key in ("preset",):
-            values = {r.config.get(key) for r in group}
-            if len(values) == 1 and None not in values:
-                settings[key] = values.pop()
+        presets = {r.config.get("preset") for r in group}
+        if len(presets) == 1 and None not in presets:
+            settings["preset"] = presets.pop()
         if len(protocols) == 1:
             (episodes, seed), = protocols
             settings.update(eval_episodes=episodes, eval_seed=seed)
@@ -403,7 +417,8 @@ def report(runs, episodes=EVAL_EPISODES, seed=EVAL_SEED, log=None):
     evaluated = []
     for r in runs:
         if r.run is None and log is not None:
-            log(f"evaluating {r.path}/model.npz ({episodes} episodes, reset seeds "
+            model = os.path.join(r.path, "model.npz")
+            log(f"evaluating {model} ({episodes} episodes, reset seeds "
                 f"{_reset_seeds(seed, episodes)})")
         evaluated.append(r.run if r.run is not None else evaluate_run(r, episodes, seed))
     results = summarise_runs(runs, evaluated)

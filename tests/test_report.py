@@ -276,3 +276,32 @@ def test_bench_learning_uses_the_library():
     iqm, lo, hi = report.iqm_ci([1, 2, 3, 4, 100])
     assert iqm == 3.0 and (lo, hi) == pytest.approx(bootstrap_ci([1, 2, 3, 4, 100]))
     assert math.isnan(report.iqm_ci([7.0])[1])
+
+
+def test_report_bad_run_json_and_progress(runs, tmp_path):
+    d = tmp_path / "badrun"
+    shutil.copytree(runs["a0"], d)
+    (d / "run.json").write_text(json.dumps(dict(env=ENV, dim=32, seed=0, steps=1000,
+                                                wall_s=1.0, eval=dict(episodes=10))))
+    assert_one_line_error(run("report", d), "no eval.mean_return")
+    (d / "run.json").write_text("[1, 2]")
+    assert_one_line_error(run("report", d), "not a run.json")
+    d = tmp_path / "othercsv"
+    shutil.copytree(runs["a0"], d)
+    (d / "progress.csv").write_text("a,b\n1,2\n")
+    assert_one_line_error(run("report", d), "no env_steps, mean_return_100 column")
+
+
+def test_runs_of_different_lengths_in_one_row():
+    from hdpg import report
+    rows = [dict(env="Toy-v0", dim=8, seed=s, steps=st, final_mean_100=v, best_mean_100=v,
+                 best_step=st, final_over_best=1.0, eval_mean=v, eval_std=0.0, eval_falls=1,
+                 eval_episodes=10, eval_mean_length=5.0, wall_s=1.0)
+            for s, st, v in ((0, 1000, 1.0), (1, 2000, 3.0))]
+    s = report.task_summary(dict(env="Toy-v0", steps=[1000, 2000]), rows)
+    assert s["train"]["iqm"] == 2.0 and s["fall_rate"] == 0.1 and "preset" not in s
+    assert "| Toy-v0, D = 8 | 2 × 1k–2k |" in report.markdown_row(s)
+    assert "the last 100 episodes at 1000 to 2000 steps" in report.notes(s)
+    s = report.task_summary(dict(env="Toy-v0", steps=1000, eval_protocols=[
+        dict(episodes=10, seed=100, seeds=[0]), dict(episodes=5, seed=0, seeds=[1])]), rows)
+    assert "10 reset with seeds 100..109 (s0); 5 reset with seeds 0..4 (s1)" in report.notes(s)
