@@ -255,11 +255,21 @@ def test_report_bad_inputs(runs, tmp_path):
     (d / "model.npz").write_bytes(os.urandom(300))
     assert_one_line_error(run("report", d), "model.npz")
     assert_one_line_error(run("report", runs["a0"], runs["a0"]), "given twice")
+    assert run("report").exit_code == 2  # no RUN: click's usage error
+
+
+def test_report_figure_errors(runs, tmp_path):
+    """With matplotlib, a format it cannot write and a folder that is not there are one
+    line each; without it, --figure names the extra to install."""
+    import importlib.util
+    if importlib.util.find_spec("matplotlib") is None:
+        assert_one_line_error(run("report", runs["a0"], "--figure", tmp_path / "f.png"),
+                              "pip install 'hdpg[plot]'")
+        return
     assert_one_line_error(run("report", runs["a0"], "--figure", tmp_path / "f.xyz"),
                           "cannot write .xyz")
     assert_one_line_error(run("report", runs["a0"], "--figure", tmp_path / "no" / "f.png"),
                           "--figure")
-    assert run("report").exit_code == 2  # no RUN: click's usage error
 
 
 def test_bench_learning_uses_the_library():
