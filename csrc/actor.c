@@ -18,83 +18,58 @@ static inline size_t row_of(const int64_t *rows, int t)
 }
 
 /* Register blocking. Both passes over a minibatch's rows work on up to
- * HDPG_COL_BLOCK columns of C at once, so a row of X is read once for all of
- * them (pass 1) and a chunk of the gradient stays in registers for all the
+ * HDPG_MB columns of C at once, so a row of X is read once for all of them
+ * (pass 1) and a slice of the gradient stays in registers for all the
  * samples (pass 2). The block width is a compile-time constant in each
- * instance (the switch in the callers), so the compiler can keep the
- * accumulators in registers. Every sum keeps the order of the one-column
- * loops it replaces: the lanes of hdpg_dot (pass 1) and samples in order
- * (pass 2), so the results are the same bits as before blocking. */
-#define HDPG_COL_BLOCK 8
+ * instance (the switches in actor_lanes.h), so the compiler keeps the
+ * accumulators in registers; it is sized per path to its register file
+ * (see actor_lanes.h for the layout). Every sum keeps the order of the
+ * one-column loops it replaces: the lanes of hdpg_dot (pass 1) and samples in
+ * order (pass 2), so the results are the same bits on every path and for
+ * every block width. */
+#define HDPG_VW 4   /* default: SSE2 (x86-64), NEON (aarch64), scalar pairs elsewhere */
+#define HDPG_MB 3
+#define HDPG_GB 2
+#define HDPG_FN(x) x##_default
+#define HDPG_TGT
+#include "actor_lanes.h"
+#undef HDPG_VW
+#undef HDPG_MB
+#undef HDPG_GB
+#undef HDPG_FN
+#undef HDPG_TGT
+#if HDPG_X86_PATHS
+#define HDPG_VW 8   /* AVX2: 16 ymm */
+#define HDPG_MB 6
+#define HDPG_GB 6
+#define HDPG_FN(x) x##_avx2
+#define HDPG_TGT HDPG_TARGET_AVX2
+#include "actor_lanes.h"
+#undef HDPG_VW
+#undef HDPG_MB
+#undef HDPG_GB
+#undef HDPG_FN
+#undef HDPG_TGT
+#define HDPG_VW 16  /* AVX-512: 32 zmm */
+#define HDPG_MB 8
+#define HDPG_GB 8
+#define HDPG_FN(x) x##_avx512
+#define HDPG_TGT HDPG_TARGET_AVX512
+#include "actor_lanes.h"
+#undef HDPG_VW
+#undef HDPG_MB
+#undef HDPG_GB
+#undef HDPG_FN
+#undef HDPG_TGT
+#endif
 
-#define HDPG_INLINE static inline __attribute__((always_inline))
-
-/* HDPG_LANES floats as one value: a vector register (or two, or four) where
- * the target has them, so that the block's accumulators stay in registers.
- * Element-wise + and * round as the scalar loops do. Loads and stores go
- * through memcpy: rows of X are not aligned to the vector. */
-typedef float lanes_t __attribute__((vector_size(HDPG_LANES * sizeof(float))));
-
-HDPG_INLINE void lanes_load(lanes_t *v, const float *p)
-{
-    memcpy(v, p, sizeof *v);
-}
-
-/* out[j] = hdpg_dot(x, Ct_j, D) for the mb rows Ct_j of Ct (stride D). */
-HDPG_INLINE void dots_block(float *restrict out, const float *restrict x,
-                            const float *restrict Ct, int D, const int mb)
-{
-    lanes_t acc[HDPG_COL_BLOCK];
-    for (int j = 0; j < mb; j++)
-        acc[j] = (lanes_t){0};
-    int d = 0;
-    for (; d + HDPG_LANES <= D; d += HDPG_LANES) {
-        lanes_t xv, cv;
-        lanes_load(&xv, x + d);
-        for (int j = 0; j < mb; j++) {
-            lanes_load(&cv, Ct + (size_t)j * D + d);
-            acc[j] += xv * cv;
-        }
-    }
-    for (int j = 0; j < mb; j++) {
-        float a[HDPG_LANES];
-        memcpy(a, &acc[j], sizeof a);
-        for (int e = d, l = 0; e < D; e++, l++)
-            a[l] += x[e] * Ct[(size_t)j * D + e];
-        out[j] = hdpg_lanes_sum(a);
-    }
-}
-
-/* out[j] = hdpg_dot(x, Ct_j, D) for j < m. */
-HDPG_INLINE void row_dots(float *restrict out, const float *restrict x,
-                          const float *restrict Ct, int D, int m)
-{
-    for (int j0 = 0; j0 < m; j0 += HDPG_COL_BLOCK) {
-        const int mb = m - j0 < HDPG_COL_BLOCK ? m - j0 : HDPG_COL_BLOCK;
-        float *o = out + j0;
-        const float *c = Ct + (size_t)j0 * D;
-        switch (mb) {
-        case 1: dots_block(o, x, c, D, 1); break;
-        case 2: dots_block(o, x, c, D, 2); break;
-        case 3: dots_block(o, x, c, D, 3); break;
-        case 4: dots_block(o, x, c, D, 4); break;
-        case 5: dots_block(o, x, c, D, 5); break;
-        case 6: dots_block(o, x, c, D, 6); break;
-        case 7: dots_block(o, x, c, D, 7); break;
-        default: dots_block(o, x, c, D, 8); break;
-        }
-    }
-}
-
-/* mu[t, j] = X[row t] . Ct_j for the T samples (T x m). (Two samples at a
- * time, sharing the loads of Ct, measured no faster.) */
-HDPG_HOT
+/* mu[t, j] = X[row t] . Ct_j for the T samples (T x m). */
 static void minibatch_mean(float *restrict mu, const float *restrict X,
                            const int64_t *restrict rows, const float *restrict Ct,
                            int T, int D, int m)
 {
     HDPG_FOR_SAMPLES(T, 16,
-        row_dots(mu + (size_t)i * m, X + row_of(rows, i) * D, Ct, D, m));
+        HDPG_RUN(mean_row, (mu + (size_t)i * m, X + row_of(rows, i) * D, Ct, D, m)));
 }
 
 hdpg_status hdpg_actor_mean_f32(float *mu, const float *X, const float *Ct,
@@ -106,63 +81,12 @@ hdpg_status hdpg_actor_mean_f32(float *mu, const float *X, const float *Ct,
     return HDPG_OK;
 }
 
-/* gradT[j0 + j, d0:d1] = scale * sum_k G[k, j0 + j] X[row k, d0:d1] for
- * j < mb, over the Ta samples k in order. d0 is a multiple of HDPG_LANES. */
-HDPG_INLINE void grad_block(float *restrict gradT, const float *restrict X,
-                            const int *restrict row, const float *restrict G,
-                            float scale, int Ta, int D, int m, int j0, const int mb,
-                            int d0, int d1)
-{
-    int d = d0;
-    for (; d + HDPG_LANES <= d1; d += HDPG_LANES) {
-        lanes_t acc[HDPG_COL_BLOCK];
-        for (int j = 0; j < mb; j++)
-            acc[j] = (lanes_t){0};
-        for (int k = 0; k < Ta; k++) {
-            lanes_t xv;
-            lanes_load(&xv, X + (size_t)row[k] * D + d);
-            const float *restrict g = G + (size_t)k * m + j0;
-            for (int j = 0; j < mb; j++)
-                acc[j] += g[j] * xv;
-        }
-        for (int j = 0; j < mb; j++) {
-            const lanes_t v = acc[j] * scale;
-            memcpy(gradT + (size_t)(j0 + j) * D + d, &v, sizeof v);
-        }
-    }
-    if (d < d1) {  /* the last, partial block */
-        const int w = d1 - d;
-        float acc[HDPG_COL_BLOCK][HDPG_LANES] = {{0}};
-        for (int k = 0; k < Ta; k++) {
-            const float *restrict x = X + (size_t)row[k] * D + d;
-            const float *restrict g = G + (size_t)k * m + j0;
-            for (int j = 0; j < mb; j++)
-                for (int l = 0; l < w; l++)
-                    acc[j][l] += g[j] * x[l];
-        }
-        for (int j = 0; j < mb; j++)
-            for (int l = 0; l < w; l++)
-                gradT[(size_t)(j0 + j) * D + d + l] = acc[j][l] * scale;
-    }
-}
-
 /* gradT[:, d0:d1] = scale * X[row]^T G over the Ta samples, in order. */
-HDPG_HOT
 static void accumulate_xt_g(float *restrict gradT, const float *restrict X,
                             const int *restrict row, const float *restrict G,
                             float scale, int Ta, int D, int m, int d0, int d1)
 {
-    for (int j0 = 0; j0 < m; j0 += HDPG_COL_BLOCK) {
-        const int mb = m - j0 < HDPG_COL_BLOCK ? m - j0 : HDPG_COL_BLOCK;
-        switch (mb) {
-#define HDPG_GRAD_CASE(b) \
-        case b: grad_block(gradT, X, row, G, scale, Ta, D, m, j0, b, d0, d1); break;
-        HDPG_GRAD_CASE(1) HDPG_GRAD_CASE(2) HDPG_GRAD_CASE(3) HDPG_GRAD_CASE(4)
-        HDPG_GRAD_CASE(5) HDPG_GRAD_CASE(6) HDPG_GRAD_CASE(7)
-        default: grad_block(gradT, X, row, G, scale, Ta, D, m, j0, 8, d0, d1); break;
-#undef HDPG_GRAD_CASE
-        }
-    }
+    HDPG_RUN(xt_g, (gradT, X, row, G, scale, Ta, D, m, d0, d1));
 }
 
 /* G (T x m floats), then the T indices of the active samples' rows (ints). */

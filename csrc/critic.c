@@ -4,7 +4,16 @@
  */
 #include "hdpg_internal.h"
 
-HDPG_HOT
+HDPG_INLINE void value_row_body(float *restrict v, const float *restrict c,
+                                const float *restrict s, const float *restrict M_re,
+                                const float *restrict M_im, float inv_D, int D)
+{
+    *v = hdpg_dot2(c, M_re, s, M_im, D) * inv_D;
+}
+HDPG_PATHS(value_row, (float *restrict v, const float *restrict c, const float *restrict s,
+                       const float *restrict M_re, const float *restrict M_im, float inv_D, int D),
+           (v, c, s, M_re, M_im, inv_D, D))
+
 hdpg_status hdpg_critic_value_f32(float *V, const float *cos_P,
                                   const float *sin_P, const float *M_re,
                                   const float *M_im, int N, int D)
@@ -13,13 +22,14 @@ hdpg_status hdpg_critic_value_f32(float *V, const float *cos_P,
     HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);
     const float inv_D = 1.0f / (float)D;
     HDPG_FOR_SAMPLES(N, 64,
-        V[i] = hdpg_dot2(cos_P + (size_t)i * D, M_re, sin_P + (size_t)i * D, M_im, D) * inv_D);
+        HDPG_RUN(value_row, (V + i, cos_P + (size_t)i * D, sin_P + (size_t)i * D, M_re, M_im,
+                             inv_D, D)));
     return HDPG_OK;
 }
 
 /* M += step * (c, s), and return the dot of the updated M with the next
  * sample (cn, sn): one pass over D per sample instead of two. */
-static inline float update_and_dot_next(float *restrict M_re, float *restrict M_im,
+HDPG_INLINE float update_and_dot_next(float *restrict M_re, float *restrict M_im,
                                         const float *restrict c, const float *restrict s,
                                         float step,
                                         const float *restrict cn, const float *restrict sn,
@@ -48,20 +58,12 @@ static inline float update_and_dot_next(float *restrict M_re, float *restrict M_
     return acc[0];
 }
 
-HDPG_HOT
-hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
-                                   const float *cos_P, const float *sin_P,
-                                   const float *targets, const int64_t *rows,
-                                   float beta, int N, int D, int count)
+/* The serial loop of hdpg_critic_update_f32 (arguments checked). */
+HDPG_INLINE void update_loop_body(float *restrict M_re, float *restrict M_im,
+                                  const float *restrict cos_P, const float *restrict sin_P,
+                                  const float *restrict targets, const int64_t *restrict rows,
+                                  float beta, int D, int count)
 {
-    HDPG_CHECK(M_re && M_im && cos_P && sin_P && targets, HDPG_ERR_NULL);
-    HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);
-    if (!rows)
-        count = N;
-    HDPG_CHECK(count > 0, HDPG_ERR_SIZE);
-    if (rows)
-        for (int i = 0; i < count; i++)
-            HDPG_CHECK(rows[i] >= 0 && rows[i] < N, HDPG_ERR_VALUE);
     const float inv_D = 1.0f / (float)D;
     /* The dot with sample i is computed while applying the update of i-1;
      * hdpg_dot2 gives the very same sums for the first (same lanes, same order). */
@@ -76,5 +78,26 @@ hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
         dot = update_and_dot_next(M_re, M_im, c, s, step, cos_P + next * D, sin_P + next * D, D);
         r = next;
     }
+}
+HDPG_PATHS(update_loop, (float *restrict M_re, float *restrict M_im,
+                         const float *restrict cos_P, const float *restrict sin_P,
+                         const float *restrict targets, const int64_t *restrict rows,
+                         float beta, int D, int count),
+           (M_re, M_im, cos_P, sin_P, targets, rows, beta, D, count))
+
+hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
+                                   const float *cos_P, const float *sin_P,
+                                   const float *targets, const int64_t *rows,
+                                   float beta, int N, int D, int count)
+{
+    HDPG_CHECK(M_re && M_im && cos_P && sin_P && targets, HDPG_ERR_NULL);
+    HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);
+    if (!rows)
+        count = N;
+    HDPG_CHECK(count > 0, HDPG_ERR_SIZE);
+    if (rows)
+        for (int i = 0; i < count; i++)
+            HDPG_CHECK(rows[i] >= 0 && rows[i] < N, HDPG_ERR_VALUE);
+    HDPG_RUN(update_loop, (M_re, M_im, cos_P, sin_P, targets, rows, beta, D, count));
     return HDPG_OK;
 }

@@ -24,9 +24,8 @@
 #define HDPG_HALF_PI 1.57079632679489661923f
 #define HDPG_ROUND_MAGIC 12582912.0f /* 1.5 * 2^23 */
 
-HDPG_HOT
-void hdpg_sincos_block(float *restrict c, float *restrict s,
-                       const float *restrict x, int len)
+HDPG_INLINE void sincos_body(float *restrict c, float *restrict s,
+                             const float *restrict x, int len)
 {
     for (int i = 0; i < len; i++) {
         const float xi = x[i];
@@ -48,6 +47,14 @@ void hdpg_sincos_block(float *restrict c, float *restrict s,
         c[i] = fold ? cn : cp;
     }
 }
+HDPG_PATHS(sincos, (float *restrict c, float *restrict s, const float *restrict x, int len),
+           (c, s, x, len))
+
+void hdpg_sincos_block(float *restrict c, float *restrict s,
+                       const float *restrict x, int len)
+{
+    HDPG_RUN(sincos, (c, s, x, len));
+}
 
 hdpg_status hdpg_sincos_f32(float *c, float *s, const float *x, int len)
 {
@@ -57,27 +64,45 @@ hdpg_status hdpg_sincos_f32(float *c, float *s, const float *x, int len)
     return HDPG_OK;
 }
 
-HDPG_HOT
-void hdpg_encode_row(float *restrict cos_P, float *restrict sin_P,
-                     const float *restrict s, const float *restrict H,
-                     const float *restrict B, int n, int D)
+HDPG_INLINE void encode_row_body(float *restrict cos_P, float *restrict sin_P,
+                                 const float *restrict s, const float *restrict H,
+                                 const float *restrict B, int n, int D)
 {
     float p[HDPG_CHUNK];
     for (int d0 = 0; d0 < D; d0 += HDPG_CHUNK) {
         const int len = D - d0 < HDPG_CHUNK ? D - d0 : HDPG_CHUNK;
         hdpg_project_row(p, s, H, B, n, D, d0, len);
-        hdpg_sincos_block(cos_P + d0, sin_P + d0, p, len);
+        sincos_body(cos_P + d0, sin_P + d0, p, len);
     }
 }
+HDPG_PATHS(encode_row, (float *restrict cos_P, float *restrict sin_P, const float *restrict s,
+                        const float *restrict H, const float *restrict B, int n, int D),
+           (cos_P, sin_P, s, H, B, n, D))
 
-HDPG_HOT
+void hdpg_encode_row(float *restrict cos_P, float *restrict sin_P,
+                     const float *restrict s, const float *restrict H,
+                     const float *restrict B, int n, int D)
+{
+    HDPG_RUN(encode_row, (cos_P, sin_P, s, H, B, n, D));
+}
+
+HDPG_INLINE void project_row_body(float *restrict p, const float *restrict s,
+                                  const float *restrict H, const float *restrict B,
+                                  int n, int D)
+{
+    hdpg_project_row(p, s, H, B, n, D, 0, D);
+}
+HDPG_PATHS(project_row, (float *restrict p, const float *restrict s, const float *restrict H,
+                         const float *restrict B, int n, int D),
+           (p, s, H, B, n, D))
+
 hdpg_status hdpg_project_f32(float *P, const float *S, const float *H,
                              const float *B, int N, int n, int D)
 {
     HDPG_CHECK(P && S && H && B, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && n > 0 && D > 0, HDPG_ERR_SIZE);
     HDPG_FOR_SAMPLES(N, 16,
-        hdpg_project_row(P + (size_t)i * D, S + (size_t)i * n, H, B, n, D, 0, D));
+        HDPG_RUN(project_row, (P + (size_t)i * D, S + (size_t)i * n, H, B, n, D)));
     return HDPG_OK;
 }
 

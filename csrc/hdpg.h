@@ -59,6 +59,34 @@ int hdpg_get_num_threads(void);
 /* Set the number of OpenMP threads (no-op without OpenMP). n >= 1. */
 hdpg_status hdpg_set_num_threads(int n);
 
+/* ---- SIMD paths ----------------------------------------------------------
+ * The float32 kernels are compiled once per path (x86-64 gcc: SSE2, AVX2 and
+ * AVX-512F; elsewhere only HDPG_SIMD_DEFAULT) and every path gives the same
+ * bits: the same products, added in the same order, no contraction into FMA.
+ * The library starts on the widest path this CPU supports; hdpg_simd_set
+ * forces another (to bench or test one machine's paths). It also gates the
+ * int16 kernels' AVX2 path (hdpg_q15_simd_level). Not thread-safe: set the
+ * path before kernels run. */
+typedef enum {
+    HDPG_SIMD_DEFAULT = 0,  /* plain C vectorised for the base ISA (SSE2 on x86-64) */
+    HDPG_SIMD_AVX2 = 1,     /* x86-64 AVX2 (256-bit; FMA is never used) */
+    HDPG_SIMD_AVX512 = 2    /* x86-64 AVX-512F (512-bit) */
+} hdpg_simd;
+#define HDPG_SIMD_COUNT 3
+
+/* Nonzero when this build and this CPU can run `path`. */
+int hdpg_simd_supported(int path);
+
+/* The path the kernels run now. */
+int hdpg_simd_get(void);
+
+/* Run `path` from now on; HDPG_ERR_VALUE (and no change) when it is not
+ * supported here. */
+hdpg_status hdpg_simd_set(int path);
+
+/* "default", "avx2", "avx512" (NULL for a value that is not a path). */
+const char *hdpg_simd_name(int path);
+
 /* ---- float32 kernels ---------------------------------------------------- */
 
 /* P[i,d] = sum_k S[i,k] H[k,d] + B[d].  P: N x D. */

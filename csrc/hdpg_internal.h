@@ -16,14 +16,46 @@
 #include <omp.h>
 #endif
 
-/* Multi-versioned hot loops on x86-64 gcc (AVX2 when the CPU has it, SSE2
- * otherwise); plain code elsewhere. -ffp-contract is off under -std=c99, so
- * both versions round identically element by element. */
+/* SIMD paths (hdpg.h). On x86-64 gcc each hot loop is compiled three times,
+ * for the base ISA (SSE2), AVX2 and AVX-512F, by target attributes: the rest
+ * of the library needs no -mavx2. The path is chosen at run time by
+ * hdpg_simd_get() (simd.c), not by an ifunc resolver, so that it can be
+ * forced. -ffp-contract is off under -std=c99 and FMA is never enabled, so
+ * every path rounds identically element by element. Elsewhere (aarch64,
+ * armhf, clang, -DHDPG_NO_CLONES) there is one path, HDPG_SIMD_DEFAULT. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && \
-    !defined(HDPG_NO_CLONES) && defined(__ELF__)
-#define HDPG_HOT __attribute__((target_clones("avx512f", "avx2", "default")))
+    !defined(HDPG_NO_CLONES)
+#define HDPG_X86_PATHS 1
+#define HDPG_TARGET_AVX2 __attribute__((target("avx2")))
+#define HDPG_TARGET_AVX512 __attribute__((target("avx512f")))
 #else
-#define HDPG_HOT
+#define HDPG_X86_PATHS 0
+#endif
+
+#define HDPG_INLINE static inline __attribute__((always_inline))
+
+/* HDPG_PATHS(name, (params), (args)) defines name_default, name_avx2 and
+ * name_avx512: static void functions whose body is the always-inline
+ * name_body(args), so the one body is compiled for each target. HDPG_RUN(name,
+ * (args)) calls the one of the current path. (OpenMP regions stay outside the
+ * bodies: an outlined region would not inherit the target.) */
+#if HDPG_X86_PATHS
+#define HDPG_PATHS(name, params, args)                                          \
+    static void name##_default params { name##_body args; }                    \
+    HDPG_TARGET_AVX2 static void name##_avx2 params { name##_body args; }      \
+    HDPG_TARGET_AVX512 static void name##_avx512 params { name##_body args; }
+#define HDPG_RUN(name, args)                                                   \
+    do {                                                                       \
+        switch (hdpg_simd_get()) {                                             \
+        case HDPG_SIMD_AVX512: name##_avx512 args; break;                      \
+        case HDPG_SIMD_AVX2: name##_avx2 args; break;                          \
+        default: name##_default args; break;                                   \
+        }                                                                      \
+    } while (0)
+#else
+#define HDPG_PATHS(name, params, args) \
+    static void name##_default params { name##_body args; }
+#define HDPG_RUN(name, args) name##_default args
 #endif
 
 #define HDPG_LANES 16
@@ -52,7 +84,7 @@
  * lanes in a fixed pairwise order. hdpg_dot / hdpg_dot2 are the one-block
  * case, so a blocked sum equals them bit for bit (model.c's float32 path
  * streams over D this way and gives the actions of hdpg_act_f32). */
-static inline void hdpg_dot_lanes(float *restrict acc, const float *restrict x,
+HDPG_INLINE void hdpg_dot_lanes(float *restrict acc, const float *restrict x,
                                   const float *restrict y, int len)
 {
     int d = 0;
@@ -64,7 +96,7 @@ static inline void hdpg_dot_lanes(float *restrict acc, const float *restrict x,
 }
 
 /* Lanes of sum_d x1[d] y1[d] + x2[d] y2[d], in one pass. */
-static inline void hdpg_dot2_lanes(float *restrict acc, const float *restrict x1,
+HDPG_INLINE void hdpg_dot2_lanes(float *restrict acc, const float *restrict x1,
                                    const float *restrict y1, const float *restrict x2,
                                    const float *restrict y2, int len)
 {
@@ -77,7 +109,7 @@ static inline void hdpg_dot2_lanes(float *restrict acc, const float *restrict x1
 }
 
 /* The total of HDPG_LANES lanes (combined in place, pairwise). */
-static inline float hdpg_lanes_sum(float *acc)
+HDPG_INLINE float hdpg_lanes_sum(float *acc)
 {
     for (int w = HDPG_LANES / 2; w >= 1; w /= 2)
         for (int l = 0; l < w; l++)
@@ -86,7 +118,7 @@ static inline float hdpg_lanes_sum(float *acc)
 }
 
 /* sum_d x[d] y[d]. */
-static inline float hdpg_dot(const float *restrict x, const float *restrict y, int len)
+HDPG_INLINE float hdpg_dot(const float *restrict x, const float *restrict y, int len)
 {
     float acc[HDPG_LANES] = {0};
     hdpg_dot_lanes(acc, x, y, len);
@@ -94,7 +126,7 @@ static inline float hdpg_dot(const float *restrict x, const float *restrict y, i
 }
 
 /* sum_d x1[d] y1[d] + x2[d] y2[d], in one pass. */
-static inline float hdpg_dot2(const float *restrict x1, const float *restrict y1,
+HDPG_INLINE float hdpg_dot2(const float *restrict x1, const float *restrict y1,
                               const float *restrict x2, const float *restrict y2, int len)
 {
     float acc[HDPG_LANES] = {0};
@@ -104,7 +136,7 @@ static inline float hdpg_dot2(const float *restrict x1, const float *restrict y1
 
 /* s[k] = clip((float)obs[k] - mean[k]) * inv_std[k], +-clip): the normalised
  * observation of the float32 act path (hdpg_act_f32 and the model runtime). */
-static inline void hdpg_normalize_row(float *restrict s, const double *restrict obs,
+HDPG_INLINE void hdpg_normalize_row(float *restrict s, const double *restrict obs,
                                       const float *restrict mean,
                                       const float *restrict inv_std, float clip, int n)
 {
@@ -119,7 +151,7 @@ static inline void hdpg_normalize_row(float *restrict s, const double *restrict 
  * HDPG_PBLOCK columns keep their sums in registers across all n terms, so
  * only H streams from memory. */
 #define HDPG_PBLOCK 32
-static inline void hdpg_project_row(float *restrict p, const float *restrict s,
+HDPG_INLINE void hdpg_project_row(float *restrict p, const float *restrict s,
                                     const float *restrict H, const float *restrict B,
                                     int n, int D, int d0, int len)
 {

@@ -94,7 +94,8 @@ typedef struct {
 
 /* The path hdpg_<op>_q15 runs on this CPU: HDPG_Q15_SIMD_AVX2 or
  * HDPG_Q15_SIMD_NONE (also for builds with -DHDPG_Q15_PORTABLE or
- * -DHDPG_Q15_COMPACT, and on every CPU but x86-64). A query, no state. */
+ * -DHDPG_Q15_COMPACT, on every CPU but x86-64, and when hdpg_simd_set forced
+ * HDPG_SIMD_DEFAULT: the int16 kernels follow the float32 kernels' path). */
 int hdpg_q15_simd_level(void);
 
 /* HDPG_OK when every pointer, size and exponent of the model is valid. */

@@ -28,7 +28,8 @@
 int hdpg_q15_simd_level(void)
 {
 #if Q15_AVX2
-    if (__builtin_cpu_supports("avx2"))
+    /* AVX2 unless the float32 kernels' path was forced below it (hdpg_simd_set). */
+    if (__builtin_cpu_supports("avx2") && hdpg_simd_get() != HDPG_SIMD_DEFAULT)
         return HDPG_Q15_SIMD_AVX2;
 #endif
     return HDPG_Q15_SIMD_NONE;

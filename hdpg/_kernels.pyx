@@ -26,7 +26,7 @@ cnp.import_array()
 __all__ = [
     "project", "encode", "sincos", "actor_mean", "critic_value", "critic_update",
     "actor_grad", "act", "StepSampler", "has_openmp", "get_num_threads", "set_num_threads",
-    "KernelError", "STATUS_OK", "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
+    "SIMD_PATHS", "simd_path", "simd_supported", "set_simd_path", "KernelError", "STATUS_OK", "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
     "STATUS_FORMAT", "STATUS_CHECKSUM", "STATUS_NONFINITE",
 ]
 
@@ -111,6 +111,52 @@ def set_num_threads(int n):
     if n < 1:
         raise ValueError(f"number of threads must be >= 1, got {n}")
     _raise_status(hdpg_set_num_threads(n), "set_num_threads")
+
+
+# ---- SIMD paths (csrc/hdpg.h): every path gives the same bits --------------------
+SIMD_PATHS = tuple(hdpg_simd_name(p).decode() for p in range(HDPG_SIMD_COUNT))
+
+
+def simd_path():
+    """The SIMD path the kernels run: "default" (SSE2 on x86-64; the only path
+    elsewhere), "avx2" or "avx512". The widest this CPU has, unless the
+    environment variable HDPG_SIMD (read at import) or set_simd_path chose another."""
+    return SIMD_PATHS[hdpg_simd_get()]
+
+
+def simd_supported():
+    """The SIMD paths this build can run on this CPU (a tuple of names)."""
+    return tuple(name for p, name in enumerate(SIMD_PATHS) if hdpg_simd_supported(p))
+
+
+def set_simd_path(name):
+    """Run the float32 kernels (and the int16 kernels' AVX2 path, which needs
+    "avx2" or wider) on the SIMD path `name`. All paths give the same bits;
+    this is for benchmarks and tests. ValueError for a path this CPU or build
+    cannot run (never an illegal instruction)."""
+    if name not in SIMD_PATHS:
+        raise ValueError(f"unknown SIMD path {name!r}: the paths are {', '.join(SIMD_PATHS)}")
+    cdef int p = SIMD_PATHS.index(name)
+    if hdpg_simd_set(p) != HDPG_OK:
+        raise ValueError(f"SIMD path {name!r} is not supported here: this CPU and build "
+                         f"support {', '.join(simd_supported())}")
+    import sys
+    q15 = sys.modules.get("hdpg._q15")
+    if q15 is not None:
+        q15._follow_simd_path()
+
+
+def _simd_from_env():
+    import os
+    name = os.environ.get("HDPG_SIMD", "").strip().lower()
+    if name:
+        try:
+            set_simd_path(name)
+        except ValueError as e:
+            raise RuntimeError(f"HDPG_SIMD={name}: {e}") from None
+
+
+_simd_from_env()
 
 
 def project(S, H, B, out=None):

@@ -57,6 +57,16 @@ cdef inline double *_f64(cnp.ndarray a) noexcept nogil:
     return <double *>cnp.PyArray_DATA(a)
 
 
+def _follow_simd_path():
+    """Run this extension's copy of the kernels on hdpg._kernels' SIMD path
+    (hdpg.kernels.set_simd_path calls it; each extension links its own copy)."""
+    from hdpg import _kernels
+    hdpg_simd_set(_kernels.SIMD_PATHS.index(_kernels.simd_path()))
+
+
+_follow_simd_path()
+
+
 def simd_level():
     """The path the kernels run on this CPU without ``portable=True``: SIMD_AVX2 or
     SIMD_NONE (portable C)."""

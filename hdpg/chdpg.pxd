@@ -17,6 +17,12 @@ cdef extern from "hdpg.h" nogil:
     int hdpg_get_num_threads()
     hdpg_status hdpg_set_num_threads(int n)
 
+    int HDPG_SIMD_COUNT
+    int hdpg_simd_supported(int path)
+    int hdpg_simd_get()
+    hdpg_status hdpg_simd_set(int path)
+    const char *hdpg_simd_name(int path)
+
     hdpg_status hdpg_project_f32(float *P, const float *S, const float *H,
                                  const float *B, int N, int n, int D)
     hdpg_status hdpg_encode_f32(float *cos_P, float *sin_P, const float *S,

@@ -10,6 +10,12 @@ A status other than HDPG_OK from a C kernel -- float32 here, or int16 in
 ``hdpg._q15`` -- raises ``KernelError``, a ValueError with ``.status`` (one of
 the ``STATUS_*`` codes of csrc/hdpg.h) and ``.status_name``; e.g. an
 observation holding NaN or inf gives ``STATUS_NONFINITE``.
+
+The kernels are compiled for several SIMD paths ("default", i.e. SSE2 on
+x86-64 and the only path elsewhere; "avx2"; "avx512") that give the same bits.
+They run the widest this CPU has; ``HDPG_SIMD=<path>`` in the environment (read
+at import; a path this CPU cannot run is a RuntimeError) or ``set_simd_path``
+chooses another, and ``simd_path()`` names the one that runs.
 """
 import os
 
@@ -22,6 +28,7 @@ try:
         STATUS_OK,
         STATUS_SIZE,
         STATUS_VALUE,
+        SIMD_PATHS,
         KernelError,
         StepSampler,
         act,
@@ -34,6 +41,9 @@ try:
         has_openmp,
         project,
         set_num_threads,
+        set_simd_path,
+        simd_path,
+        simd_supported,
         sincos,
     )
 except ModuleNotFoundError as e:
@@ -56,6 +66,6 @@ if "OMP_NUM_THREADS" not in os.environ:
 __all__ = [
     "project", "encode", "sincos", "actor_mean", "critic_value", "critic_update",
     "actor_grad", "act", "StepSampler", "has_openmp", "get_num_threads", "set_num_threads",
-    "KernelError", "STATUS_OK", "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
+    "SIMD_PATHS", "simd_path", "simd_supported", "set_simd_path", "KernelError", "STATUS_OK", "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
     "STATUS_FORMAT", "STATUS_CHECKSUM", "STATUS_NONFINITE",
 ]
