@@ -36,6 +36,46 @@ HDPG_TGT HDPG_INLINE HDPG_FN(vec_t) HDPG_FN(load)(const float *p)
     return v;
 }
 
+/* hdpg_lanes_sum of the 16 lanes in acc, in registers: with the lanes as
+ * four quads Q0..Q3 (lanes 4i..4i+3), the pairwise steps w = 8, 4 are
+ * R = (Q0 + Q2) + (Q1 + Q3) and w = 2, 1 are (R0 + R2) + (R1 + R3). (Going
+ * through a float[16] instead stalls on store forwarding: ~70 cycles a sum.) */
+typedef float HDPG_FN(quad_t) __attribute__((vector_size(4 * sizeof(float))));
+HDPG_TGT HDPG_INLINE float HDPG_FN(lanes_total)(const HDPG_FN(vec_t) *acc)
+{
+    HDPG_FN(quad_t) lo, hi;
+#if HDPG_VW == 4
+    lo = acc[0] + acc[2];
+    hi = acc[1] + acc[3];
+#else
+    typedef float oct_t __attribute__((vector_size(8 * sizeof(float))));
+#if HDPG_VW == 8
+    const oct_t t = acc[0] + acc[1];                /* (Q0 + Q2, Q1 + Q3) */
+#else
+    oct_t t0, t1;                                   /* one register: (Q0 Q1, Q2 Q3) */
+    memcpy(&t0, &acc[0], sizeof t0);
+    memcpy(&t1, (const char *)&acc[0] + sizeof t0, sizeof t1);
+    const oct_t t = t0 + t1;
+#endif
+    memcpy(&lo, &t, sizeof lo);
+    memcpy(&hi, (const char *)&t + sizeof lo, sizeof hi);
+#endif
+    const HDPG_FN(quad_t) r = lo + hi;
+    return (r[0] + r[2]) + (r[1] + r[3]);
+}
+
+/* acc += x * c on the first w < 16 lanes, for the tail of a row: x and c
+ * zero-padded to 16, so the other lanes add +0 (exact: a lane that starts at
+ * +0 is never -0 in round-to-nearest, so a + 0 = a bit for bit). */
+HDPG_TGT HDPG_INLINE void HDPG_FN(tail_add)(HDPG_FN(vec_t) *acc, const float *xpad,
+                                            const float *c, int w)
+{
+    float cpad[HDPG_LANES] = {0};
+    memcpy(cpad, c, (size_t)w * sizeof *c);
+    for (int q = 0; q < HDPG_NV; q++)
+        acc[q] += HDPG_FN(load)(xpad + q * HDPG_VW) * HDPG_FN(load)(cpad + q * HDPG_VW);
+}
+
 /* out[j] = hdpg_dot(x, Ct_j, D) for the mb rows Ct_j of Ct (stride D). */
 HDPG_TGT HDPG_INLINE void HDPG_FN(dots_block)(float *restrict out, const float *restrict x,
                                               const float *restrict Ct, int D, const int mb)
@@ -51,14 +91,14 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(dots_block)(float *restrict out, const float *
             for (int j = 0; j < mb; j++)
                 acc[j][q] += xv * HDPG_FN(load)(Ct + (size_t)j * D + d + q * HDPG_VW);
         }
-    for (int j = 0; j < mb; j++) {
-        float a[HDPG_LANES];
-        for (int q = 0; q < HDPG_NV; q++)
-            memcpy(a + q * HDPG_VW, &acc[j][q], sizeof acc[j][q]);
-        for (int e = d, l = 0; e < D; e++, l++)
-            a[l] += x[e] * Ct[(size_t)j * D + e];
-        out[j] = hdpg_lanes_sum(a);
+    if (d < D) {
+        float xpad[HDPG_LANES] = {0};
+        memcpy(xpad, x + d, (size_t)(D - d) * sizeof *x);
+        for (int j = 0; j < mb; j++)
+            HDPG_FN(tail_add)(acc[j], xpad, Ct + (size_t)j * D + d, D - d);
     }
+    for (int j = 0; j < mb; j++)
+        out[j] = HDPG_FN(lanes_total)(acc[j]);
 }
 
 /* out[j] = hdpg_dot(x, Ct_j, D) for j < m: one sample's mu. */
