@@ -27,6 +27,16 @@ static inline size_t row_of(const int64_t *rows, int t)
  * one-column loops it replaces: the lanes of hdpg_dot (pass 1) and samples in
  * order (pass 2), so the results are the same bits on every path and for
  * every block width. */
+/* Samples per pass of the gradient over D (their rows of X: 32 x 6 KB at
+ * D = 1500, in L2). */
+#define HDPG_GRAD_ROWS 32
+/* Samples per pass of the mean over a chunk of C (HDPG_CHUNK columns). */
+#ifndef HDPG_MEAN_ROWS
+#define HDPG_MEAN_ROWS 16
+#endif
+#ifndef HDPG_MEAN_CHUNK
+#define HDPG_MEAN_CHUNK 512
+#endif
 #define HDPG_VW 4   /* default: SSE2 (x86-64), NEON (aarch64), scalar pairs elsewhere */
 #define HDPG_MB 3
 #define HDPG_GB 2
@@ -63,13 +73,18 @@ static inline size_t row_of(const int64_t *rows, int t)
 #undef HDPG_TGT
 #endif
 
-/* mu[t, j] = X[row t] . Ct_j for the T samples (T x m). */
+/* mu[t, j] = X[row t] . Ct_j for the T samples (T x m), HDPG_MEAN_ROWS
+ * samples per task. */
 static void minibatch_mean(float *restrict mu, const float *restrict X,
                            const int64_t *restrict rows, const float *restrict Ct,
                            int T, int D, int m)
 {
-    HDPG_FOR_SAMPLES(T, 16,
-        HDPG_RUN(mean_row, (mu + (size_t)i * m, X + row_of(rows, i) * D, Ct, D, m)));
+    const int blocks = (T + HDPG_MEAN_ROWS - 1) / HDPG_MEAN_ROWS;
+    HDPG_FOR_SAMPLES(blocks, 2, {
+        const int t0 = i * HDPG_MEAN_ROWS;
+        const int t1 = T - t0 < HDPG_MEAN_ROWS ? T : t0 + HDPG_MEAN_ROWS;
+        HDPG_RUN(mean_rows, (mu, X, rows, Ct, t0, t1, D, m));
+    });
 }
 
 hdpg_status hdpg_actor_mean_f32(float *mu, const float *X, const float *Ct,

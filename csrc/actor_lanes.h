@@ -76,72 +76,107 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(tail_add)(HDPG_FN(vec_t) *acc, const float *xp
         acc[q] += HDPG_FN(load)(xpad + q * HDPG_VW) * HDPG_FN(load)(cpad + q * HDPG_VW);
 }
 
-/* out[j] = hdpg_dot(x, Ct_j, D) for the mb rows Ct_j of Ct (stride D). */
-HDPG_TGT HDPG_INLINE void HDPG_FN(dots_block)(float *restrict out, const float *restrict x,
-                                              const float *restrict Ct, int D, const int mb)
+/* mu[t, j0 + j] = hdpg_dot(X[row t], Ct_{j0 + j}, D) for j < mb and the
+ * samples t0 <= t < t1 (at most HDPG_MEAN_ROWS). D is walked in chunks of
+ * HDPG_MEAN_CHUNK columns, each chunk of C (mb x 2 KB) staying in L1 while every
+ * sample's lanes pass over it; between chunks a sample's lanes wait in
+ * `lanes` (stored and loaded exactly, so the sums are those of one pass). */
+HDPG_TGT HDPG_INLINE void HDPG_FN(dots_rows)(float *restrict mu, const float *restrict X,
+                                             const int64_t *restrict rows,
+                                             const float *restrict Ct, int t0, int t1,
+                                             int D, int m, int j0, const int mb)
 {
-    HDPG_FN(vec_t) acc[HDPG_MB][HDPG_NV];
-    for (int j = 0; j < mb; j++)
-        for (int q = 0; q < HDPG_NV; q++)
-            acc[j][q] = (HDPG_FN(vec_t)){0};
-    int d = 0;
-    for (; d + HDPG_LANES <= D; d += HDPG_LANES)
-        for (int q = 0; q < HDPG_NV; q++) {
-            const HDPG_FN(vec_t) xv = HDPG_FN(load)(x + d + q * HDPG_VW);
+    HDPG_FN(vec_t) lanes[HDPG_MEAN_ROWS][HDPG_MB][HDPG_NV];
+    const int full = D / HDPG_LANES * HDPG_LANES;  /* columns in whole lane blocks */
+    const float *restrict C = Ct + (size_t)j0 * D;
+    for (int c0 = 0;; c0 += HDPG_MEAN_CHUNK) {
+        const int c1 = full - c0 < HDPG_MEAN_CHUNK ? full : c0 + HDPG_MEAN_CHUNK;
+        for (int t = t0; t < t1; t++) {
+            const float *restrict x = X + row_of(rows, t) * D;
+            HDPG_FN(vec_t) (*restrict saved)[HDPG_NV] = lanes[t - t0];
+            HDPG_FN(vec_t) acc[HDPG_MB][HDPG_NV];
             for (int j = 0; j < mb; j++)
-                acc[j][q] += xv * HDPG_FN(load)(Ct + (size_t)j * D + d + q * HDPG_VW);
+                for (int q = 0; q < HDPG_NV; q++)
+                    acc[j][q] = c0 == 0 ? (HDPG_FN(vec_t)){0} : saved[j][q];
+            /* The next sample's slice of X is fetched meanwhile, a line per
+             * step (rows come from L3 at a batch's sizes). */
+            const float *xn = X + row_of(rows, t + 1 < t1 ? t + 1 : t) * D;
+            for (int d = c0; d < c1; d += HDPG_LANES) {
+                __builtin_prefetch(xn + d);
+                for (int q = 0; q < HDPG_NV; q++) {
+                    const HDPG_FN(vec_t) xv = HDPG_FN(load)(x + d + q * HDPG_VW);
+                    for (int j = 0; j < mb; j++)
+                        acc[j][q] += xv * HDPG_FN(load)(C + (size_t)j * D + d + q * HDPG_VW);
+                }
+            }
+            if (c1 < full) {
+                for (int j = 0; j < mb; j++)
+                    for (int q = 0; q < HDPG_NV; q++)
+                        saved[j][q] = acc[j][q];
+                continue;
+            }
+            if (full < D) {
+                float xpad[HDPG_LANES] = {0};
+                memcpy(xpad, x + full, (size_t)(D - full) * sizeof *x);
+                for (int j = 0; j < mb; j++)
+                    HDPG_FN(tail_add)(acc[j], xpad, C + (size_t)j * D + full, D - full);
+            }
+            for (int j = 0; j < mb; j++)
+                mu[(size_t)t * m + j0 + j] = HDPG_FN(lanes_total)(acc[j]);
         }
-    if (d < D) {
-        float xpad[HDPG_LANES] = {0};
-        memcpy(xpad, x + d, (size_t)(D - d) * sizeof *x);
-        for (int j = 0; j < mb; j++)
-            HDPG_FN(tail_add)(acc[j], xpad, Ct + (size_t)j * D + d, D - d);
+        if (c1 == full)
+            break;
     }
-    for (int j = 0; j < mb; j++)
-        out[j] = HDPG_FN(lanes_total)(acc[j]);
 }
 
-/* out[j] = hdpg_dot(x, Ct_j, D) for j < m: one sample's mu. */
-HDPG_TGT static void HDPG_FN(mean_row)(float *restrict out, const float *restrict x,
-                                       const float *restrict Ct, int D, int m)
+/* mu[t, :] for the samples t0 <= t < t1 (at most HDPG_MEAN_ROWS). */
+HDPG_TGT static void HDPG_FN(mean_rows)(float *restrict mu, const float *restrict X,
+                                        const int64_t *restrict rows, const float *restrict Ct,
+                                        int t0, int t1, int D, int m)
 {
     for (int j0 = 0; j0 < m; j0 += HDPG_MB) {
         const int mb = m - j0 < HDPG_MB ? m - j0 : HDPG_MB;
-        float *o = out + j0;
-        const float *c = Ct + (size_t)j0 * D;
+#define HDPG_DOTS(b) HDPG_FN(dots_rows)(mu, X, rows, Ct, t0, t1, D, m, j0, b)
         switch (mb) {  /* a constant block width in each instance */
 #if HDPG_MB > 6
-        case 8: HDPG_FN(dots_block)(o, x, c, D, 8); break;
-        case 7: HDPG_FN(dots_block)(o, x, c, D, 7); break;
+        case 8: HDPG_DOTS(8); break;
+        case 7: HDPG_DOTS(7); break;
 #endif
 #if HDPG_MB > 3
-        case 6: HDPG_FN(dots_block)(o, x, c, D, 6); break;
-        case 5: HDPG_FN(dots_block)(o, x, c, D, 5); break;
-        case 4: HDPG_FN(dots_block)(o, x, c, D, 4); break;
+        case 6: HDPG_DOTS(6); break;
+        case 5: HDPG_DOTS(5); break;
+        case 4: HDPG_DOTS(4); break;
 #endif
-        case 3: HDPG_FN(dots_block)(o, x, c, D, 3); break;
-        case 2: HDPG_FN(dots_block)(o, x, c, D, 2); break;
-        default: HDPG_FN(dots_block)(o, x, c, D, 1); break;
+        case 3: HDPG_DOTS(3); break;
+        case 2: HDPG_DOTS(2); break;
+        default: HDPG_DOTS(1); break;
         }
+#undef HDPG_DOTS
     }
 }
 
-/* gradT[j0 + j, d0:d1] = scale * sum_k G[k, j0 + j] X[row k, d0:d1] for
- * j < mb, over the Ta samples k in order. d0 is a multiple of HDPG_LANES. */
+/* The samples k0..k1-1 of gradT[j0 + j, d0:d1] = scale * sum_k G[k, j0 + j]
+ * X[row k, d0:d1] for j < mb, in order of k: from 0 when `first`, else from
+ * the partial sums gradT holds; times scale when `last`, else the partial
+ * sums. (A float partial sum stored and loaded again is the same float, so
+ * the bits do not depend on how the samples are cut.) d0 is a multiple of
+ * HDPG_LANES. */
 HDPG_TGT HDPG_INLINE void HDPG_FN(grad_block)(float *restrict gradT, const float *restrict X,
                                               const int *restrict row, const float *restrict G,
-                                              float scale, int Ta, int D, int m, int j0,
-                                              const int mb, int d0, int d1)
+                                              float scale, int k0, int k1, int first, int last,
+                                              int D, int m, int j0, const int mb, int d0, int d1)
 {
     int d = d0;
     for (; d + HDPG_LANES <= d1; d += HDPG_LANES) {
         HDPG_FN(vec_t) acc[HDPG_GB][HDPG_NV];
         for (int j = 0; j < mb; j++)
             for (int q = 0; q < HDPG_NV; q++)
-                acc[j][q] = (HDPG_FN(vec_t)){0};
-        for (int k = 0; k < Ta; k++) {
+                acc[j][q] = first ? (HDPG_FN(vec_t)){0}
+                                  : HDPG_FN(load)(gradT + (size_t)(j0 + j) * D + d + q * HDPG_VW);
+        for (int k = k0; k < k1; k++) {
             const float *restrict x = X + (size_t)row[k] * D + d;
             const float *restrict g = G + (size_t)k * m + j0;
+            __builtin_prefetch(x + 4 * HDPG_LANES);  /* this row, 4 slices on */
             HDPG_FN(vec_t) xv[HDPG_NV];
             for (int q = 0; q < HDPG_NV; q++)
                 xv[q] = HDPG_FN(load)(x + q * HDPG_VW);
@@ -153,14 +188,18 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(grad_block)(float *restrict gradT, const float
         }
         for (int j = 0; j < mb; j++)
             for (int q = 0; q < HDPG_NV; q++) {
-                const HDPG_FN(vec_t) v = acc[j][q] * scale;
+                const HDPG_FN(vec_t) v = last ? acc[j][q] * scale : acc[j][q];
                 memcpy(gradT + (size_t)(j0 + j) * D + d + q * HDPG_VW, &v, sizeof v);
             }
     }
     if (d < d1) {  /* the last, partial block */
         const int w = d1 - d;
         float acc[HDPG_GB][HDPG_LANES] = {{0}};
-        for (int k = 0; k < Ta; k++) {
+        if (!first)
+            for (int j = 0; j < mb; j++)
+                for (int l = 0; l < w; l++)
+                    acc[j][l] = gradT[(size_t)(j0 + j) * D + d + l];
+        for (int k = k0; k < k1; k++) {
             const float *restrict x = X + (size_t)row[k] * D + d;
             const float *restrict g = G + (size_t)k * m + j0;
             for (int j = 0; j < mb; j++)
@@ -169,7 +208,7 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(grad_block)(float *restrict gradT, const float
         }
         for (int j = 0; j < mb; j++)
             for (int l = 0; l < w; l++)
-                gradT[(size_t)(j0 + j) * D + d + l] = acc[j][l] * scale;
+                gradT[(size_t)(j0 + j) * D + d + l] = last ? acc[j][l] * scale : acc[j][l];
     }
 }
 
@@ -178,24 +217,33 @@ HDPG_TGT static void HDPG_FN(xt_g)(float *restrict gradT, const float *restrict 
                                    const int *restrict row, const float *restrict G,
                                    float scale, int Ta, int D, int m, int d0, int d1)
 {
-    for (int j0 = 0; j0 < m; j0 += HDPG_GB) {
-        const int mb = m - j0 < HDPG_GB ? m - j0 : HDPG_GB;
-#define HDPG_GRAD(b) HDPG_FN(grad_block)(gradT, X, row, G, scale, Ta, D, m, j0, b, d0, d1)
-        switch (mb) {
+    /* HDPG_GRAD_ROWS samples at a time, so that their slices of X stay in
+     * cache while every gradient block walks them. */
+    for (int k0 = 0;; k0 += HDPG_GRAD_ROWS) {
+        const int k1 = Ta - k0 < HDPG_GRAD_ROWS ? Ta : k0 + HDPG_GRAD_ROWS;
+        const int first = k0 == 0, last = k1 == Ta;
+        for (int j0 = 0; j0 < m; j0 += HDPG_GB) {
+            const int mb = m - j0 < HDPG_GB ? m - j0 : HDPG_GB;
+#define HDPG_GRAD(b) HDPG_FN(grad_block)(gradT, X, row, G, scale, k0, k1, first, last, \
+                                         D, m, j0, b, d0, d1)
+            switch (mb) {
 #if HDPG_GB > 6
-        case 8: HDPG_GRAD(8); break;
-        case 7: HDPG_GRAD(7); break;
+            case 8: HDPG_GRAD(8); break;
+            case 7: HDPG_GRAD(7); break;
 #endif
 #if HDPG_GB > 3
-        case 6: HDPG_GRAD(6); break;
-        case 5: HDPG_GRAD(5); break;
-        case 4: HDPG_GRAD(4); break;
+            case 6: HDPG_GRAD(6); break;
+            case 5: HDPG_GRAD(5); break;
+            case 4: HDPG_GRAD(4); break;
 #endif
-        case 3: HDPG_GRAD(3); break;
-        case 2: HDPG_GRAD(2); break;
-        default: HDPG_GRAD(1); break;
-        }
+            case 3: HDPG_GRAD(3); break;
+            case 2: HDPG_GRAD(2); break;
+            default: HDPG_GRAD(1); break;
+            }
 #undef HDPG_GRAD
+        }
+        if (last)
+            break;
     }
 }
 
