@@ -19,7 +19,7 @@
 /* SIMD paths (hdpg.h). On x86-64 gcc each hot loop is compiled three times,
  * for the base ISA (SSE2), AVX2 and AVX-512F, by target attributes: the rest
  * of the library needs no -mavx2. The path is chosen at run time by
- * hdpg_simd_get() (simd.c), not by an ifunc resolver, so that it can be
+ * hdpg_simd_get() (util.c), not by an ifunc resolver, so that it can be
  * forced. -ffp-contract is off under -std=c99 and FMA is never enabled, so
  * every path rounds identically element by element. Elsewhere (aarch64,
  * armhf, clang, -DHDPG_NO_CLONES) there is one path, HDPG_SIMD_DEFAULT. */

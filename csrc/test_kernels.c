@@ -142,6 +142,60 @@ static void test_errors(void)
     EXPECT(strcmp(hdpg_status_str((hdpg_status)99), "unknown status") == 0, "unknown status");
 }
 
+/* Every kernel's output on one SIMD path, into out (sizes of paths_run). */
+static void paths_run(float *out, int N, int n, int D, int m, const float *S, const float *H,
+                      const float *B, const float *Ct, const float *Mre, const float *Mim,
+                      const float *act, const float *lp_old, const float *adv)
+{
+    float *c = out, *s = c + N * D, *P = s + N * D, *mu = P + N * D, *V = mu + N * m;
+    float *mr = V + N, *mi = mr + D, *g = mi + D, *lp = g + m * D, *gls = lp + N;
+    float *scratch = malloc(sizeof(float) * (size_t)hdpg_actor_grad_scratch_f32(N, m));
+    float sigma[8] = {0.5f, 0.3f, 0.7f, 0.4f, 0.6f, 0.2f, 0.9f, 0.5f};
+    double loss;
+    EXPECT(hdpg_encode_f32(c, s, S, H, B, N, n, D) == HDPG_OK, "encode status");
+    EXPECT(hdpg_project_f32(P, S, H, B, N, n, D) == HDPG_OK, "project status");
+    EXPECT(hdpg_actor_mean_f32(mu, c, Ct, N, D, m) == HDPG_OK, "actor_mean status");
+    EXPECT(hdpg_critic_value_f32(V, c, s, Mre, Mim, N, D) == HDPG_OK, "critic_value status");
+    memcpy(mr, Mre, sizeof(float) * D);
+    memcpy(mi, Mim, sizeof(float) * D);
+    EXPECT(hdpg_critic_update_f32(mr, mi, c, s, V, NULL, 0.05f, N, D, N) == HDPG_OK,
+           "critic_update status");
+    EXPECT(hdpg_actor_grad_f32(g, &loss, lp, gls, scratch, c, act, lp_old, adv, Ct, sigma, NULL,
+                               N, 0.2f, N, D, m) == HDPG_OK, "actor_grad status");
+    gls[m] = (float)loss;
+    free(scratch);
+}
+
+/* The SIMD paths this CPU supports give the same bits as the default path. */
+static void test_paths(int N, int n, int D, int m)
+{
+    float *S = randn(N * n, 1.0), *H = randn(n * D, 1.0 / 3.0), *B = randn(D, 2.0);
+    float *Ct = randn(m * D, 0.05), *Mre = randn(D, 3.0), *Mim = randn(D, 3.0);
+    float *act = randn(N * m, 0.5), *lp_old = randn(N, 1.0), *adv = randn(N, 1.0);
+    const size_t len = (size_t)N * D * 3 + (size_t)N * m + N + 2 * D + (size_t)m * D + N + m + 1;
+    float *ref = calloc(len, sizeof(float)), *out = calloc(len, sizeof(float));
+    const int start = hdpg_simd_get();
+    EXPECT(hdpg_simd_set(HDPG_SIMD_DEFAULT) == HDPG_OK, "default path always runs");
+    paths_run(ref, N, n, D, m, S, H, B, Ct, Mre, Mim, act, lp_old, adv);
+    for (int p = 1; p < HDPG_SIMD_COUNT; p++) {
+        if (!hdpg_simd_supported(p)) {
+            const int before = hdpg_simd_get();
+            EXPECT(hdpg_simd_set(p) == HDPG_ERR_VALUE && hdpg_simd_get() == before,
+                   "an unsupported path (%s) is refused, the path unchanged", hdpg_simd_name(p));
+            continue;
+        }
+        EXPECT(hdpg_simd_set(p) == HDPG_OK && hdpg_simd_get() == p, "set %s", hdpg_simd_name(p));
+        paths_run(out, N, n, D, m, S, H, B, Ct, Mre, Mim, act, lp_old, adv);
+        EXPECT(memcmp(out, ref, len * sizeof(float)) == 0, "path %s == default (N=%d D=%d m=%d)",
+               hdpg_simd_name(p), N, D, m);
+    }
+    EXPECT(hdpg_simd_set(start) == HDPG_OK, "restore path");
+    EXPECT(hdpg_simd_set(HDPG_SIMD_COUNT) == HDPG_ERR_VALUE && hdpg_simd_name(-1) == NULL,
+           "not a path");
+    free(S); free(H); free(B); free(Ct); free(Mre); free(Mim); free(act); free(lp_old);
+    free(adv); free(ref); free(out);
+}
+
 int main(void)
 {
     const int shapes[][4] = {{1, 1, 1, 1}, {1, 17, 1500, 6}, {3, 5, 7, 2}, {17, 4, 33, 1},
@@ -150,10 +204,14 @@ int main(void)
         test_shapes(shapes[k][0], shapes[k][1], shapes[k][2], shapes[k][3]);
     test_actor_grad();
     test_errors();
+    const int pshapes[][4] = {{1, 3, 5, 1}, {20, 17, 1500, 6}, {37, 5, 531, 7}, {9, 4, 64, 8}};
+    for (size_t k = 0; k < sizeof pshapes / sizeof pshapes[0]; k++)
+        test_paths(pshapes[k][0], pshapes[k][1], pshapes[k][2], pshapes[k][3]);
     if (failures) {
         fprintf(stderr, "test_kernels: %d of %d checks failed\n", failures, checks);
         return 1;
     }
-    printf("test_kernels: all passed (openmp=%d, %d checks)\n", hdpg_has_openmp(), checks);
+    printf("test_kernels: all passed (openmp=%d, simd path %s, %d checks)\n", hdpg_has_openmp(),
+           hdpg_simd_name(hdpg_simd_get()), checks);
     return 0;
 }

@@ -1,4 +1,6 @@
-/* util.c -- status strings and OpenMP thread control. */
+/* util.c -- status strings, OpenMP thread control and the SIMD path (hdpg.h;
+ * here, not in a file of its own, so that the documented firmware file lists
+ * of docs/embedding.md still link). */
 #include "hdpg_internal.h"
 
 const char *hdpg_status_str(hdpg_status status)
@@ -40,4 +42,56 @@ hdpg_status hdpg_set_num_threads(int n)
     omp_set_num_threads(n);
 #endif
     return HDPG_OK;
+}
+
+/* The widest path this CPU supports. */
+static int simd_best(void)
+{
+#if HDPG_X86_PATHS
+    if (__builtin_cpu_supports("avx512f"))
+        return HDPG_SIMD_AVX512;
+    if (__builtin_cpu_supports("avx2"))
+        return HDPG_SIMD_AVX2;
+#endif
+    return HDPG_SIMD_DEFAULT;
+}
+
+/* -1 until the first call of hdpg_simd_get (or set): then a path. */
+static int simd_path = -1;
+
+int hdpg_simd_supported(int path)
+{
+    if (path == HDPG_SIMD_DEFAULT)
+        return 1;
+#if HDPG_X86_PATHS
+    if (path == HDPG_SIMD_AVX2)
+        return __builtin_cpu_supports("avx2") != 0;
+    if (path == HDPG_SIMD_AVX512)
+        return __builtin_cpu_supports("avx512f") != 0;
+#endif
+    return 0;
+}
+
+int hdpg_simd_get(void)
+{
+    if (simd_path < 0)
+        simd_path = simd_best();
+    return simd_path;
+}
+
+hdpg_status hdpg_simd_set(int path)
+{
+    HDPG_CHECK(hdpg_simd_supported(path), HDPG_ERR_VALUE);
+    simd_path = path;
+    return HDPG_OK;
+}
+
+const char *hdpg_simd_name(int path)
+{
+    switch (path) {
+    case HDPG_SIMD_DEFAULT: return "default";
+    case HDPG_SIMD_AVX2: return "avx2";
+    case HDPG_SIMD_AVX512: return "avx512";
+    }
+    return NULL;
 }

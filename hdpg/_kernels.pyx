@@ -141,9 +141,11 @@ def set_simd_path(name):
         raise ValueError(f"SIMD path {name!r} is not supported here: this CPU and build "
                          f"support {', '.join(simd_supported())}")
     import sys
-    q15 = sys.modules.get("hdpg._q15")
-    if q15 is not None:
-        q15._follow_simd_path()
+    # hdpg._q15 links its own copy of the C library: keep it on the same path. (While
+    # hdpg._q15 is still importing it has no _follow_simd_path yet; it calls it itself.)
+    follow = getattr(sys.modules.get("hdpg._q15"), "_follow_simd_path", None)
+    if follow is not None:
+        follow()
 
 
 def _simd_from_env():
