@@ -3,6 +3,14 @@ and how far each is from this machine's own limits.
 
     python bench/bench_kernels.py                    # D=1500 n=17 m=6, batch 250 and 3000, 1 and 2 threads
     python bench/bench_kernels.py --markdown         # the README table
+    python bench/bench_kernels.py --simd all         # one table per SIMD path this CPU has
+
+Each table names the SIMD path its C kernels ran (``--simd``, default: the one
+they choose, the widest this CPU has, or HDPG_SIMD's). NumPy runs as a user's
+NumPy does: OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE, which some machines set
+for old OpenBLAS builds and which slow a current one, are unset for the
+workers (the header says when), and the header names the BLAS and the
+OpenBLAS kernel that ran.
 
 Each timing is the median of repeated calls (after a warm-up); each C result
 is checked against the NumPy one before it is timed. Each thread count runs in
@@ -15,10 +23,10 @@ GFLOP/s counts the multiply-adds of each kernel's products (2 flops each; cos,
 sin and exp are not counted) and GB/s the least traffic a kernel can have (its
 per-sample inputs read once and outputs written once, the shared arrays once
 per call). Beside them, measured in the same run on one core by bench/peak.c
-(compiled with the system's cc): a STREAM-style copy from cache and from
-memory, the FMA peak, and the multiply-then-add peak, which is the kernels'
-own limit: they are built without contraction so that every build rounds
-alike.
+(compiled with the system's cc for the table's SIMD path: its register width
+and instructions only): a STREAM-style copy from cache and from memory, the
+FMA peak, and the multiply-then-add peak, which is the kernels' own limit:
+they are built without contraction so that every build and path rounds alike.
 """
 import argparse
 import json
@@ -141,21 +149,52 @@ def work(name, N, n, D, m):
     return table.get(name, (float("nan"), float("nan")))
 
 
-def machine_peak():
-    """bench/peak.c's figures (dict), compiled and run here; {} without a C compiler."""
+# bench/peak.c's build for each SIMD path: its register width and only its instructions.
+PEAK_FLAGS = {"default": ["-DLANES=4"], "avx2": ["-DLANES=8", "-mavx2", "-mfma"],
+              "avx512": ["-DLANES=16", "-mavx512f", "-mfma"]}
+BLAS_ENV = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")
+
+
+def machine_peak(path):
+    """bench/peak.c's figures (dict) for SIMD path `path`, compiled and run here; {}
+    without a C compiler (or off x86-64 for the avx paths)."""
     cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
     src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "peak.c")
     if cc is None:
         return {}
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "peak")
-        flags = ["-O3", "-ffp-contract=off"]
-        native = subprocess.run([cc, *flags, "-march=native", src, "-o", exe],
-                                capture_output=True)
-        if native.returncode != 0:
-            subprocess.run([cc, *flags, src, "-o", exe], check=True, capture_output=True)
+        flags = ["-O3", "-ffp-contract=off", *PEAK_FLAGS[path]]
+        if subprocess.run([cc, *flags, src, "-o", exe, "-lm"], capture_output=True).returncode:
+            return {}
         out = subprocess.run([exe], check=True, capture_output=True, text=True).stdout
     return {k: float(v) for k, v in (line.split() for line in out.splitlines())}
+
+
+def blas_info():
+    """The BLAS NumPy runs, and (OpenBLAS) the kernel it chose on this CPU: one line."""
+    cfg = np.show_config(mode="dicts").get("Build Dependencies", {}).get("blas", {})
+    name = f"{cfg.get('name', '?')} {cfg.get('version', '')}".strip()
+    core = None
+    try:  # OpenBLAS says which kernel it dispatched to (what threadpoolctl reports)
+        import ctypes
+        with open("/proc/self/maps") as f:
+            libs = sorted({line.split()[-1] for line in f if "openblas" in line.lower()
+                           and line.split()[-1].startswith("/")})
+        for lib in libs:
+            dll = ctypes.CDLL(lib)
+            for sym in ("scipy_openblas_get_corename64_", "openblas_get_corename64_",
+                        "scipy_openblas_get_corename", "openblas_get_corename"):
+                if hasattr(dll, sym):
+                    fn = getattr(dll, sym)
+                    fn.restype = ctypes.c_char_p
+                    core = fn().decode()
+                    break
+            if core:
+                break
+    except OSError:
+        pass
+    return name + (f", kernel {core}" if core else "")
 
 
 def c_kernels(p, N):
@@ -230,27 +269,50 @@ def main(argv=None):
     ap.add_argument("--act-dim", type=int, default=6)
     ap.add_argument("--batches", type=int, nargs="+", default=[250, 3000])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--simd", nargs="+", default=None,
+                    help="SIMD paths to run (default: the kernels' own choice; 'all': every "
+                         "path this CPU has), one table each")
     ap.add_argument("--markdown", action="store_true")
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
         # One thread count per process: BLAS reads its thread count at start-up.
-        print(json.dumps(measure(args, args.worker)))
+        print(json.dumps({"rows": measure(args, args.worker), "simd": K.simd_path(),
+                          "blas": blas_info()}))
         return 0
+    paths = args.simd or [K.simd_path()]
+    if paths == ["all"]:
+        paths = list(K.simd_supported())
+    for path in paths:
+        if path not in K.simd_supported():
+            ap.error(f"--simd {path}: this CPU and build support {', '.join(K.simd_supported())}")
+    unset = {k: os.environ[k] for k in BLAS_ENV if k in os.environ}
+    for i, path in enumerate(paths):
+        if i:
+            print()
+        table(args, path, unset)
+    return 0
+
+
+def table(args, path, unset):
+    """One table: every kernel on SIMD path `path`, beside NumPy, for each thread count."""
     results = {}
     for t in args.threads:
-        env = dict(os.environ, OMP_NUM_THREADS=str(t), OPENBLAS_NUM_THREADS=str(t),
-                   MKL_NUM_THREADS=str(t))
+        env = {k: v for k, v in os.environ.items() if k not in BLAS_ENV}
+        env.update(OMP_NUM_THREADS=str(t), OPENBLAS_NUM_THREADS=str(t), MKL_NUM_THREADS=str(t),
+                   HDPG_SIMD=path)
         cmd = [sys.executable, os.path.abspath(__file__), "--worker", str(t), "--dim", str(args.dim),
                "--obs-dim", str(args.obs_dim), "--act-dim", str(args.act_dim),
                "--batches", *map(str, args.batches)]
         out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
-        results[t] = json.loads(out.strip().splitlines()[-1])
+        w = json.loads(out.strip().splitlines()[-1])
+        assert w["simd"] == path, (w["simd"], path)
+        results[t], blas = w["rows"], w["blas"]
     hdr = ["kernel", "batch"]
     for t in args.threads:
         hdr += [f"C {t} thr", f"NumPy {t} thr"]
     hdr += ["NumPy / C (1 thr)", "GFLOP/s (1 thr)", "GB/s (1 thr)"]
-    peak = machine_peak()
+    peak = machine_peak(path)
     lines = []
     if args.markdown:
         lines.append("| " + " | ".join(hdr) + " |")
@@ -269,17 +331,20 @@ def main(argv=None):
         cells += [f"{flops / first[i][2]:.1f}", f"{nbytes / first[i][2]:.1f}"]
         lines.append(("| " + " | ".join(cells) + " |") if args.markdown
                      else "  ".join(f"{c:>14}" for c in cells))
-    print(f"# ns per sample; D={args.dim} n={args.obs_dim} m={args.act_dim}, "
-          f"openmp={K.has_openmp()}, numpy {np.__version__}, {os.cpu_count()} cpus")
+    print(f"# ns per sample; C kernels on SIMD path {path}; D={args.dim} n={args.obs_dim} "
+          f"m={args.act_dim}, openmp={K.has_openmp()}, {os.cpu_count()} cpus; numpy "
+          f"{np.__version__} with {blas}"
+          + (f" ({', '.join(f'{k}={v}' for k, v in unset.items())} unset for it)" if unset else ""))
     print("\n".join(lines))
     if peak:
-        print(f"# this machine, one core (bench/peak.c): copy {peak['copy_l2_gbs']:.0f} GB/s "
-              f"from cache, {peak['copy_mem_gbs']:.0f} GB/s from memory; "
-              f"{peak['fma_gflops']:.0f} GFLOP/s fused multiply-add, "
+        fma = ("no FMA on this path" if peak["fma_gflops"] != peak["fma_gflops"]
+               else f"{peak['fma_gflops']:.0f} GFLOP/s fused multiply-add")
+        print(f"# this machine, one core (bench/peak.c, path {path}: {peak['lanes']:.0f}-float "
+              f"vectors): copy {peak['copy_l2_gbs']:.0f} GB/s from cache, "
+              f"{peak['copy_mem_gbs']:.0f} GB/s from memory; {fma}, "
               f"{peak['mul_add_gflops']:.0f} GFLOP/s multiply then add (the kernels' limit)")
     else:
-        print("# machine peak not measured: no C compiler (cc) to build bench/peak.c")
-    return 0
+        print(f"# machine peak not measured: no C compiler (cc) to build bench/peak.c for {path}")
 
 
 if __name__ == "__main__":

@@ -124,7 +124,8 @@ def run_bench(precision, D, n, m, N, threads, seed=0):
     rng = np.random.default_rng(seed + 1)
     obs = mdl["obs_mean"] + rng.standard_normal((N, n)) * np.sqrt(mdl["obs_var"]) * 2
     out = {"config": {"dim": D, "obs_dim": n, "act_dim": m, "batch": N, "threads": threads,
-                      "seed": seed, "openmp": bool(K.has_openmp())}}
+                      "seed": seed, "openmp": bool(K.has_openmp()), "simd_path": K.simd_path(),
+                      "int16_simd": "avx2" if Q.simd_level() == Q.SIMD_AVX2 else "portable"}}
     H, B, Cf, Mre, Mim = mdl["H"], mdl["B"], np.asfortranarray(mdl["C"]), mdl["M_re"], mdl["M_im"]
     mean32 = mdl["obs_mean"].astype(np.float32)
     inv32 = mdl["obs_inv_std"].astype(np.float32)
@@ -151,7 +152,8 @@ def run_bench(precision, D, n, m, N, threads, seed=0):
 def _table(r):
     lines = [f"hdpg bench  D={r['config']['dim']} n={r['config']['obs_dim']} "
              f"m={r['config']['act_dim']} batch={r['config']['batch']} "
-             f"threads={r['config']['threads']}"]
+             f"threads={r['config']['threads']} simd={r['config']['simd_path']} "
+             f"(int16: {r['config']['int16_simd']})"]
     precs = [p for p in ("float32", "int16") if p in r]
     names = sorted({k for p in precs for k in r[p]["kernels_ns_per_sample"]})
     lines.append("")
