@@ -12,7 +12,7 @@ for old OpenBLAS builds and which slow a current one, are unset for the
 workers (the header says when), and the header names the BLAS and the
 OpenBLAS kernel that ran.
 
-Each timing is the median of repeated calls (after a warm-up); each C result
+Each timing is the fastest of repeated calls (after a warm-up); each C result
 is checked against the NumPy one before it is timed. Each thread count runs in
 its own process, with the kernels' OpenMP and NumPy's BLAS both set to it;
 NumPy works in float32 throughout. ``actor_grad (2 products)`` is NumPy+BLAS
@@ -42,15 +42,18 @@ import numpy as np
 from hdpg import kernels as K
 
 
-def median_ns(fn, min_time=0.2):
-    """Median wall time of one call of fn, in ns."""
+def best_ns(fn, min_time=0.2):
+    """Wall time of one call of fn, in ns: the fastest of many short repeats (about
+    5 ms each, up to 100 within ~min_time s). A shared machine adds time, never
+    removes it, so the minimum is the estimate (as in ``hdpg bench``), for the C
+    kernels and NumPy alike; a median moved by 2x between runs here."""
     fn()
     number = 1
-    while timeit.timeit(fn, number=number) < 0.02:
+    while timeit.timeit(fn, number=number) < 0.005:
         number *= 2
     reps = max(5, int(min_time / max(timeit.timeit(fn, number=number) / number, 1e-9) / number))
-    times = timeit.repeat(fn, number=number, repeat=min(reps, 50))
-    return float(np.median(times)) / number * 1e9
+    times = timeit.repeat(fn, number=number, repeat=min(reps, 100))
+    return float(np.min(times)) / number * 1e9
 
 
 def problem(N, n, D, m, seed=0):
@@ -254,11 +257,11 @@ def measure(args, threads):
             if name == "critic_update" and N > 1000:
                 # The NumPy loop is per sample: time it on a slice, per sample.
                 sub = problem(300, args.obs_dim, args.dim, args.act_dim)
-                numpy_ns[name] = median_ns(lambda: np_critic_update(sub), 0.5) / 300
+                numpy_ns[name] = best_ns(lambda: np_critic_update(sub), 0.5) / 300
             else:
-                numpy_ns[name] = median_ns(nfn) / per
+                numpy_ns[name] = best_ns(nfn) / per
         for name, (cfn, _, per) in kernels.items():
-            rows.append((name, per, median_ns(cfn) / per, numpy_ns[name]))
+            rows.append((name, per, best_ns(cfn) / per, numpy_ns[name]))
     return rows
 
 
