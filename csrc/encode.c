@@ -15,6 +15,7 @@
  * Measured against float64 over |x| < 1e3: |error| < 3e-7 (tests/test_kernels.py).
  */
 #include <math.h>
+#include <string.h>
 #include "hdpg_internal.h"
 
 #define HDPG_INV_2PI 0.15915494309189535f
@@ -64,45 +65,62 @@ hdpg_status hdpg_sincos_f32(float *c, float *s, const float *x, int len)
     return HDPG_OK;
 }
 
-HDPG_INLINE void encode_row_body(float *restrict cos_P, float *restrict sin_P,
-                                 const float *restrict s, const float *restrict H,
-                                 const float *restrict B, int n, int D)
-{
-    float p[HDPG_CHUNK];
-    for (int d0 = 0; d0 < D; d0 += HDPG_CHUNK) {
-        const int len = D - d0 < HDPG_CHUNK ? D - d0 : HDPG_CHUNK;
-        hdpg_project_row(p, s, H, B, n, D, d0, len);
-        sincos_body(cos_P + d0, sin_P + d0, p, len);
-    }
-}
-HDPG_PATHS(encode_row, (float *restrict cos_P, float *restrict sin_P, const float *restrict s,
-                        const float *restrict H, const float *restrict B, int n, int D),
-           (cos_P, sin_P, s, H, B, n, D))
+/* The batch encoder per SIMD path (encode_lanes.h): columns of P in
+ * registers, 8 vectors per block; D in chunks of HDPG_ECHUNK columns, so that a
+ * chunk of H (n x HDPG_ECHUNK floats, 17 KB for n = 17) stays in L1 while
+ * every sample of a block of HDPG_EROWS passes over it. Neither changes a
+ * bit: each column of P is B plus its n terms in k order. */
+#define HDPG_ECHUNK 256
+#define HDPG_EROWS 8
+#define HDPG_VW 4
+#define HDPG_FN(x) x##_default
+#define HDPG_TGT
+#include "encode_lanes.h"
+#undef HDPG_VW
+#undef HDPG_FN
+#undef HDPG_TGT
+#if HDPG_X86_PATHS
+#define HDPG_VW 8
+#define HDPG_FN(x) x##_avx2
+#define HDPG_TGT HDPG_TARGET_AVX2
+#include "encode_lanes.h"
+#undef HDPG_VW
+#undef HDPG_FN
+#undef HDPG_TGT
+#define HDPG_VW 16
+#define HDPG_FN(x) x##_avx512
+#define HDPG_TGT HDPG_TARGET_AVX512
+#include "encode_lanes.h"
+#undef HDPG_VW
+#undef HDPG_FN
+#undef HDPG_TGT
+#endif
 
 void hdpg_encode_row(float *restrict cos_P, float *restrict sin_P,
                      const float *restrict s, const float *restrict H,
                      const float *restrict B, int n, int D)
 {
-    HDPG_RUN(encode_row, (cos_P, sin_P, s, H, B, n, D));
+    HDPG_RUN(encode_rows, (cos_P, sin_P, NULL, s, H, B, n, D, 0, 1));
 }
 
-HDPG_INLINE void project_row_body(float *restrict p, const float *restrict s,
-                                  const float *restrict H, const float *restrict B,
-                                  int n, int D)
+/* Rows of P (cos_P NULL) or of cos P, sin P, HDPG_EROWS samples per task. */
+static void encode_batch(float *cos_P, float *sin_P, float *P, const float *S,
+                         const float *H, const float *B, int N, int n, int D)
 {
-    hdpg_project_row(p, s, H, B, n, D, 0, D);
+    const int blocks = (N + HDPG_EROWS - 1) / HDPG_EROWS;
+    HDPG_FOR_SAMPLES(blocks, 2, {
+        const int i0 = i * HDPG_EROWS;
+        const int i1 = N - i0 < HDPG_EROWS ? N : i0 + HDPG_EROWS;
+        HDPG_RUN(encode_rows, (cos_P, sin_P, P, S, H, B, n, D, i0, i1));
+    });
 }
-HDPG_PATHS(project_row, (float *restrict p, const float *restrict s, const float *restrict H,
-                         const float *restrict B, int n, int D),
-           (p, s, H, B, n, D))
 
 hdpg_status hdpg_project_f32(float *P, const float *S, const float *H,
                              const float *B, int N, int n, int D)
 {
     HDPG_CHECK(P && S && H && B, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && n > 0 && D > 0, HDPG_ERR_SIZE);
-    HDPG_FOR_SAMPLES(N, 16,
-        HDPG_RUN(project_row, (P + (size_t)i * D, S + (size_t)i * n, H, B, n, D)));
+    encode_batch(NULL, NULL, P, S, H, B, N, n, D);
     return HDPG_OK;
 }
 
@@ -112,8 +130,6 @@ hdpg_status hdpg_encode_f32(float *cos_P, float *sin_P, const float *S,
 {
     HDPG_CHECK(cos_P && sin_P && S && H && B, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && n > 0 && D > 0, HDPG_ERR_SIZE);
-    HDPG_FOR_SAMPLES(N, 8,
-        hdpg_encode_row(cos_P + (size_t)i * D, sin_P + (size_t)i * D,
-                        S + (size_t)i * n, H, B, n, D));
+    encode_batch(cos_P, sin_P, NULL, S, H, B, N, n, D);
     return HDPG_OK;
 }
