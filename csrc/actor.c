@@ -96,12 +96,62 @@ hdpg_status hdpg_actor_mean_f32(float *mu, const float *X, const float *Ct,
     return HDPG_OK;
 }
 
-/* gradT[:, d0:d1] = scale * X[row]^T G over the Ta samples, in order. */
+/* gradT[:, d0:d1] = scale * X[row]^T G over the Ta samples, in order (init,
+ * fin: see xt_g in actor_lanes.h). */
 static void accumulate_xt_g(float *restrict gradT, const float *restrict X,
                             const int *restrict row, const float *restrict G,
-                            float scale, int Ta, int D, int m, int d0, int d1)
+                            float scale, int Ta, int D, int m, int d0, int d1,
+                            int init, int fin)
 {
-    HDPG_RUN(xt_g, (gradT, X, row, G, scale, Ta, D, m, d0, d1));
+    HDPG_RUN(xt_g, (gradT, X, row, G, scale, Ta, D, m, d0, d1, init, fin));
+}
+
+/* The per-sample part of the gradient for samples t0..t1-1, whose mu rows G
+ * holds: logp, ratio, clipped objective (into *total, gls: sums in sample
+ * order), and each active sample's G row, compacted to row *Ta of G with its
+ * row of X in active_row. Serial: O(m) per sample. */
+static void sample_terms(float *restrict G, int *restrict active_row, int *Ta,
+                         double *total, double *restrict gls, float *logp_new,
+                         const float *restrict actions, const float *restrict logp_old,
+                         const float *restrict adv, const float *restrict sigma,
+                         const int64_t *restrict rows, double log_sigma_sum, float clip_eps,
+                         int want_gls, int t0, int t1, int m)
+{
+    const double lo = 1.0 - clip_eps, hi = 1.0 + clip_eps;
+    for (int t = t0; t < t1; t++) {
+        const size_t r = row_of(rows, t);
+        float *g = G + (size_t)t * m;
+        const float *a = actions + r * m;
+        double quad = 0.0;
+        for (int j = 0; j < m; j++) {
+            const double z = ((double)a[j] - g[j]) / sigma[j];
+            quad += z * z;
+        }
+        const double logp = -0.5 * quad - log_sigma_sum - m * HDPG_HALF_LOG_2PI;
+        if (logp_new)
+            logp_new[t] = (float)logp;
+        const double ratio = exp(logp - (double)logp_old[r]);
+        const double A = adv[r];
+        const double rc = ratio < lo ? lo : (ratio > hi ? hi : ratio);
+        *total += ratio * A < rc * A ? ratio * A : rc * A;
+        const int active = !((A > 0.0 && ratio > hi) || (A < 0.0 && ratio < lo));
+        const double w = active ? A * ratio : 0.0;
+        for (int j = 0; j < m; j++) {
+            const double sj = sigma[j];
+            const double diff = (double)a[j] - g[j];
+            if (want_gls) {
+                const double term = w * (diff * diff / (sj * sj) - 1.0);
+                gls[j] += term;
+            }
+            g[j] = (float)(w * diff / (sj * sj));
+        }
+        if (active) {  /* a clipped sample's G row is zero: it adds nothing */
+            float *dst = G + (size_t)*Ta * m;
+            for (int j = 0; j < m; j++)
+                dst[j] = g[j];
+            active_row[(*Ta)++] = (int)r;
+        }
+    }
 }
 
 /* G (T x m floats), then the T indices of the active samples' rows (ints). */
@@ -135,58 +185,47 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
 
     float *G = scratch;  /* T x m: mu, then G in place, then compacted */
     int *active_row = (int *)(scratch + (size_t)T * m);
-    minibatch_mean(G, X, rows, Ct, T, D, m);
-
-    /* Per sample: ratio, clipped objective, G. Serial: it is O(N m), and its
-     * sums (loss, grad_log_sigma) then run in sample order. */
-    const double lo = 1.0 - clip_eps, hi = 1.0 + clip_eps;
     double total = 0.0;
     double gls[HDPG_MAX_ACT] = {0};  /* grad_log_sigma accumulators */
     int Ta = 0;                       /* active samples so far */
-    for (int t = 0; t < T; t++) {
-        const size_t r = row_of(rows, t);
-        float *g = G + (size_t)t * m;
-        const float *a = actions + r * m;
-        double quad = 0.0;
-        for (int j = 0; j < m; j++) {
-            const double z = ((double)a[j] - g[j]) / sigma[j];
-            quad += z * z;
-        }
-        const double logp = -0.5 * quad - log_sigma_sum - m * HDPG_HALF_LOG_2PI;
-        if (logp_new)
-            logp_new[t] = (float)logp;
-        const double ratio = exp(logp - (double)logp_old[r]);
-        const double A = adv[r];
-        const double rc = ratio < lo ? lo : (ratio > hi ? hi : ratio);
-        total += ratio * A < rc * A ? ratio * A : rc * A;
-        const int active = !((A > 0.0 && ratio > hi) || (A < 0.0 && ratio < lo));
-        const double w = active ? A * ratio : 0.0;
-        for (int j = 0; j < m; j++) {
-            const double sj = sigma[j];
-            const double diff = (double)a[j] - g[j];
-            if (grad_log_sigma) {
-                const double term = w * (diff * diff / (sj * sj) - 1.0);
-                gls[j] += term;
+    const float scale = -1.0f / (float)T;
+#ifdef _OPENMP
+    const int serial = omp_get_max_threads() == 1 || T * (size_t)D < 32768;
+#else
+    const int serial = 1;
+#endif
+    if (serial) {
+        /* One thread: both passes per block of HDPG_GRAD_ROWS samples, so the
+         * block's rows of X are read from memory once (pass 2 finds them in
+         * L2). gradT holds the partial sums (from 0, times scale at the end):
+         * the same sums in the same order as the two whole passes below. */
+        memset(gradT, 0, sizeof(float) * (size_t)m * D);
+        for (int t0 = 0; t0 < T; t0 += HDPG_GRAD_ROWS) {
+            const int t1 = T - t0 < HDPG_GRAD_ROWS ? T : t0 + HDPG_GRAD_ROWS;
+            for (int b = t0; b < t1; b += HDPG_MEAN_ROWS) {
+                const int b1 = t1 - b < HDPG_MEAN_ROWS ? t1 : b + HDPG_MEAN_ROWS;
+                HDPG_RUN(mean_rows, (G, X, rows, Ct, b, b1, D, m));
             }
-            g[j] = (float)(w * diff / (sj * sj));
+            const int Ta0 = Ta;
+            sample_terms(G, active_row, &Ta, &total, gls, logp_new, actions, logp_old, adv,
+                         sigma, rows, log_sigma_sum, clip_eps, grad_log_sigma != NULL, t0, t1, m);
+            if (Ta > Ta0)
+                accumulate_xt_g(gradT, X, active_row + Ta0, G + (size_t)Ta0 * m, scale, Ta - Ta0,
+                                D, m, 0, D, 0, 0);
         }
-        if (active) {  /* a clipped sample's G row is zero: it adds nothing */
-            float *dst = G + (size_t)Ta * m;
-            for (int j = 0; j < m; j++)
-                dst[j] = g[j];
-            active_row[Ta++] = (int)r;
-        }
+        for (size_t i = 0; i < (size_t)m * D; i++)
+            gradT[i] *= scale;
+    } else {
+        minibatch_mean(G, X, rows, Ct, T, D, m);
+        sample_terms(G, active_row, &Ta, &total, gls, logp_new, actions, logp_old, adv, sigma,
+                     rows, log_sigma_sum, clip_eps, grad_log_sigma != NULL, 0, T, m);
     }
     *loss = -total / T;
     if (grad_log_sigma)
         for (int j = 0; j < m; j++)
             grad_log_sigma[j] = (float)(-gls[j] / T);
-
-    const float scale = -1.0f / (float)T;
-    if (T * (size_t)D < 32768) {  /* small: one thread, no region overhead */
-        accumulate_xt_g(gradT, X, active_row, G, scale, Ta, D, m, 0, D);
+    if (serial)
         return HDPG_OK;
-    }
     #pragma omp parallel
     {
 #ifdef _OPENMP
@@ -199,7 +238,7 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
         const int d0 = tid * per < D ? tid * per : D;
         const int d1 = d0 + per < D ? d0 + per : D;
         if (d0 < d1)
-            accumulate_xt_g(gradT, X, active_row, G, scale, Ta, D, m, d0, d1);
+            accumulate_xt_g(gradT, X, active_row, G, scale, Ta, D, m, d0, d1, 1, 1);
     }
     return HDPG_OK;
 }

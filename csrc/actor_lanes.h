@@ -213,15 +213,18 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(grad_block)(float *restrict gradT, const float
 }
 
 /* gradT[:, d0:d1] = scale * X[row]^T G over the Ta samples, in order. */
+/* (init: from 0, else adding to the partial sums in gradT; fin: times scale,
+ * else left as partial sums.) */
 HDPG_TGT static void HDPG_FN(xt_g)(float *restrict gradT, const float *restrict X,
                                    const int *restrict row, const float *restrict G,
-                                   float scale, int Ta, int D, int m, int d0, int d1)
+                                   float scale, int Ta, int D, int m, int d0, int d1,
+                                   int init, int fin)
 {
     /* HDPG_GRAD_ROWS samples at a time, so that their slices of X stay in
      * cache while every gradient block walks them. */
     for (int k0 = 0;; k0 += HDPG_GRAD_ROWS) {
         const int k1 = Ta - k0 < HDPG_GRAD_ROWS ? Ta : k0 + HDPG_GRAD_ROWS;
-        const int first = k0 == 0, last = k1 == Ta;
+        const int first = init && k0 == 0, last = fin && k1 == Ta;
         for (int j0 = 0; j0 < m; j0 += HDPG_GB) {
             const int mb = m - j0 < HDPG_GB ? m - j0 : HDPG_GB;
 #define HDPG_GRAD(b) HDPG_FN(grad_block)(gradT, X, row, G, scale, k0, k1, first, last, \
@@ -242,7 +245,7 @@ HDPG_TGT static void HDPG_FN(xt_g)(float *restrict gradT, const float *restrict 
             }
 #undef HDPG_GRAD
         }
-        if (last)
+        if (k1 == Ta)
             break;
     }
 }
