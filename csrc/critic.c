@@ -52,10 +52,7 @@ HDPG_INLINE float update_and_dot_next(float *restrict M_re, float *restrict M_im
         M_im[d] = im;
         acc[l] += cn[d] * re + sn[d] * im;
     }
-    for (int w = HDPG_LANES / 2; w >= 1; w /= 2)
-        for (int l = 0; l < w; l++)
-            acc[l] += acc[l + w];
-    return acc[0];
+    return hdpg_lanes_sum(acc);
 }
 
 /* The serial loop of hdpg_critic_update_f32 (arguments checked). */
