@@ -167,6 +167,9 @@ def machine_peak(path):
         return {}
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "peak")
+        if path not in PEAK_FLAGS:  # an old build's ifunc: AVX2 here if the CPU has it
+            with open("/proc/cpuinfo") as f:
+                path = "avx2" if " avx2" in f.read() else "default"
         flags = ["-O3", "-ffp-contract=off", *PEAK_FLAGS[path]]
         if subprocess.run([cc, *flags, src, "-o", exe, "-lm"], capture_output=True).returncode:
             return {}
@@ -280,15 +283,20 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.worker:
         # One thread count per process: BLAS reads its thread count at start-up.
-        print(json.dumps({"rows": measure(args, args.worker), "simd": K.simd_path(),
-                          "blas": blas_info()}))
+        # (A build from before the SIMD paths has no simd_path: its ifunc chose.)
+        simd = getattr(K, "simd_path", lambda: os.environ.get("HDPG_SIMD", "") + "?")()
+        print(json.dumps({"rows": measure(args, args.worker), "simd": simd, "blas": blas_info()}))
         return 0
-    paths = args.simd or [K.simd_path()]
+    if hasattr(K, "simd_path"):
+        current, supported = K.simd_path(), K.simd_supported()
+    else:  # a build from before the SIMD paths (issue 19): one path, its ifunc's choice
+        current, supported = "target_clones", ("target_clones",)
+    paths = args.simd or [current]
     if paths == ["all"]:
-        paths = list(K.simd_supported())
+        paths = list(supported)
     for path in paths:
-        if path not in K.simd_supported():
-            ap.error(f"--simd {path}: this CPU and build support {', '.join(K.simd_supported())}")
+        if path not in supported:
+            ap.error(f"--simd {path}: this CPU and build support {', '.join(supported)}")
     unset = {k: os.environ[k] for k in BLAS_ENV if k in os.environ}
     for i, path in enumerate(paths):
         if i:
@@ -309,7 +317,7 @@ def table(args, path, unset):
                "--batches", *map(str, args.batches)]
         out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
         w = json.loads(out.strip().splitlines()[-1])
-        assert w["simd"] == path, (w["simd"], path)
+        assert w["simd"] in (path, path + "?"), (w["simd"], path)
         results[t], blas = w["rows"], w["blas"]
     hdr = ["kernel", "batch"]
     for t in args.threads:
