@@ -28,15 +28,12 @@ static inline size_t row_of(const int64_t *rows, int t)
  * order (pass 2), so the results are the same bits on every path and for
  * every block width. */
 /* Samples per pass of the gradient over D (their rows of X: 32 x 6 KB at
- * D = 1500, in L2). */
+ * D = 1500, in L2), and per block of the one-thread actor_grad. */
 #define HDPG_GRAD_ROWS 32
-/* Samples per pass of the mean over a chunk of C (HDPG_CHUNK columns). */
-#ifndef HDPG_MEAN_ROWS
+/* Samples per pass of the mean over a chunk of C, and the chunk (columns):
+ * 6 x 512 floats of C, 12 KB, stay in L1. */
 #define HDPG_MEAN_ROWS 16
-#endif
-#ifndef HDPG_MEAN_CHUNK
 #define HDPG_MEAN_CHUNK 512
-#endif
 #define HDPG_VW 4   /* default: SSE2 (x86-64), NEON (aarch64), scalar pairs elsewhere */
 #define HDPG_MB 3
 #define HDPG_GB 2

@@ -59,8 +59,6 @@
 #endif
 
 #define HDPG_LANES 16
-/* Columns per chunk when a kernel walks D in pieces (stack buffers). */
-#define HDPG_CHUNK 512
 
 /* A loop over samples i = 0..N-1, run by OpenMP only when N >= min_n: even
  * a parallel region with a false if() clause costs ~0.5 us, which the
