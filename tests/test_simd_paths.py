@@ -30,10 +30,12 @@ SHAPES = [(1, 3, 5, 1), (3, 5, 16, 2), (17, 7, 33, 3), (40, 17, 1500, 6), (33, 9
 def log_path(request):
     """Names the path the rest of the suite runs, in the test log."""
     tr = request.config.pluginmanager.get_plugin("terminalreporter")
+    cm = request.config.pluginmanager.get_plugin("capturemanager")
     line = (f"hdpg SIMD path: {K.simd_path()} (this CPU and build support "
             f"{', '.join(SUPPORTED)}; HDPG_SIMD={os.environ.get('HDPG_SIMD', '')!r})")
-    if tr is not None:
-        tr.write_line(line)
+    if tr is not None and cm is not None:
+        with cm.global_and_fixture_disabled():  # past pytest's capture, into the log
+            tr.write_line(line)
     start = K.simd_path()
     yield
     K.set_simd_path(start)
