@@ -239,7 +239,9 @@ HDPG_TGT static void HDPG_FN(xt_g)(float *restrict gradT, const float *restrict 
             case 5: HDPG_GRAD(5); break;
             case 4: HDPG_GRAD(4); break;
 #endif
+#if HDPG_GB > 2
             case 3: HDPG_GRAD(3); break;
+#endif
             case 2: HDPG_GRAD(2); break;
             default: HDPG_GRAD(1); break;
             }
