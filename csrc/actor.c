@@ -18,83 +18,70 @@ static inline size_t row_of(const int64_t *rows, int t)
 }
 
 /* Register blocking. Both passes over a minibatch's rows work on up to
- * HDPG_COL_BLOCK columns of C at once, so a row of X is read once for all of
- * them (pass 1) and a chunk of the gradient stays in registers for all the
+ * HDPG_MB columns of C at once, so a row of X is read once for all of them
+ * (pass 1) and a slice of the gradient stays in registers for all the
  * samples (pass 2). The block width is a compile-time constant in each
- * instance (the switch in the callers), so the compiler can keep the
- * accumulators in registers. Every sum keeps the order of the one-column
- * loops it replaces: the lanes of hdpg_dot (pass 1) and samples in order
- * (pass 2), so the results are the same bits as before blocking. */
-#define HDPG_COL_BLOCK 8
+ * instance (the switches in actor_lanes.h), so the compiler keeps the
+ * accumulators in registers; it is sized per path to its register file
+ * (see actor_lanes.h for the layout). Every sum keeps the order of the
+ * one-column loops it replaces: the lanes of hdpg_dot (pass 1) and samples in
+ * order (pass 2), so the results are the same bits on every path and for
+ * every block width. */
+/* Samples per pass of the gradient over D (their rows of X: 32 x 6 KB at
+ * D = 1500, in L2), and per block of the one-thread actor_grad. */
+#define HDPG_GRAD_ROWS 32
+/* Samples per pass of the mean over a chunk of C, and the chunk (columns):
+ * 6 x 512 floats of C, 12 KB, stay in L1. */
+#define HDPG_MEAN_ROWS 16
+#define HDPG_MEAN_CHUNK 512
+#define HDPG_VW 4   /* default: SSE2 (x86-64), NEON (aarch64), scalar pairs elsewhere */
+#define HDPG_MB 3
+#define HDPG_GB 2
+#define HDPG_FN(x) x##_default
+#define HDPG_TGT
+#include "actor_lanes.h"
+#undef HDPG_VW
+#undef HDPG_MB
+#undef HDPG_GB
+#undef HDPG_FN
+#undef HDPG_TGT
+#if HDPG_X86_PATHS
+#define HDPG_VW 8   /* AVX2: 16 ymm */
+#define HDPG_MB 6
+#define HDPG_GB 6
+#define HDPG_FN(x) x##_avx2
+#define HDPG_TGT HDPG_TARGET_AVX2
+#include "actor_lanes.h"
+#undef HDPG_VW
+#undef HDPG_MB
+#undef HDPG_GB
+#undef HDPG_FN
+#undef HDPG_TGT
+#define HDPG_VW 16  /* AVX-512: 32 zmm */
+#define HDPG_MB 8
+#define HDPG_GB 8
+#define HDPG_FN(x) x##_avx512
+#define HDPG_TGT HDPG_TARGET_AVX512
+#include "actor_lanes.h"
+#undef HDPG_VW
+#undef HDPG_MB
+#undef HDPG_GB
+#undef HDPG_FN
+#undef HDPG_TGT
+#endif
 
-#define HDPG_INLINE static inline __attribute__((always_inline))
-
-/* HDPG_LANES floats as one value: a vector register (or two, or four) where
- * the target has them, so that the block's accumulators stay in registers.
- * Element-wise + and * round as the scalar loops do. Loads and stores go
- * through memcpy: rows of X are not aligned to the vector. */
-typedef float lanes_t __attribute__((vector_size(HDPG_LANES * sizeof(float))));
-
-HDPG_INLINE void lanes_load(lanes_t *v, const float *p)
-{
-    memcpy(v, p, sizeof *v);
-}
-
-/* out[j] = hdpg_dot(x, Ct_j, D) for the mb rows Ct_j of Ct (stride D). */
-HDPG_INLINE void dots_block(float *restrict out, const float *restrict x,
-                            const float *restrict Ct, int D, const int mb)
-{
-    lanes_t acc[HDPG_COL_BLOCK];
-    for (int j = 0; j < mb; j++)
-        acc[j] = (lanes_t){0};
-    int d = 0;
-    for (; d + HDPG_LANES <= D; d += HDPG_LANES) {
-        lanes_t xv, cv;
-        lanes_load(&xv, x + d);
-        for (int j = 0; j < mb; j++) {
-            lanes_load(&cv, Ct + (size_t)j * D + d);
-            acc[j] += xv * cv;
-        }
-    }
-    for (int j = 0; j < mb; j++) {
-        float a[HDPG_LANES];
-        memcpy(a, &acc[j], sizeof a);
-        for (int e = d, l = 0; e < D; e++, l++)
-            a[l] += x[e] * Ct[(size_t)j * D + e];
-        out[j] = hdpg_lanes_sum(a);
-    }
-}
-
-/* out[j] = hdpg_dot(x, Ct_j, D) for j < m. */
-HDPG_INLINE void row_dots(float *restrict out, const float *restrict x,
-                          const float *restrict Ct, int D, int m)
-{
-    for (int j0 = 0; j0 < m; j0 += HDPG_COL_BLOCK) {
-        const int mb = m - j0 < HDPG_COL_BLOCK ? m - j0 : HDPG_COL_BLOCK;
-        float *o = out + j0;
-        const float *c = Ct + (size_t)j0 * D;
-        switch (mb) {
-        case 1: dots_block(o, x, c, D, 1); break;
-        case 2: dots_block(o, x, c, D, 2); break;
-        case 3: dots_block(o, x, c, D, 3); break;
-        case 4: dots_block(o, x, c, D, 4); break;
-        case 5: dots_block(o, x, c, D, 5); break;
-        case 6: dots_block(o, x, c, D, 6); break;
-        case 7: dots_block(o, x, c, D, 7); break;
-        default: dots_block(o, x, c, D, 8); break;
-        }
-    }
-}
-
-/* mu[t, j] = X[row t] . Ct_j for the T samples (T x m). (Two samples at a
- * time, sharing the loads of Ct, measured no faster.) */
-HDPG_HOT
+/* mu[t, j] = X[row t] . Ct_j for the T samples (T x m), HDPG_MEAN_ROWS
+ * samples per task. */
 static void minibatch_mean(float *restrict mu, const float *restrict X,
                            const int64_t *restrict rows, const float *restrict Ct,
                            int T, int D, int m)
 {
-    HDPG_FOR_SAMPLES(T, 16,
-        row_dots(mu + (size_t)i * m, X + row_of(rows, i) * D, Ct, D, m));
+    const int blocks = (T + HDPG_MEAN_ROWS - 1) / HDPG_MEAN_ROWS;
+    HDPG_FOR_SAMPLES(blocks, 2, {
+        const int t0 = i * HDPG_MEAN_ROWS;
+        const int t1 = T - t0 < HDPG_MEAN_ROWS ? T : t0 + HDPG_MEAN_ROWS;
+        HDPG_RUN(mean_rows, (mu, X, rows, Ct, t0, t1, D, m));
+    });
 }
 
 hdpg_status hdpg_actor_mean_f32(float *mu, const float *X, const float *Ct,
@@ -106,61 +93,60 @@ hdpg_status hdpg_actor_mean_f32(float *mu, const float *X, const float *Ct,
     return HDPG_OK;
 }
 
-/* gradT[j0 + j, d0:d1] = scale * sum_k G[k, j0 + j] X[row k, d0:d1] for
- * j < mb, over the Ta samples k in order. d0 is a multiple of HDPG_LANES. */
-HDPG_INLINE void grad_block(float *restrict gradT, const float *restrict X,
-                            const int *restrict row, const float *restrict G,
-                            float scale, int Ta, int D, int m, int j0, const int mb,
-                            int d0, int d1)
-{
-    int d = d0;
-    for (; d + HDPG_LANES <= d1; d += HDPG_LANES) {
-        lanes_t acc[HDPG_COL_BLOCK];
-        for (int j = 0; j < mb; j++)
-            acc[j] = (lanes_t){0};
-        for (int k = 0; k < Ta; k++) {
-            lanes_t xv;
-            lanes_load(&xv, X + (size_t)row[k] * D + d);
-            const float *restrict g = G + (size_t)k * m + j0;
-            for (int j = 0; j < mb; j++)
-                acc[j] += g[j] * xv;
-        }
-        for (int j = 0; j < mb; j++) {
-            const lanes_t v = acc[j] * scale;
-            memcpy(gradT + (size_t)(j0 + j) * D + d, &v, sizeof v);
-        }
-    }
-    if (d < d1) {  /* the last, partial block */
-        const int w = d1 - d;
-        float acc[HDPG_COL_BLOCK][HDPG_LANES] = {{0}};
-        for (int k = 0; k < Ta; k++) {
-            const float *restrict x = X + (size_t)row[k] * D + d;
-            const float *restrict g = G + (size_t)k * m + j0;
-            for (int j = 0; j < mb; j++)
-                for (int l = 0; l < w; l++)
-                    acc[j][l] += g[j] * x[l];
-        }
-        for (int j = 0; j < mb; j++)
-            for (int l = 0; l < w; l++)
-                gradT[(size_t)(j0 + j) * D + d + l] = acc[j][l] * scale;
-    }
-}
-
-/* gradT[:, d0:d1] = scale * X[row]^T G over the Ta samples, in order. */
-HDPG_HOT
+/* gradT[:, d0:d1] = scale * X[row]^T G over the Ta samples, in order (init,
+ * fin: see xt_g in actor_lanes.h). */
 static void accumulate_xt_g(float *restrict gradT, const float *restrict X,
                             const int *restrict row, const float *restrict G,
-                            float scale, int Ta, int D, int m, int d0, int d1)
+                            float scale, int Ta, int D, int m, int d0, int d1,
+                            int init, int fin)
 {
-    for (int j0 = 0; j0 < m; j0 += HDPG_COL_BLOCK) {
-        const int mb = m - j0 < HDPG_COL_BLOCK ? m - j0 : HDPG_COL_BLOCK;
-        switch (mb) {
-#define HDPG_GRAD_CASE(b) \
-        case b: grad_block(gradT, X, row, G, scale, Ta, D, m, j0, b, d0, d1); break;
-        HDPG_GRAD_CASE(1) HDPG_GRAD_CASE(2) HDPG_GRAD_CASE(3) HDPG_GRAD_CASE(4)
-        HDPG_GRAD_CASE(5) HDPG_GRAD_CASE(6) HDPG_GRAD_CASE(7)
-        default: grad_block(gradT, X, row, G, scale, Ta, D, m, j0, 8, d0, d1); break;
-#undef HDPG_GRAD_CASE
+    HDPG_RUN(xt_g, (gradT, X, row, G, scale, Ta, D, m, d0, d1, init, fin));
+}
+
+/* The per-sample part of the gradient for samples t0..t1-1, whose mu rows G
+ * holds: logp, ratio, clipped objective (into *total, gls: sums in sample
+ * order), and each active sample's G row, compacted to row *Ta of G with its
+ * row of X in active_row. Serial: O(m) per sample. */
+static void sample_terms(float *restrict G, int *restrict active_row, int *Ta,
+                         double *total, double *restrict gls, float *logp_new,
+                         const float *restrict actions, const float *restrict logp_old,
+                         const float *restrict adv, const float *restrict sigma,
+                         const int64_t *restrict rows, double log_sigma_sum, float clip_eps,
+                         int want_gls, int t0, int t1, int m)
+{
+    const double lo = 1.0 - clip_eps, hi = 1.0 + clip_eps;
+    for (int t = t0; t < t1; t++) {
+        const size_t r = row_of(rows, t);
+        float *g = G + (size_t)t * m;
+        const float *a = actions + r * m;
+        double quad = 0.0;
+        for (int j = 0; j < m; j++) {
+            const double z = ((double)a[j] - g[j]) / sigma[j];
+            quad += z * z;
+        }
+        const double logp = -0.5 * quad - log_sigma_sum - m * HDPG_HALF_LOG_2PI;
+        if (logp_new)
+            logp_new[t] = (float)logp;
+        const double ratio = exp(logp - (double)logp_old[r]);
+        const double A = adv[r];
+        const double rc = ratio < lo ? lo : (ratio > hi ? hi : ratio);
+        *total += ratio * A < rc * A ? ratio * A : rc * A;
+        const int active = !((A > 0.0 && ratio > hi) || (A < 0.0 && ratio < lo));
+        const double w = active ? A * ratio : 0.0;
+        for (int j = 0; j < m; j++) {
+            const double sj = sigma[j];
+            const double diff = (double)a[j] - g[j];
+            if (want_gls) {
+                const double term = w * (diff * diff / (sj * sj) - 1.0);
+                gls[j] += term;
+            }
+            g[j] = (float)(w * diff / (sj * sj));
+        }
+        if (active) {  /* a clipped sample's G row is zero: it adds nothing */
+            float *dst = G + (size_t)*Ta * m;
+            for (int j = 0; j < m; j++)
+                dst[j] = g[j];
+            active_row[(*Ta)++] = (int)r;
         }
     }
 }
@@ -196,58 +182,47 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
 
     float *G = scratch;  /* T x m: mu, then G in place, then compacted */
     int *active_row = (int *)(scratch + (size_t)T * m);
-    minibatch_mean(G, X, rows, Ct, T, D, m);
-
-    /* Per sample: ratio, clipped objective, G. Serial: it is O(N m), and its
-     * sums (loss, grad_log_sigma) then run in sample order. */
-    const double lo = 1.0 - clip_eps, hi = 1.0 + clip_eps;
     double total = 0.0;
     double gls[HDPG_MAX_ACT] = {0};  /* grad_log_sigma accumulators */
     int Ta = 0;                       /* active samples so far */
-    for (int t = 0; t < T; t++) {
-        const size_t r = row_of(rows, t);
-        float *g = G + (size_t)t * m;
-        const float *a = actions + r * m;
-        double quad = 0.0;
-        for (int j = 0; j < m; j++) {
-            const double z = ((double)a[j] - g[j]) / sigma[j];
-            quad += z * z;
-        }
-        const double logp = -0.5 * quad - log_sigma_sum - m * HDPG_HALF_LOG_2PI;
-        if (logp_new)
-            logp_new[t] = (float)logp;
-        const double ratio = exp(logp - (double)logp_old[r]);
-        const double A = adv[r];
-        const double rc = ratio < lo ? lo : (ratio > hi ? hi : ratio);
-        total += ratio * A < rc * A ? ratio * A : rc * A;
-        const int active = !((A > 0.0 && ratio > hi) || (A < 0.0 && ratio < lo));
-        const double w = active ? A * ratio : 0.0;
-        for (int j = 0; j < m; j++) {
-            const double sj = sigma[j];
-            const double diff = (double)a[j] - g[j];
-            if (grad_log_sigma) {
-                const double term = w * (diff * diff / (sj * sj) - 1.0);
-                gls[j] += term;
+    const float scale = -1.0f / (float)T;
+#ifdef _OPENMP
+    const int serial = omp_get_max_threads() == 1 || T * (size_t)D < 32768;
+#else
+    const int serial = 1;
+#endif
+    if (serial) {
+        /* One thread: both passes per block of HDPG_GRAD_ROWS samples, so the
+         * block's rows of X are read from memory once (pass 2 finds them in
+         * L2). gradT holds the partial sums (from 0, times scale at the end):
+         * the same sums in the same order as the two whole passes below. */
+        memset(gradT, 0, sizeof(float) * (size_t)m * D);
+        for (int t0 = 0; t0 < T; t0 += HDPG_GRAD_ROWS) {
+            const int t1 = T - t0 < HDPG_GRAD_ROWS ? T : t0 + HDPG_GRAD_ROWS;
+            for (int b = t0; b < t1; b += HDPG_MEAN_ROWS) {
+                const int b1 = t1 - b < HDPG_MEAN_ROWS ? t1 : b + HDPG_MEAN_ROWS;
+                HDPG_RUN(mean_rows, (G, X, rows, Ct, b, b1, D, m));
             }
-            g[j] = (float)(w * diff / (sj * sj));
+            const int Ta0 = Ta;
+            sample_terms(G, active_row, &Ta, &total, gls, logp_new, actions, logp_old, adv,
+                         sigma, rows, log_sigma_sum, clip_eps, grad_log_sigma != NULL, t0, t1, m);
+            if (Ta > Ta0)
+                accumulate_xt_g(gradT, X, active_row + Ta0, G + (size_t)Ta0 * m, scale, Ta - Ta0,
+                                D, m, 0, D, 0, 0);
         }
-        if (active) {  /* a clipped sample's G row is zero: it adds nothing */
-            float *dst = G + (size_t)Ta * m;
-            for (int j = 0; j < m; j++)
-                dst[j] = g[j];
-            active_row[Ta++] = (int)r;
-        }
+        for (size_t i = 0; i < (size_t)m * D; i++)
+            gradT[i] *= scale;
+    } else {
+        minibatch_mean(G, X, rows, Ct, T, D, m);
+        sample_terms(G, active_row, &Ta, &total, gls, logp_new, actions, logp_old, adv, sigma,
+                     rows, log_sigma_sum, clip_eps, grad_log_sigma != NULL, 0, T, m);
     }
     *loss = -total / T;
     if (grad_log_sigma)
         for (int j = 0; j < m; j++)
             grad_log_sigma[j] = (float)(-gls[j] / T);
-
-    const float scale = -1.0f / (float)T;
-    if (T * (size_t)D < 32768) {  /* small: one thread, no region overhead */
-        accumulate_xt_g(gradT, X, active_row, G, scale, Ta, D, m, 0, D);
+    if (serial)
         return HDPG_OK;
-    }
     #pragma omp parallel
     {
 #ifdef _OPENMP
@@ -260,7 +235,7 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
         const int d0 = tid * per < D ? tid * per : D;
         const int d1 = d0 + per < D ? d0 + per : D;
         if (d0 < d1)
-            accumulate_xt_g(gradT, X, active_row, G, scale, Ta, D, m, d0, d1);
+            accumulate_xt_g(gradT, X, active_row, G, scale, Ta, D, m, d0, d1, 1, 1);
     }
     return HDPG_OK;
 }
