@@ -7,6 +7,7 @@ error (HDPG_SIMD at import included), never an illegal instruction. The path
 that ran is written into the test log."""
 import os
 import subprocess
+import tempfile
 import sys
 
 import numpy as np
@@ -176,8 +177,11 @@ def test_refused_paths():
 
 def run_import(simd):
     env = dict(os.environ, HDPG_SIMD=simd)
+    # cwd outside the checkout: `python -c` puts cwd on sys.path, and a checkout's source
+    # tree (no compiled kernels after a plain install) would shadow the installed hdpg.
     return subprocess.run([sys.executable, "-c", "import hdpg.kernels as K; print(K.simd_path())"],
-                          env=env, capture_output=True, text=True, timeout=120)
+                          env=env, capture_output=True, text=True, timeout=120,
+                          cwd=tempfile.gettempdir())
 
 
 def test_env_var_forces_and_refuses():
