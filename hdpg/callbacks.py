@@ -353,12 +353,17 @@ class ProgressBarCallback(BaseCallback):
             bar.pos = self.start_timesteps  # drawn from there, not from 0
             self._bar = self._stack.enter_context(bar)
 
-    def text(self):
-        """The status after the last update (without the bar and the position)."""
+    def _timing(self):
+        """(elapsed s, steps/s, ETA s) of this learn() call so far."""
         elapsed = time.perf_counter() - self._t0
         done = self.num_timesteps - self.start_timesteps
         rate = done / elapsed if elapsed > 0 else 0.0
         eta = (self.total_timesteps - self.num_timesteps) / rate if rate > 0 else math.inf
+        return elapsed, rate, eta
+
+    def text(self):
+        """The status after the last update (without the bar and the position)."""
+        elapsed, rate, eta = self._timing()
         s = self.stats
         episodes = int(s.get("episodes") or 0)
         if episodes:
@@ -376,10 +381,7 @@ class ProgressBarCallback(BaseCallback):
     def short_text(self, columns):
         """The status in at most ``columns`` characters: the mean return, the last
         evaluation, σ, the ETA and the speed, the last ones left out first."""
-        elapsed = time.perf_counter() - self._t0
-        done = self.num_timesteps - self.start_timesteps
-        rate = done / elapsed if elapsed > 0 else 0.0
-        eta = (self.total_timesteps - self.num_timesteps) / rate if rate > 0 else math.inf
+        _, rate, eta = self._timing()
         s = self.stats
         parts = [f"ret {s.get('mean_return_100', math.nan):.1f}"
                  if s.get("episodes") else "no episode yet"]

@@ -79,6 +79,7 @@ def finished_episodes(rewards, ends, carry, lengths, monitored=None, by_env=Fals
     trains on (VecNormalize's, a reward wrapper's).
     """
     T, K = rewards.shape
+    monitored = monitored or {}
     done = []
     for k in range(K):
         acc, length = float(carry[k]), int(lengths[k])
@@ -86,7 +87,7 @@ def finished_episodes(rewards, ends, carry, lengths, monitored=None, by_env=Fals
             acc += r
             length += 1
             if end:
-                info = (monitored or {}).get((t, k)) or {"r": acc, "l": length}
+                info = monitored.get((t, k)) or {"r": acc, "l": length}
                 done.append((t, info))
                 acc, length = 0.0, 0
         carry[k], lengths[k] = acc, length
@@ -101,18 +102,17 @@ def monitor_info(info, k=None):
     RecordEpisodeStatistics, whose vector form masks it with ``info["_episode"]``), or
     None when it reported none."""
     ep = info.get("episode") if isinstance(info, dict) else None
-    if ep is None:
+    if ep is None or "r" not in ep:
         return None
-    if k is not None:
-        mask = info.get("_episode")
-        if mask is not None and not mask[k]:
-            return None
-        ep = {key: np.asarray(v).reshape(-1)[k] if np.ndim(v) else v for key, v in ep.items()}
-    if "r" not in ep:
+    mask = info.get("_episode")
+    if k is not None and mask is not None and not mask[k]:
         return None
-    out = {"r": float(np.asarray(ep["r"]).reshape(-1)[0]),
-           "l": int(np.asarray(ep.get("l", 0)).reshape(-1)[0])}
-    return out
+    i = 0 if k is None else k  # a vector env's statistics are arrays over its envs
+
+    def value(key):
+        v = np.asarray(ep.get(key, 0)).reshape(-1)
+        return v[i] if v.size > 1 else v[0]
+    return {"r": float(value("r")), "l": int(value("l"))}
 
 
 def merge_rows(normalizer, buf):
@@ -134,7 +134,8 @@ class ValueOf:
         self.n, self.m, self.D = n, m, D
         self._scratch = {}
 
-    def __call__(self, forward, rows):
+    def _run(self, forward, rows):
+        """The forward pass of ``rows`` into this row count's scratch; returns (μ, V)."""
         K = rows.shape[0]
         sc = self._scratch.get(K)
         if sc is None:
@@ -146,12 +147,15 @@ class ValueOf:
         o, s, c, si, mu, v = sc
         o[:] = rows
         forward(o, s, c, si, mu, v)
-        return v.astype(np.float64)
+        return mu, v
+
+    def __call__(self, forward, rows):
+        """V (K, float64) of raw observation rows (K x n)."""
+        return self._run(forward, rows)[1].astype(np.float64)
 
     def means(self, forward, rows):
         """μ (K x m, float64) of raw observation rows (K x n)."""
-        self(forward, rows)
-        return self._scratch[rows.shape[0]][4].astype(np.float64)
+        return self._run(forward, rows)[0].astype(np.float64)
 
 
 def nonfinite_error(e, steps):

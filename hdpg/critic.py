@@ -59,7 +59,3 @@ class Critic:
         M_re, M_im = self.master
         for order in plan:
             kernels.critic_update(cos_P, sin_P, M_re, M_im, targets, beta, rows=order)
-
-    def values(self, cos_P, sin_P):
-        """V of encoded rows under the critic as it stands (float64)."""
-        return kernels.critic_value(cos_P, sin_P, *self.master).astype(np.float64)

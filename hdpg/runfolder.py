@@ -192,14 +192,20 @@ class RunFolder:
             "hdpg_version": __version__,
         })
 
-    def env_kwargs(self):
-        """The env's keyword arguments config.json records ({} when it records none)."""
+    def config(self):
+        """config.json's contents, {} when it is missing or unreadable."""
         import json
         try:
             with open(self.config_path) as f:
-                return dict(json.load(f).get("env_kwargs") or {})
-        except (OSError, ValueError, TypeError):
+                config = json.load(f)
+        except (OSError, ValueError):
             return {}
+        return config if isinstance(config, dict) else {}
+
+    def env_kwargs(self):
+        """The env's keyword arguments config.json records ({} when it records none)."""
+        kwargs = self.config().get("env_kwargs")
+        return dict(kwargs) if isinstance(kwargs, dict) else {}
 
     def prepare_resume(self, num_timesteps):
         """Make the folder agree with a model at ``num_timesteps``: drop the progress
@@ -266,14 +272,7 @@ class RunFolder:
     def curve_title(self):
         """curve.png's title: env, D and seed from config.json (:func:`curve_title`); the
         folder's name when config.json is missing or records none of them."""
-        import json
-        try:
-            with open(self.config_path) as f:
-                config = json.load(f)
-        except (OSError, ValueError):
-            config = None
-        return curve_title(config if isinstance(config, dict) else None,
-                           fallback=os.path.basename(os.path.abspath(self.path)))
+        return curve_title(self.config(), fallback=os.path.basename(os.path.abspath(self.path)))
 
     def write_curve(self):
         """curve.png from progress.csv (the training curve and the evaluations), titled

@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from . import kernels
 from .critic import Critic
 from .rollout import compute_returns
 
@@ -76,8 +77,8 @@ def update(buf, actor, critic, normalizer, cfg, rng, reward_scaler, progress=0.0
     t3 = time.perf_counter()
     normalizer.update(buf.raw_obs[buf.merged_rows:])
     stats.update(explained_variance=explained,
-                 explained_variance_fit=explained_variance(returns,
-                                                           critic.values(buf.cos, buf.sin)),
+                 explained_variance_fit=explained_variance(
+                     returns, kernels.critic_value(buf.cos, buf.sin, critic.M_re, critic.M_im)),
                  returns_s=t1 - t0, actor_s=t2 - t1, critic_s=critic_job.seconds,
                  critic_wait_s=t3 - t2, update_s=time.perf_counter() - t0)
     if rewards is not None:

@@ -48,21 +48,11 @@ def test_series_hold_the_training_curve_and_the_evaluations(run):
     assert curve_series(rows)[2:] == ([1000], [rows[1]["eval_return"]])
 
 
-def test_curve_png_draws_the_evaluations(run, monkeypatch):
-    pytest.importorskip("matplotlib")
-    import matplotlib.pyplot as plt
-    seen = []
-    real = plt.subplots
-
-    def spy(*a, **k):
-        fig, ax = real(*a, **k)
-        seen.append(ax)
-        return fig, ax
-    monkeypatch.setattr(plt, "subplots", spy)
+def test_curve_png_draws_the_evaluations(run, drawn_axes):
     assert run.write_curve() is True
     with open(run.curve_path, "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
-    (ax,) = seen
+    (ax,) = drawn_axes
     assert ax.get_title() == f"{ENV}, D = 32, seed 3"
     line, markers = ax.get_lines()
     rows = read_progress(run.progress_path)

@@ -187,23 +187,12 @@ def test_report_figure(runs, tmp_path):
     assert not [f for f in os.listdir(tmp_path) if f.startswith(".")]  # written atomically
 
 
-def test_report_figure_draws_every_seed_and_its_evaluations(runs, tmp_path, monkeypatch):
-    pytest.importorskip("matplotlib")
-    import matplotlib.pyplot as plt
-
+def test_report_figure_draws_every_seed_and_its_evaluations(runs, tmp_path, drawn_axes):
     from hdpg import report
-    drawn = []
-    real = plt.subplots
-
-    def spy(*a, **k):
-        fig, axes = real(*a, **k)
-        drawn.append(axes)
-        return fig, axes
-    monkeypatch.setattr(plt, "subplots", spy)
     loaded = [report.load_run(runs[k]) for k in ("a1", "a0", "b0")]
     report.write_figure(loaded, str(tmp_path / "f.svg"))
     assert (tmp_path / "f.svg").read_text().lstrip().startswith("<?xml")
-    (axes,) = drawn
+    (axes,) = drawn_axes
     assert [ax.get_title() for ax in axes[0]] == [f"{ENV}, D = 32", f"{ENV}, D = 16"]
     lines = axes[0][0].get_lines()
     assert [l.get_label() for l in lines] == [
@@ -232,40 +221,27 @@ def test_report_bad_inputs(runs, tmp_path):
     assert_one_line_error(run("report", tmp_path / "file"), "not a folder")
     (tmp_path / "empty").mkdir()
     assert_one_line_error(run("report", runs["a0"], tmp_path / "empty"), "no progress.csv")
-    d = tmp_path / "noconfig"
-    shutil.copytree(runs["a0"], d)
-    os.remove(d / "config.json")
-    assert_one_line_error(run("report", d), "no config.json")
-    d = tmp_path / "badconfig"
-    shutil.copytree(runs["a0"], d)
-    (d / "config.json").write_text("{not json")
-    assert_one_line_error(run("report", d), "cannot read")
-    d = tmp_path / "norows"
-    shutil.copytree(runs["a0"], d)
-    with open(d / "progress.csv") as f:
-        header = f.readline()
-    (d / "progress.csv").write_text(header)
-    assert_one_line_error(run("report", d), "no update with a training mean")
-    d = tmp_path / "nomodel"
-    shutil.copytree(runs["a0"], d)
-    os.remove(d / "model.npz")
-    assert_one_line_error(run("report", d), "no model.npz")
-    d = tmp_path / "junkmodel"
-    shutil.copytree(runs["a0"], d)
-    (d / "model.npz").write_bytes(os.urandom(300))
-    assert_one_line_error(run("report", d), "model.npz")
+    damages = {  # a copy of a good run, one file broken: the error names it
+        "no config.json": lambda d: os.remove(d / "config.json"),
+        "cannot read": lambda d: (d / "config.json").write_text("{not json"),
+        "no update with a training mean": lambda d: (d / "progress.csv").write_text(
+            (d / "progress.csv").read_text().splitlines(keepends=True)[0]),
+        "no model.npz": lambda d: os.remove(d / "model.npz"),
+        "model.npz": lambda d: (d / "model.npz").write_bytes(os.urandom(300)),
+    }
+    for i, (match, damage) in enumerate(damages.items()):
+        d = tmp_path / f"damaged{i}"
+        shutil.copytree(runs["a0"], d)
+        damage(d)
+        assert_one_line_error(run("report", d), match)
     assert_one_line_error(run("report", runs["a0"], runs["a0"]), "given twice")
     assert run("report").exit_code == 2  # no RUN: click's usage error
 
 
 def test_report_figure_errors(runs, tmp_path):
     """With matplotlib, a format it cannot write and a folder that is not there are one
-    line each; without it, --figure names the extra to install."""
-    import importlib.util
-    if importlib.util.find_spec("matplotlib") is None:
-        assert_one_line_error(run("report", runs["a0"], "--figure", tmp_path / "f.png"),
-                              "pip install 'hdpg[plot]'")
-        return
+    line each."""
+    pytest.importorskip("matplotlib")  # without it: test_report_figure_without_matplotlib
     assert_one_line_error(run("report", runs["a0"], "--figure", tmp_path / "f.xyz"),
                           "cannot write .xyz")
     assert_one_line_error(run("report", runs["a0"], "--figure", tmp_path / "no" / "f.png"),

@@ -83,11 +83,6 @@ class Q15Critic:
         for order in plan:
             self._q15.critic_update(cq, sq, self.W_re, self.W_im, R, st, W_FRAC, rows=order)
 
-    def values(self, cos_P, sin_P):
-        """V of encoded rows by the float values of W (float64), as the float tools see it."""
-        from hdpg import kernels
-        return kernels.critic_value(cos_P, sin_P, self.M_re, self.M_im).astype(np.float64)
-
 
 class Int16Backend:
     """The int16 forward pass (quantised H, B, C and critic) and the Q15Critic."""
