@@ -130,6 +130,9 @@ class HDPG(SB3Methods):
         self.seed = int(seed)
         self.rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(self.seed)))
         self._predict_rng = np.random.default_rng([self.seed, 1])
+        # The learner's counter-based generator (csrc/rng.c): (key, words used).
+        key = np.random.SeedSequence([self.seed, 2]).generate_state(1, np.uint64)[0]
+        self.learn_rng = np.array([key, 0], np.uint64)
 
     def _build(self, obs_space, act_space, D, rng=None):
         """The model's parts for these spaces: H and B drawn from ``rng``, or zeros

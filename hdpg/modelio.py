@@ -134,10 +134,10 @@ ARRAYS = (
     _array("obs_high", ("n",), np.float64, "obs_high"),
     _array("act_low", ("m",), np.float64, "act_low"),
     _array("act_high", ("m",), np.float64, "act_high"),
-    _array("adam_m", ("D", "m"), np.float32, "actor.opt.m"),
-    _array("adam_v", ("D", "m"), np.float32, "actor.opt.v"),
-    _array("adam_sigma_m", ("m",), np.float64, "actor.opt_sigma.m"),
-    _array("adam_sigma_v", ("m",), np.float64, "actor.opt_sigma.v"),
+    _array("adam_m", ("D", "m"), np.float32, "actor.adam_m"),
+    _array("adam_v", ("D", "m"), np.float32, "actor.adam_v"),
+    _array("adam_sigma_m", ("m",), np.float64, "actor.sigma_m"),
+    _array("adam_sigma_v", ("m",), np.float64, "actor.sigma_v"),
     Array("recent_returns", (None,), np.float64,
           lambda md: np.array(md.recent_returns, np.float64),
           lambda md, v: md.recent_returns.extend(v.tolist())),
@@ -156,6 +156,20 @@ def _set_rng_state(model, state):
         model.rng.bit_generator.state = state
     except (TypeError, ValueError, KeyError) as e:
         raise ModelFormatError(f"bad RNG state ({e})") from None
+
+
+def _set_step(i):
+    def set_(model, value):
+        model.actor.adam_steps[i] = int(value)
+    return set_
+
+
+def _set_learn_rng(model, value):
+    try:
+        key, counter = (int(x) for x in value)
+        model.learn_rng[:] = np.array([key, counter], np.uint64)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise ModelFormatError(f"bad learn_rng state ({e})") from None
 
 
 def _set_attr(name, kind):
@@ -186,16 +200,18 @@ META = (
     _meta("episodes", int),
     _meta("seed"),
     Meta("rng_state", lambda md: md.rng.bit_generator.state, _set_rng_state),
-    Meta("adam_t", lambda md: md.actor.opt.t, lambda md, v: setattr(md.actor.opt, "t", int(v))),
-    Meta("adam_sigma_t", lambda md: md.actor.opt_sigma.t,
-         lambda md, v: setattr(md.actor.opt_sigma, "t", int(v))),
+    Meta("adam_t", lambda md: int(md.actor.adam_steps[0]), _set_step(0)),
+    Meta("adam_sigma_t", lambda md: int(md.actor.adam_steps[1]), _set_step(1)),
+    # the learner's generator (key, words used); a file without it (written before
+    # the update moved to C) starts the seed's stream afresh
+    Meta("learn_rng", lambda md: [int(x) for x in md.learn_rng], _set_learn_rng),
     _meta("num_envs"),
     # the env's keyword arguments (HDPG(env_kwargs=...), --env-kwargs)
     Meta("env_kwargs", lambda md: md.env_kwargs,
          lambda md, v: setattr(md, "env_kwargs", dict(v or {}))),
 )
 # Keys a file may lack: written by later versions only ("num_envs" is informative).
-OPTIONAL_META = ("num_envs", "env_kwargs")
+OPTIONAL_META = ("num_envs", "env_kwargs", "learn_rng")
 # Keys every file must have.
 META_KEYS = tuple(k.name for k in META if k.name not in OPTIONAL_META)
 

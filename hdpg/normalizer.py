@@ -2,11 +2,14 @@
 
 The statistics are float64 and merged with the parallel form of Welford's
 algorithm (Chan et al.), so merging a batch gives the same mean and variance as
-one pass over all samples. They are frozen while a batch is collected and while
+one pass over all samples; the merge is the learner's (``hdpg_stats_merge``,
+csrc/returns.c), which also runs it after each update, on these same arrays. They are frozen while a batch is collected and while
 the model is updated (docs/algorithm.md), so the act kernel reads a fixed ``mean`` and
 ``inv_std`` (float32 copies kept in step with the float64 state).
 """
 import numpy as np
+
+from . import _learn
 
 
 class RunningNormalizer:
@@ -17,33 +20,25 @@ class RunningNormalizer:
         self.clip = float(clip)
         self.eps = float(eps)
         self.enabled = bool(enabled)
+        # Written in place (by the learner too): mean, var (n) and count (1,).
         self.mean = np.zeros(self.n, np.float64)
         self.var = np.ones(self.n, np.float64)
-        self.count = 0.0
+        self.count_array = np.zeros(1, np.float64)
         # What the kernels read (float32, C-contiguous).
         self.mean32 = np.zeros(self.n, np.float32)
         self.inv_std32 = np.ones(self.n, np.float32)
+
+    @property
+    def count(self):
+        return float(self.count_array[0])
 
     def update(self, batch):
         """Merge a batch (N x n) of raw observations into the statistics."""
         if not self.enabled:
             return
-        batch = np.asarray(batch, np.float64).reshape(-1, self.n)
-        nb = batch.shape[0]
-        if nb == 0:
-            return
-        b_mean = batch.mean(axis=0)
-        b_var = batch.var(axis=0)
-        if self.count == 0:
-            self.mean, self.var, self.count = b_mean, b_var, float(nb)
-        else:
-            tot = self.count + nb
-            delta = b_mean - self.mean
-            m2 = self.var * self.count + b_var * nb + delta ** 2 * self.count * nb / tot
-            self.mean = self.mean + delta * nb / tot
-            self.var = m2 / tot
-            self.count = tot
-        self._refresh()
+        batch = np.ascontiguousarray(batch, np.float64).reshape(-1, self.n)
+        _learn.stats_merge(self.mean, self.var, self.count_array, self.mean32,
+                           self.inv_std32, batch, self.eps)
 
     def _refresh(self):
         self.mean32[:] = self.mean
@@ -60,7 +55,7 @@ class RunningNormalizer:
                 "obs_count": np.array(self.count, np.float64)}
 
     def set_state(self, mean, var, count):
-        self.mean = np.array(mean, np.float64).reshape(self.n)
-        self.var = np.array(var, np.float64).reshape(self.n)
-        self.count = float(count)
+        self.mean[:] = np.asarray(mean, np.float64).reshape(self.n)
+        self.var[:] = np.asarray(var, np.float64).reshape(self.n)
+        self.count_array[0] = float(count)
         self._refresh()

@@ -1,4 +1,5 @@
-"""The rollout buffer (allocated once, written in place) and the returns.
+"""The rollout buffer (allocated once, written in place); its returns and advantages are the
+learner's (csrc/returns.c, hdpg_gae).
 
 Layout: T time steps of K environments; per-sample arrays have one row per
 sample, row ``t*K + k``, so that step t of all K envs is the contiguous slice
@@ -54,49 +55,3 @@ class RolloutBuffer:
         for name in ("rewards", "terminated", "truncated", "trunc_values"):
             setattr(view, name, getattr(self, name)[:T])
         return view
-
-
-def compute_returns(rewards, values, terminated, truncated, trunc_values, last_values,
-                    gamma, lam):
-    """Critic targets R_t and advantages Â_t, GAE(λ), bootstrapped as in docs/algorithm.md.
-
-    All arrays are (T, K) except ``last_values`` (K). At step t of env k the next
-    value is:
-
-    - 0 after a true termination (nothing is added);
-    - ``trunc_values[t]`` = V(final observation) after a time-limit truncation;
-    - ``last_values`` after the batch's last step (the batch ends inside the episode);
-    - ``values[t+1]`` otherwise.
-
-    δ_t = r_t + γ·V_next - V(S_t); Â_t = δ_t + γλ·Â_{t+1} inside an episode (the
-    recursion is cut at termination and truncation); R_t = Â_t + V(S_t). With
-    λ = 1 this is the paper's R_t = discounted return to go + γ^k·V(S_last) and
-    Â_t = R_t - V(S_t) (eq. 3).
-    """
-    rewards = np.asarray(rewards, np.float64)
-    T, K = rewards.shape
-    values = np.asarray(values, np.float64).reshape(T, K)
-    adv = np.zeros((T, K), np.float64)
-    gl = gamma * lam
-    # A plain loop over Python floats per env: for the small K used here it is
-    # several times faster than T NumPy calls on K-vectors.
-    for k in range(K):
-        r = rewards[:, k].tolist()
-        v = values[:, k].tolist()
-        term = terminated[:, k].tolist()
-        trunc = truncated[:, k].tolist()
-        tv = trunc_values[:, k].tolist()
-        out = [0.0] * T
-        a_next = 0.0
-        v_next_step = float(last_values[k])
-        for t in range(T - 1, -1, -1):
-            if term[t]:
-                a_next = r[t] - v[t]
-            elif trunc[t]:
-                a_next = r[t] + gamma * tv[t] - v[t]
-            else:
-                a_next = r[t] + gamma * v_next_step - v[t] + gl * a_next
-            out[t] = a_next
-            v_next_step = v[t]
-        adv[:, k] = out
-    return adv + values, adv

@@ -14,7 +14,7 @@ from .callbacks import make_callback
 from .collect import SingleEnvCollector, VectorEnvCollector, merge_rows, nonfinite_error
 from .env import is_vector_env, resets_ended_envs
 from .interrupt import SigintGuard
-from .update import update
+from .update import begin_batch, make_learner, update
 from .workers import WorkerCollector, WorkerPool
 
 
@@ -41,6 +41,7 @@ def learn(model, total, callback=None, progress_bar=False):
     """
     T_full = -(-model.config.update_every // model.num_envs)
     full = model.collector.make_buffer(T_full)
+    learner = make_learner(model, T_full)
     target = model.num_timesteps + total
     cb = make_callback(callback, progress_bar)
     cb.init_callback(model)
@@ -56,11 +57,11 @@ def learn(model, total, callback=None, progress_bar=False):
                 buf = full.truncate(min(T_full, remaining))
                 cb.on_rollout_start()
                 progress = model.num_timesteps / target  # lr_anneal's clock
-                if not collect_rollouts(model, buf, stop):
+                if not collect_rollouts(model, learner, buf, stop):
                     break  # interrupted: the batch is dropped
                 if not cb.on_rollout_end(buf.T * buf.K):
                     break  # a callback stopped training: this batch is not trained on
-                stats = train(model, buf, progress)
+                stats = train(model, learner, buf, progress)
                 elapsed = max(time.perf_counter() - t0, 1e-9)
                 stats["steps_per_s"] = (model.num_timesteps - start_steps) / elapsed
                 model.last_stats = stats
@@ -73,15 +74,14 @@ def learn(model, total, callback=None, progress_bar=False):
         raise KeyboardInterrupt
 
 
-def collect_rollouts(model, buf, stop):
+def collect_rollouts(model, learner, buf, stop):
     """Fill ``buf`` with one batch and count its steps and finished episodes; True, or
     False when interrupted (``stop``), with the RNG and the normaliser then as before
     the batch. An observation holding NaN or inf raises ObservationError."""
     cfg, norm = model.config, model.normalizer
     rng_state = model.rng.bit_generator.state
     norm_state = norm.state() if cfg.obs_norm_every else None
-    model.actor.begin_batch(buf, model.rng, model.num_timesteps)
-    buf.reset()
+    start_batch(model, learner, buf)
     every = cfg.obs_norm_every if norm.enabled else 0
     try:
         finished = model.collector.collect(buf, model.bound(), stop, merge_rows(norm, buf),
@@ -103,11 +103,18 @@ def collect_rollouts(model, buf, stop):
     return True
 
 
-def train(model, buf, progress):
-    """One update from the complete batch ``buf`` (``progress``: the fraction of the
-    learn() call's target done before it); the update's stats."""
-    stats = update(buf, model.actor, model.critic, model.normalizer, model.config, model.rng,
-                   model.reward_scaler, progress)
+def start_batch(model, learner, buf):
+    """σ for the batch (the learner's schedule), its noise drawn, ``buf`` emptied."""
+    begin_batch(learner, model)
+    model.actor.draw_noise(buf, model.rng)
+    buf.reset()
+
+
+def train(model, learner, buf, progress):
+    """One update from the complete batch ``buf`` by ``learner`` (hdpg/update.py;
+    ``progress``: the fraction of the learn() call's target done before it); the
+    update's stats."""
+    stats = update(learner, model, buf, progress)
     model.num_updates += 1
     stats.update(env_steps=model.num_timesteps, updates=model.num_updates,
                  episodes=model.episodes, mean_return_100=model.mean_return_100,

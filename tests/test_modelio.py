@@ -11,7 +11,8 @@ import pytest
 from hdpg import HDPG, kernels, modelio
 from hdpg.errors import EnvError, ModelFormatError
 from hdpg.modelio import load_model, save_model
-from hdpg.update import update
+from hdpg import training
+from hdpg.update import make_learner, update
 from toy_envs import SMALL as TOY, toy
 
 kernels.set_num_threads(1)
@@ -98,15 +99,13 @@ def test_loaded_model_updates_as_the_original(tmp_path, precision, options):
     scaler's running returns and statistics included)."""
     model = trained(precision, **options)
     buf = model.collector.buffer
-    model.actor.begin_batch(buf, model.rng, model.num_timesteps)
-    buf.reset()
+    training.start_batch(model, make_learner(model, buf.T), buf)
     assert model.collector.collect(buf, model.bound(), [False]) is not None
     model.save(tmp_path / "before.npz")
     loaded = HDPG.load(tmp_path / "before.npz")
     batch = copy.deepcopy(buf)
     for m, b in ((model, buf), (loaded, batch)):
-        update(b, m.actor, m.critic, m.normalizer, m.config, m.rng,
-               reward_scaler=m.reward_scaler, progress=0.5)
+        update(make_learner(m, b.T), m, b, progress=0.5)
     model.save(tmp_path / "a.npz")
     loaded.save(tmp_path / "b.npz")
     (a, _), (b, _) = arrays_of(tmp_path / "a.npz"), arrays_of(tmp_path / "b.npz")

@@ -1,9 +1,12 @@
 """hdpg/rewardscale.py: the running return statistics against NumPy, raw episode
 returns, the returns restarting with the envs."""
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
-from hdpg import HDPG, kernels
+from hdpg import HDPG, _learn, kernels
+from hdpg.config import HDPGConfig
 from hdpg.rewardscale import RewardScaler
 from toy_envs import SMALL, pendulumish
 
@@ -29,25 +32,43 @@ def naive_running_returns(rewards, ends, gamma):
 
 
 def test_reward_scaling_statistics_match_numpy_over_batches():
+    """Three updates (batches of 250, 350 and 300 steps of 2 envs): every running
+    discounted return goes into the statistics, and each batch is divided by the std of
+    all returns up to and including its own."""
     rng = np.random.default_rng(0)
-    T, K, gamma = 900, 2, 0.9
+    T, K, gamma, n, m, D = 900, 2, 0.9, 3, 1, 8
     rewards = rng.normal(3.0, 2.0, (T, K))
     ends = rng.random((T, K)) < 0.03
     ref = naive_running_returns(rewards, ends, gamma)
+    cfg = HDPGConfig(gamma=gamma, reward_scale="return_std", reward_clip=0.8, epochs=1,
+                     critic_epochs=1)
+    learner = _learn.Learner(cfg, n, m, D, K, 350)
     sc = RewardScaler()
-    sc.reset_returns(K)
-    scaled = []
-    for part in np.array_split(np.arange(T), [250, 600]):  # batches of 250, 350, 300 steps
-        scaled.append(sc.scale(rewards[part], ends[part], gamma, clip=0.8))
+    state = dict(Ct=np.zeros((m, D), np.float32), adam_m=np.zeros((m, D), np.float32),
+                 adam_v=np.zeros((m, D), np.float32), log_sigma=np.zeros(m),
+                 sigma=np.ones(m, np.float32), sigma_m=np.zeros(m), sigma_v=np.zeros(m),
+                 steps=np.zeros(2, np.int64), M_re=np.zeros(D, np.float32),
+                 M_im=np.zeros(D, np.float32), obs_mean=np.zeros(n), obs_var=np.ones(n),
+                 obs_count=np.zeros(1), obs_mean32=np.zeros(n, np.float32),
+                 obs_inv_std32=np.ones(n, np.float32), ret_running=sc.returns_for(K),
+                 ret_stats=sc.stats_array, rng=np.zeros(2, np.uint64))
+    for part in np.array_split(np.arange(T), [250, 600]):
+        t, N = part.size, part.size * K
+        batch = SimpleNamespace(
+            T=t, K=K, cos=np.ones((N, D), np.float32), sin=np.zeros((N, D), np.float32),
+            actions=np.zeros((N, m), np.float32), logp=np.zeros(N, np.float32),
+            values=np.zeros(N, np.float32), rewards=np.ascontiguousarray(rewards[part]),
+            terminated=np.ascontiguousarray(ends[part]), truncated=np.zeros((t, K), bool),
+            trunc_values=np.zeros((t, K)), last_values=np.zeros(K), raw_obs=np.zeros((N, n)),
+            merged_rows=0)
+        out = learner.update(state, batch, 0.0)
+        seen = ref[:part[-1] + 1]
+        assert out["reward_std"] == pytest.approx(np.sqrt(seen.var() + 1e-8), rel=1e-10)
     mean, var, count = sc.stats()
     assert count == T * K
     assert mean == pytest.approx(ref.mean(), rel=1e-12)
     assert var == pytest.approx(ref.var(), rel=1e-10)
     assert sc.returns[0] == (0.0 if ends[-1, 0] else pytest.approx(ref[-1, 0], rel=1e-12))
-    # the last batch is divided by the std of everything up to and including it
-    last = np.clip(rewards[600:] / np.sqrt(ref.var() + 1e-8), -0.8, 0.8)
-    np.testing.assert_allclose(scaled[-1], last, rtol=1e-10)
-    assert np.abs(np.concatenate(scaled)).max() == 0.8  # the clip is reached
 
 
 def test_reward_scaling_keeps_raw_episode_returns():

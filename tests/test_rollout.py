@@ -1,8 +1,19 @@
-"""Returns and advantages against hand-computed values (docs/algorithm.md, "The contract")."""
+"""Returns and advantages (the learner's hdpg_gae, csrc/returns.c) against hand-computed
+values (docs/algorithm.md, "The contract")."""
 import numpy as np
 import pytest
 
-from hdpg.rollout import compute_returns
+from hdpg import _learn
+
+
+def compute_returns(r, v, term, trunc, tv, last, gamma, lam):
+    """hdpg_gae on (T, K) arrays; V is float32 in the rollout buffer, so it is here."""
+    r = np.ascontiguousarray(r, np.float64)
+    T, K = r.shape
+    return _learn.gae(r, np.ascontiguousarray(np.asarray(v).reshape(T, K), np.float32),
+                      np.ascontiguousarray(term, bool), np.ascontiguousarray(trunc, bool),
+                      np.ascontiguousarray(tv, np.float64), np.ascontiguousarray(last, np.float64),
+                      gamma, lam)
 
 
 def col(x, dtype=np.float64):
@@ -93,7 +104,7 @@ def test_against_reference_random(lam):
     rng = np.random.default_rng(1)
     T = 60
     r = rng.standard_normal(T)
-    v = rng.standard_normal(T)
+    v = rng.standard_normal(T).astype(np.float32).astype(np.float64)  # V is float32
     term = rng.random(T) < 0.08
     trunc = (rng.random(T) < 0.08) & ~term
     tv = rng.standard_normal(T) * trunc

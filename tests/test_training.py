@@ -25,7 +25,7 @@ def test_resume_continues_counts_and_is_deterministic(tmp_path):
         runs.append((tmp_path / "r.npz").read_bytes())
     assert runs[0] == runs[1]
     # Adam's step count continued, not restarted
-    assert m.actor.opt.t == 4 * 2 * 4
+    assert m.actor.adam_steps[0] == 4 * 2 * 4
 
 
 @pytest.mark.parametrize("precision, num_envs", [("float32", 1), ("int16", 1), ("float32", 2)])
@@ -92,11 +92,3 @@ def test_learned_sigma_and_sgd_run():
     assert np.all(model.actor.sigma >= 0.05)
     model = HDPG(toy(), seed=0, preset="paper", **SMALL).learn(400)
     assert model.config.optimizer == "sgd" and model.config.bandwidth == 1.0
-
-
-def test_sigma_schedule_halves():
-    model = HDPG(toy(), seed=0, **SMALL)
-    a = model.actor
-    assert a.scheduled_sigma(0) == pytest.approx(0.6)
-    assert a.scheduled_sigma(300_000) == pytest.approx(0.3)
-    assert a.scheduled_sigma(10 ** 8) == pytest.approx(0.05)

@@ -75,11 +75,3 @@ def test_parallel_update_is_bit_identical_to_serial():
     np.testing.assert_array_equal(a.critic.M_re, b.critic.M_re)
     np.testing.assert_array_equal(a.critic.M_im, b.critic.M_im)
     assert a.rng.bit_generator.state == b.rng.bit_generator.state
-
-
-def test_critic_plans():
-    from hdpg.critic import Critic
-    rng = np.random.default_rng(0)
-    assert Critic.plan(10, 3) == [None, None, None]
-    for p in Critic.plan(10, 3, rng):
-        assert sorted(p.tolist()) == list(range(10)) and p.dtype == np.int64

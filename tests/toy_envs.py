@@ -4,6 +4,9 @@ without an update."""
 import gymnasium as gym
 import numpy as np
 
+from hdpg import training
+from hdpg.update import make_learner
+
 # A model small enough that a batch and its update take milliseconds.
 SMALL = dict(dim=64, update_every=200, minibatch_size=50, epochs=2, critic_epochs=2)
 
@@ -75,7 +78,6 @@ def collect_batch(model):
     """One more batch into the model's buffer, without an update (hdpg.training's
     collect step, without its counting)."""
     buf = model.collector.buffer
-    model.actor.begin_batch(buf, model.rng, model.num_timesteps)
-    buf.reset()
+    training.start_batch(model, make_learner(model, buf.T), buf)
     assert model.collector.collect(buf, model.bound(), [False]) is not None
     return buf

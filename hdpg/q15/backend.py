@@ -8,7 +8,8 @@ Integer (the arithmetic of hdpg/q15/golden.py, bit-exact C kernels in csrc/q15*.
 - **The batch encodings** the updates use are the int16 ``cos_q``, ``sin_q`` of
   the same quantised observations, stored as ``cos_q * 2^-15`` in the float32
   buffer (exact: 15 bits fit float32's 24).
-- **The critic update** (paper eq. 6, sample by sample): an int32 master copy
+- **The critic update** (paper eq. 6, sample by sample, csrc/learn.c calling
+  csrc/q15_train.c): an int32 master copy
   ``W = M / D`` in Q(``W_FRAC``) = Q20 (range +-2048, step 9.5e-7), targets in
   Q15.16, ``beta / D`` in Q30, int64 accumulators, rounding shifts and
   saturation as stated in csrc/q15_train.c. The critic's V for the advantages
@@ -22,20 +23,17 @@ statistics, the noise and log-probabilities stay float64, as in float training.
 """
 import numpy as np
 
-from ..critic import Critic
 from ..errors import ObservationError
 from ..forward import BoundModel, ViewSampler, float32_model
 from .formats import INT32_MAX, INT32_MIN, OUT_FRAC, W_FRAC
 from .policy import QuantizedPolicy
-from .quantize import quantize_model, quantize_targets, step_q, weights_to_q15
+from .quantize import quantize_model, weights_to_q15
 
 
 class Q15Critic:
     """The int16 critic: its int32 master copy W = M / D in Q(W_FRAC), ``master`` =
     (W_re, W_im). ``M_re`` and ``M_im`` are the float32 values W stands for, as a copy
     (as for the float32 Critic)."""
-
-    plan = staticmethod(Critic.plan)
 
     def __init__(self, D):
         from hdpg import _q15
@@ -72,16 +70,6 @@ class Q15Critic:
 
     def set_M_im(self, values):
         self._from_float(self.W_im, values)
-
-    def update(self, cos_P, sin_P, targets, beta, plan):
-        """Paper eq. 6 in fixed point over the batch. cos_P, sin_P are the float32
-        buffers holding cos_q 2^-15 exactly; they turn back into int16 without loss."""
-        cq = np.rint(np.asarray(cos_P, np.float32) * 32768.0).astype(np.int16)
-        sq = np.rint(np.asarray(sin_P, np.float32) * 32768.0).astype(np.int16)
-        R = quantize_targets(targets)
-        st = step_q(beta, self.D)
-        for order in plan:
-            self._q15.critic_update(cq, sq, self.W_re, self.W_im, R, st, W_FRAC, rows=order)
 
 
 class Int16Backend:
