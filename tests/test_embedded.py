@@ -206,6 +206,24 @@ def test_cross_build_under_qemu_is_bit_identical(work, arch):
         assert_float32_close(run_c(runner, e["float32"], e["obs"]).stdout, e["predict_float32"])
 
 
+@pytest.mark.parametrize("arch", sorted(CROSS))
+def test_the_learner_gives_the_same_state_on_every_isa(tmp_path, arch):
+    """csrc/test_learn.c's three updates in float32 and in int16 leave the same bytes of
+    learner state on aarch64 and armhf (under qemu-user) as on this machine."""
+    cc, ar, qemu = CROSS[arch]
+    if shutil.which(cc) is None or shutil.which(qemu) is None:
+        pytest.skip(f"needs {cc} and {qemu} (apt-get install gcc-{cc[:-4]} qemu-user)")
+    lines = []
+    for build, extra, prefix in ((tmp_path / "host", [], []),
+                                 (tmp_path / arch, [f"CC={cc}", f"AR={ar}", "STATIC=1"], [qemu])):
+        make(build, str(build / "test_learn"), "CFLAGS=-O2 -Werror", *extra)
+        r = subprocess.run(prefix + [str(build / "test_learn")], capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stdout + r.stderr
+        lines.append([ln for ln in r.stdout.splitlines() if "digest" in ln])
+    assert len(lines[0]) == 2 and lines[0] == lines[1]
+
+
 @pytest.mark.parametrize("name, projection", [("cheetah", "stored"),
                                               ("walker_hash", "generated")])
 def test_cortex_m4_image_fits_64k_flash_4k_ram(work, tmp_path, name, projection):

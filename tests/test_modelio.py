@@ -299,3 +299,22 @@ def test_a_file_of_a_removed_variant_predicts_and_says_so(tmp_path, changed, fie
     obs = np.random.default_rng(0).standard_normal((5, 3))
     np.testing.assert_array_equal(old.predict(obs, deterministic=True)[0],
                                   model.predict(obs, deterministic=True)[0])
+
+
+def test_a_file_from_before_the_c_update_loads_and_trains_on(tmp_path):
+    """A file without the learner's generator state (written while the update was NumPy's)
+    loads, starts the seed's stream afresh (counter 0) and trains, deterministically."""
+    model = HDPG(toy(), seed=5, **TOY).learn(400)
+    assert model.learn_rng[1] > 0
+    model.save(tmp_path / "m.npz")
+    arrays, meta = load_model(tmp_path / "m.npz")
+    del meta["learn_rng"]
+    save_model(tmp_path / "old.npz", arrays, meta)
+    runs = []
+    for _ in range(2):
+        old = HDPG.load(tmp_path / "old.npz", env=toy())
+        assert old.learn_rng[0] == model.learn_rng[0] and old.learn_rng[1] == 0
+        old.learn(400)
+        runs.append(old.actor.C.copy())
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert HDPG.load(tmp_path / "m.npz").learn_rng.tolist() == model.learn_rng.tolist()
