@@ -55,6 +55,16 @@ HDPG_INLINE float update_and_dot_next(float *restrict M_re, float *restrict M_im
     return hdpg_lanes_sum(acc);
 }
 
+/* Ask for row r of cos_P and sin_P (D floats each) to be brought into cache. */
+HDPG_INLINE void prefetch_row(const float *cos_P, const float *sin_P, size_t r, int D)
+{
+    const char *c = (const char *)(cos_P + r * D), *s = (const char *)(sin_P + r * D);
+    for (size_t off = 0; off < (size_t)D * sizeof(float); off += 64) {
+        __builtin_prefetch(c + off);
+        __builtin_prefetch(s + off);
+    }
+}
+
 /* The serial loop of hdpg_critic_update_f32 (arguments checked). */
 HDPG_INLINE void update_loop_body(float *restrict M_re, float *restrict M_im,
                                   const float *restrict cos_P, const float *restrict sin_P,
@@ -72,6 +82,8 @@ HDPG_INLINE void update_loop_body(float *restrict M_re, float *restrict M_im,
         /* The last sample has no successor: dot with itself, discarded. */
         const int in = i + 1 < count ? i + 1 : i;
         const size_t next = rows ? (size_t)rows[in] : (size_t)in;
+        if (i + 2 < count) /* a shuffled order defeats the hardware prefetcher */
+            prefetch_row(cos_P, sin_P, rows ? (size_t)rows[i + 2] : (size_t)(i + 2), D);
         dot = update_and_dot_next(M_re, M_im, c, s, step, cos_P + next * D, sin_P + next * D, D);
         r = next;
     }

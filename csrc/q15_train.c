@@ -18,9 +18,34 @@
  * Each row sees the W left by the previous one (sample by sample, in the
  * order of `rows`, or 0..N-1 when rows is NULL), as in the float kernel.
  * Portable C only (no hand-written SIMD twin; gcc clones it for AVX2, which
- * cannot change exact integer results).
+ * cannot change exact integer results). The W update runs in 32-bit lanes
+ * (add_rsr32) for the shifts training uses (17 <= 45 - w_frac <= 30), with
+ * the int64 form of the comment above as its definition and its fallback.
  */
 #include "q15_internal.h"
+
+/* sat32(W + rsr(g x, us)) for g = gh 2^16 + gl (gh = g >> 16, gl = g & 0xFFFF,
+ * |g| <= 2^31), |x| <= 2^15 and 17 <= us <= 30, in int32 arithmetic only:
+ *   P = gh x (|P| <= 2^30) = P1 2^(us-16) + P0,  L = gl x (fits int32),
+ *   g x + 2^(us-1) = P1 2^us + E + L  with E = P0 2^16 + 2^(us-1) even, so
+ *   rsr(g x, us) = P1 + floor((E + L) / 2^us) = P1 + ((E/2 + (L >> 1)) >> (us - 1)),
+ * where |E/2 + (L >> 1)| < 2^31; then the add saturates as q15_sat32 would. */
+static inline int32_t asr32(int32_t x, int s) /* floor(x / 2^s), portably */
+{
+    return x >= 0 ? x >> s : ~(~x >> s);
+}
+
+static inline int32_t add_rsr32(int32_t W, int32_t gh, int32_t gl, int16_t x, int us)
+{
+    const int32_t P = gh * x, L = gl * x;
+    const int32_t P1 = asr32(P, us - 16), P0 = P - P1 * (1 << (us - 16));
+    const int32_t r = P1 + asr32(P0 * (1 << 15) + (1 << (us - 2)) + asr32(L, 1), us - 1);
+    /* W + r wraps in uint32; it overflowed iff W and r share a sign the sum lacks. */
+    const uint32_t sum = (uint32_t)W + (uint32_t)r;
+    if ((((uint32_t)W ^ sum) & ((uint32_t)r ^ sum)) >> 31)
+        return W < 0 ? INT32_MIN : INT32_MAX;
+    return sum >> 31 ? -(int32_t)(~sum) - 1 : (int32_t)sum;
+}
 
 Q15_HOT
 hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
@@ -41,15 +66,32 @@ hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *
     for (int r = 0; r < count; r++) {
         const size_t t = rows ? (size_t)rows[r] : (size_t)r;
         const int16_t *restrict c = cos_q + t * D, *restrict s = sin_q + t * D;
+        if (r + 2 < count) { /* a shuffled order defeats the hardware prefetcher */
+            const size_t t2 = rows ? (size_t)rows[r + 2] : (size_t)(r + 2);
+            for (size_t off = 0; off < (size_t)D; off += 32) {
+                __builtin_prefetch(cos_q + t2 * D + off);
+                __builtin_prefetch(sin_q + t2 * D + off);
+            }
+        }
         int64_t acc = 0;
         for (int d = 0; d < D; d++)
             acc += (int64_t)c[d] * W_re[d] + (int64_t)s[d] * W_im[d];
         const int32_t V = q15_sat32(q15_rsr64(acc, vs));
         const int32_t delta = q15_sat32((int64_t)R_q[t] - V);
         const int64_t g = q15_sat32(q15_rsr64((int64_t)delta * step_q, 16));
-        for (int d = 0; d < D; d++) {
-            W_re[d] = q15_sat32((int64_t)W_re[d] + q15_rsr64(g * c[d], us));
-            W_im[d] = q15_sat32((int64_t)W_im[d] + q15_rsr64(g * s[d], us));
+        if (us >= 17 && us <= 30) {
+            /* The same rsr(g x, us) in 32-bit lanes (see add_rsr32): 3x faster on AVX2,
+             * which has no 64-bit arithmetic shift. */
+            const int32_t gh = (int32_t)(g >> 16), gl = (int32_t)(g & 0xFFFF);
+            for (int d = 0; d < D; d++) {
+                W_re[d] = add_rsr32(W_re[d], gh, gl, c[d], us);
+                W_im[d] = add_rsr32(W_im[d], gh, gl, s[d], us);
+            }
+        } else {
+            for (int d = 0; d < D; d++) {
+                W_re[d] = q15_sat32((int64_t)W_re[d] + q15_rsr64(g * c[d], us));
+                W_im[d] = q15_sat32((int64_t)W_im[d] + q15_rsr64(g * s[d], us));
+            }
         }
     }
     return HDPG_OK;

@@ -47,6 +47,30 @@ def test_critic_update_saturates_like_golden():
     np.testing.assert_array_equal(Wi, gi)
 
 
+@pytest.mark.parametrize("w_frac", [W_FRAC, 15, 28, 30, 5])
+def test_critic_update_on_the_whole_int_ranges_is_golden(w_frac):
+    """Every int16 input (-32768 included), int32 masters near both limits, steps up to
+    beta / D = 1 and targets at the int32 limits: the 32-bit lanes of the W update
+    (45 - w_frac in [17, 30]) and the int64 fallback (other w_frac) equal the golden
+    model."""
+    rng = np.random.default_rng(w_frac)
+    N, D = 64, 33
+    c = rng.integers(-32768, 32768, (N, D)).astype(np.int16)
+    s = rng.integers(-32768, 32768, (N, D)).astype(np.int16)
+    c[0, :3], s[0, :3] = (-32768, 32767, 0), (32767, -32768, -1)
+    R = rng.integers(formats.INT32_MIN, formats.INT32_MAX, N, endpoint=True).astype(np.int32)
+    R[:4] = (formats.INT32_MIN, formats.INT32_MAX, 0, -1)
+    for st in (1, 1 << 20, step_q(0.05, D), formats.INT32_MAX):
+        Wr = rng.integers(formats.INT32_MIN, formats.INT32_MAX, D, endpoint=True).astype(np.int32)
+        Wi = rng.integers(-2 ** 20, 2 ** 20, D).astype(np.int32)
+        Wr[:2] = (formats.INT32_MAX, formats.INT32_MIN)
+        rows = rng.permutation(N)
+        gr, gi = q.critic_update(c, s, Wr, Wi, R, st, rows=rows, w_frac=w_frac)
+        q15.critic_update(c, s, Wr, Wi, R, st, w_frac, rows=rows)
+        np.testing.assert_array_equal(Wr, gr)
+        np.testing.assert_array_equal(Wi, gi)
+
+
 def test_critic_update_moves_value_by_beta_delta():
     """|e^{iP}|^2 = 1 per component, so one update moves V(S_t) by beta * delta
     (docs/algorithm.md); in fixed point up to the rounding of the steps and of cos^2 + sin^2."""
