@@ -28,17 +28,19 @@ __all__ = ["Learner", "stats_merge", "gae", "rng_words", "rng_permutation", "rng
 
 include "_checks.pxi"
 
-# (dtype, writable) of each state array the update reads or writes, by name.
+# The state arrays an update reads and writes: name -> (dtype, shape in n, m, D, K).
 _STATE_ARRAYS = {
-    "Ct": (cnp.NPY_FLOAT32, 2), "adam_m": (cnp.NPY_FLOAT32, 2), "adam_v": (cnp.NPY_FLOAT32, 2),
-    "log_sigma": (cnp.NPY_FLOAT64, 1), "sigma": (cnp.NPY_FLOAT32, 1),
-    "sigma_m": (cnp.NPY_FLOAT64, 1), "sigma_v": (cnp.NPY_FLOAT64, 1),
-    "steps": (cnp.NPY_INT64, 1),
-    "obs_mean": (cnp.NPY_FLOAT64, 1), "obs_var": (cnp.NPY_FLOAT64, 1),
-    "obs_count": (cnp.NPY_FLOAT64, 1), "obs_mean32": (cnp.NPY_FLOAT32, 1),
-    "obs_inv_std32": (cnp.NPY_FLOAT32, 1), "ret_running": (cnp.NPY_FLOAT64, 1),
-    "ret_stats": (cnp.NPY_FLOAT64, 1), "rng": (cnp.NPY_UINT64, 1),
+    "Ct": (cnp.NPY_FLOAT32, ("m", "D")), "adam_m": (cnp.NPY_FLOAT32, ("m", "D")),
+    "adam_v": (cnp.NPY_FLOAT32, ("m", "D")), "log_sigma": (cnp.NPY_FLOAT64, ("m",)),
+    "sigma": (cnp.NPY_FLOAT32, ("m",)), "sigma_m": (cnp.NPY_FLOAT64, ("m",)),
+    "sigma_v": (cnp.NPY_FLOAT64, ("m",)), "steps": (cnp.NPY_INT64, (2,)),
+    "obs_mean": (cnp.NPY_FLOAT64, ("n",)), "obs_var": (cnp.NPY_FLOAT64, ("n",)),
+    "obs_count": (cnp.NPY_FLOAT64, (1,)), "obs_mean32": (cnp.NPY_FLOAT32, ("n",)),
+    "obs_inv_std32": (cnp.NPY_FLOAT32, ("n",)), "ret_running": (cnp.NPY_FLOAT64, ("K",)),
+    "ret_stats": (cnp.NPY_FLOAT64, (3,)), "rng": (cnp.NPY_UINT64, (2,)),
 }
+_CRITIC_ARRAYS = {False: (("M_re", "M_im"), cnp.NPY_FLOAT32),
+                  True: (("W_re", "W_im"), cnp.NPY_INT32)}
 
 
 cdef inline void *_d(cnp.ndarray a) noexcept nogil:
@@ -106,41 +108,32 @@ cdef class Learner:
         self.scratch = <void *>((addr + 63) // 64 * 64)
 
     cdef int _state(self, dict s, hdpg_learn_state *st) except -1:
-        cdef int n = self.n, m = self.m, D = self.D
-        sizes = {"Ct": (m, D), "adam_m": (m, D), "adam_v": (m, D), "log_sigma": (m,),
-                 "sigma": (m,), "sigma_m": (m,), "sigma_v": (m,), "steps": (2,),
-                 "obs_mean": (n,), "obs_var": (n,), "obs_count": (1,), "obs_mean32": (n,),
-                 "obs_inv_std32": (n,), "ret_running": (self.K,), "ret_stats": (3,),
-                 "rng": (2,)}
-        cdef dict arrs = {}
-        for name, (dtype, _) in _STATE_ARRAYS.items():
-            shape = sizes[name]
-            arrs[name] = _arr(name, s[name], dtype, shape[0],
-                              shape[1] if len(shape) > 1 else -1, True)
-        st.Ct = <float *>_d(arrs["Ct"])
-        st.adam_m = <float *>_d(arrs["adam_m"])
-        st.adam_v = <float *>_d(arrs["adam_v"])
-        st.log_sigma = <double *>_d(arrs["log_sigma"])
-        st.sigma = <float *>_d(arrs["sigma"])
-        st.sigma_m = <double *>_d(arrs["sigma_m"])
-        st.sigma_v = <double *>_d(arrs["sigma_v"])
-        st.steps = <int64_t *>_d(arrs["steps"])
-        st.obs_mean = <double *>_d(arrs["obs_mean"])
-        st.obs_var = <double *>_d(arrs["obs_var"])
-        st.obs_count = <double *>_d(arrs["obs_count"])
-        st.obs_mean32 = <float *>_d(arrs["obs_mean32"])
-        st.obs_inv_std32 = <float *>_d(arrs["obs_inv_std32"])
-        st.ret_running = <double *>_d(arrs["ret_running"])
-        st.ret_stats = <double *>_d(arrs["ret_stats"])
-        st.rng = <hdpg_rng *>_d(arrs["rng"])
+        sizes = {"n": self.n, "m": self.m, "D": self.D, "K": self.K}
+        cdef dict a = {}
+        for name, (dtype, shape) in _STATE_ARRAYS.items():
+            dims = [sizes.get(d, d) for d in shape]
+            a[name] = _arr(name, s[name], dtype, dims[0], dims[1] if len(dims) > 1 else -1, True)
+        names, dtype = _CRITIC_ARRAYS[self.q15]
+        for name in names:
+            a[name] = _arr(name, s[name], dtype, self.D, -1, True)
+        st.Ct, st.adam_m, st.adam_v = <float *>_d(a["Ct"]), <float *>_d(a["adam_m"]), \
+            <float *>_d(a["adam_v"])
+        st.log_sigma, st.sigma = <double *>_d(a["log_sigma"]), <float *>_d(a["sigma"])
+        st.sigma_m, st.sigma_v = <double *>_d(a["sigma_m"]), <double *>_d(a["sigma_v"])
+        st.steps = <int64_t *>_d(a["steps"])
+        st.obs_mean, st.obs_var = <double *>_d(a["obs_mean"]), <double *>_d(a["obs_var"])
+        st.obs_count = <double *>_d(a["obs_count"])
+        st.obs_mean32 = <float *>_d(a["obs_mean32"])
+        st.obs_inv_std32 = <float *>_d(a["obs_inv_std32"])
+        st.ret_running, st.ret_stats = <double *>_d(a["ret_running"]), \
+            <double *>_d(a["ret_stats"])
+        st.rng = <hdpg_rng *>_d(a["rng"])
         st.M_re = st.M_im = NULL
         st.W_re = st.W_im = NULL
         if self.q15:
-            st.W_re = <int32_t *>_d(_arr("W_re", s["W_re"], cnp.NPY_INT32, D, -1, True))
-            st.W_im = <int32_t *>_d(_arr("W_im", s["W_im"], cnp.NPY_INT32, D, -1, True))
+            st.W_re, st.W_im = <int32_t *>_d(a["W_re"]), <int32_t *>_d(a["W_im"])
         else:
-            st.M_re = <float *>_d(_arr("M_re", s["M_re"], cnp.NPY_FLOAT32, D, -1, True))
-            st.M_im = <float *>_d(_arr("M_im", s["M_im"], cnp.NPY_FLOAT32, D, -1, True))
+            st.M_re, st.M_im = <float *>_d(a["M_re"]), <float *>_d(a["M_im"])
         return 0
 
     cdef int _batch(self, buf, hdpg_batch *b, list keep) except -1:
