@@ -6,6 +6,9 @@
 #   make SANITIZE=1 test      AddressSanitizer + UndefinedBehaviorSanitizer
 #   make run                  the example runner hdpg_run (from run_hdpg.c)
 #   make STATIC=1 CC=aarch64-linux-gnu-gcc run    static runner for qemu-user
+#   make -s pendulum-learn SEED=0 STEPS=150000
+#                             HDPG learns the C Pendulum-v1 (envs/) with the
+#                             firmware loop (hdpg_loop.h): one line per update
 #   make table                regenerate q15_table.c (the cosine table) from
 #                             hdpg/q15/formats.py (needs Python and NumPy)
 #   make m4 MODEL_C=policy.c  bare-metal Cortex-M4 image of an exported model
@@ -60,6 +63,18 @@ $(BUILD)/hdpg_run: run_hdpg.c $(BUILD)/libhdpg.a $(HEADERS)
 	$(CC) $(WARN) $(CFLAGS) $< $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
 
 run: $(BUILD)/hdpg_run
+
+# ---- learning with no Python: the loop on the C Pendulum (envs/ is outside
+# the library's glob; its programs link libhdpg.a).
+ENV_HEADERS := $(wildcard envs/*.h)
+SEED ?= 0
+STEPS ?= 150000
+
+$(BUILD)/pendulum_learn: envs/main_pendulum_learn.c envs/pendulum.c $(BUILD)/libhdpg.a $(HEADERS) $(ENV_HEADERS)
+	$(CC) $(WARN) $(CFLAGS) envs/main_pendulum_learn.c envs/pendulum.c $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
+
+pendulum-learn: $(BUILD)/pendulum_learn
+	@$< $(SEED) $(STEPS)
 
 test: $(TEST_BIN)
 	@set -e; for t in $(TEST_BIN); do echo "== $$t"; $$t; done
@@ -164,4 +179,4 @@ table:
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all run test clean m4 m4-run table
+.PHONY: all run test clean m4 m4-run table pendulum-learn
