@@ -32,7 +32,9 @@ static inline size_t row_of(const int64_t *rows, int t)
 #define HDPG_GRAD_ROWS 32
 /* Samples per pass of the mean over a chunk of C, and the chunk (columns):
  * 6 x 512 floats of C, 12 KB, stay in L1. */
-#define HDPG_MEAN_ROWS 16
+#ifndef HDPG_MEAN_ROWS
+#define HDPG_MEAN_ROWS 32
+#endif
 #define HDPG_MEAN_CHUNK 512
 #define HDPG_VW 4   /* default: SSE2 (x86-64), NEON (aarch64), scalar pairs elsewhere */
 #define HDPG_MB 3

@@ -64,36 +64,45 @@ HDPG_TGT HDPG_INLINE float HDPG_FN(lanes_total)(const HDPG_FN(vec_t) *acc)
     return (r[0] + r[2]) + (r[1] + r[3]);
 }
 
-/* acc += x * c on the first w < 16 lanes, for the tail of a row: x and c
- * zero-padded to 16, so the other lanes add +0 (exact: a lane that starts at
- * +0 is never -0 in round-to-nearest, so a + 0 = a bit for bit). */
-HDPG_TGT HDPG_INLINE void HDPG_FN(tail_add)(HDPG_FN(vec_t) *acc, const float *xpad,
-                                            const float *c, int w)
-{
-    float cpad[HDPG_LANES] = {0};
-    memcpy(cpad, c, (size_t)w * sizeof *c);
-    for (int q = 0; q < HDPG_NV; q++)
-        acc[q] += HDPG_FN(load)(xpad + q * HDPG_VW) * HDPG_FN(load)(cpad + q * HDPG_VW);
-}
-
 /* mu[t, j0 + j] = hdpg_dot(X[row t], Ct_{j0 + j}, D) for j < mb and the
  * samples t0 <= t < t1 (at most HDPG_MEAN_ROWS). D is walked in chunks of
- * HDPG_MEAN_CHUNK columns, each chunk of C (mb x 2 KB) staying in L1 while every
- * sample's lanes pass over it; between chunks a sample's lanes wait in
+ * HDPG_MEAN_CHUNK columns, each chunk of C (mb x 2 KB) copied into cb, where
+ * its rows are aligned to the vector (Ct's rows, D floats apart, are not: at
+ * D = 1500 half the loads of every other row crossed a cache line) and stay in
+ * L1 while every sample's lanes pass over it; the last chunk ends with the
+ * rows' tails, zero-padded to 16 lanes. Between chunks a sample's lanes wait in
  * `lanes` (stored and loaded exactly, so the sums are those of one pass). */
 HDPG_TGT HDPG_INLINE void HDPG_FN(dots_rows)(float *restrict mu, const float *restrict X,
                                              const int64_t *restrict rows,
                                              const float *restrict Ct, int t0, int t1,
                                              int D, int m, int j0, const int mb)
 {
+    enum { CB = HDPG_MEAN_CHUNK + HDPG_LANES };  /* a row of cb */
     HDPG_FN(vec_t) lanes[HDPG_MEAN_ROWS][HDPG_MB][HDPG_NV];
+    float cb[HDPG_MB][CB] __attribute__((aligned(64)));
     const int full = D / HDPG_LANES * HDPG_LANES;  /* columns in whole lane blocks */
     const float *restrict C = Ct + (size_t)j0 * D;
     for (int c0 = 0;; c0 += HDPG_MEAN_CHUNK) {
         const int c1 = full - c0 < HDPG_MEAN_CHUNK ? full : c0 + HDPG_MEAN_CHUNK;
+        /* The chunk's columns, then (last chunk) the padded tail: end. */
+        const int tail = c1 == full && full < D;
+        const int end = c1 - c0 + (tail ? HDPG_LANES : 0);
+        for (int j = 0; j < mb; j++) {
+            memcpy(cb[j], C + (size_t)j * D + c0, (size_t)(c1 - c0) * sizeof *C);
+            if (tail) {
+                memset(cb[j] + (c1 - c0), 0, HDPG_LANES * sizeof *C);
+                memcpy(cb[j] + (c1 - c0), C + (size_t)j * D + full,
+                       (size_t)(D - full) * sizeof *C);
+            }
+        }
         for (int t = t0; t < t1; t++) {
             const float *restrict x = X + row_of(rows, t) * D;
             HDPG_FN(vec_t) (*restrict saved)[HDPG_NV] = lanes[t - t0];
+            /* The row's tail, zero-padded, written long before it is read
+             * (a load of just-stored pieces waits for them). */
+            float xpad[HDPG_LANES] __attribute__((aligned(64))) = {0};
+            if (tail)
+                memcpy(xpad, x + full, (size_t)(D - full) * sizeof *x);
             HDPG_FN(vec_t) acc[HDPG_MB][HDPG_NV];
             for (int j = 0; j < mb; j++)
                 for (int q = 0; q < HDPG_NV; q++)
@@ -101,12 +110,12 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(dots_rows)(float *restrict mu, const float *re
             /* The next sample's slice of X is fetched meanwhile, a line per
              * step (rows come from L3 at a batch's sizes). */
             const float *xn = X + row_of(rows, t + 1 < t1 ? t + 1 : t) * D;
-            for (int d = c0; d < c1; d += HDPG_LANES) {
-                __builtin_prefetch(xn + d);
+            for (int e = 0; e < c1 - c0; e += HDPG_LANES) {
+                __builtin_prefetch(xn + c0 + e);
                 for (int q = 0; q < HDPG_NV; q++) {
-                    const HDPG_FN(vec_t) xv = HDPG_FN(load)(x + d + q * HDPG_VW);
+                    const HDPG_FN(vec_t) xv = HDPG_FN(load)(x + c0 + e + q * HDPG_VW);
                     for (int j = 0; j < mb; j++)
-                        acc[j][q] += xv * HDPG_FN(load)(C + (size_t)j * D + d + q * HDPG_VW);
+                        acc[j][q] += xv * HDPG_FN(load)(cb[j] + e + q * HDPG_VW);
                 }
             }
             if (c1 < full) {
@@ -115,11 +124,15 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(dots_rows)(float *restrict mu, const float *re
                         saved[j][q] = acc[j][q];
                 continue;
             }
-            if (full < D) {
-                float xpad[HDPG_LANES] = {0};
-                memcpy(xpad, x + full, (size_t)(D - full) * sizeof *x);
-                for (int j = 0; j < mb; j++)
-                    HDPG_FN(tail_add)(acc[j], xpad, C + (size_t)j * D + full, D - full);
+            if (tail) {  /* x and C zero-padded to 16: the other lanes add +0, exact (a
+                         * lane that starts at +0 is never -0 in round-to-nearest,
+                         * so a + 0 = a bit for bit) */
+                const int e = end - HDPG_LANES;
+                for (int q = 0; q < HDPG_NV; q++) {
+                    const HDPG_FN(vec_t) xv = HDPG_FN(load)(xpad + q * HDPG_VW);
+                    for (int j = 0; j < mb; j++)
+                        acc[j][q] += xv * HDPG_FN(load)(cb[j] + e + q * HDPG_VW);
+                }
             }
             for (int j = 0; j < mb; j++)
                 mu[(size_t)t * m + j0 + j] = HDPG_FN(lanes_total)(acc[j]);
