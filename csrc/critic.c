@@ -4,15 +4,47 @@
  */
 #include "hdpg_internal.h"
 
-HDPG_INLINE void value_row_body(float *restrict v, const float *restrict c,
-                                const float *restrict s, const float *restrict M_re,
-                                const float *restrict M_im, float inv_D, int D)
+/* Lanes of R dot2 products at once (rows c + r D, s + r D against M, r < R),
+ * so each vector of M is loaded once for all of them (one row at a time took
+ * 8 loads per 16 columns, 4 rows 5); each row's lanes get the very terms of
+ * hdpg_dot2_lanes in the same order. (Software prefetch of the rows ahead,
+ * 1 to 8 KB, made batch 250 and 3000 slower on Zen 3.) */
+#define HDPG_VALUE_ROWS 4
+HDPG_INLINE void dot2_rows_lanes(float (*restrict acc)[HDPG_LANES], const float *restrict c,
+                                 const float *restrict s, const float *restrict M_re,
+                                 const float *restrict M_im, int D, const int R)
 {
-    *v = hdpg_dot2(c, M_re, s, M_im, D) * inv_D;
+    int d = 0;
+    for (; d + HDPG_LANES <= D; d += HDPG_LANES) {
+        for (int r = 0; r < R; r++)
+            for (int l = 0; l < HDPG_LANES; l++)
+                acc[r][l] += c[(size_t)r * D + d + l] * M_re[d + l] +
+                             s[(size_t)r * D + d + l] * M_im[d + l];
+    }
+    for (int r = 0; r < R; r++)
+        for (int l = 0, e = d; e < D; e++, l++)
+            acc[r][l] += c[(size_t)r * D + e] * M_re[e] + s[(size_t)r * D + e] * M_im[e];
 }
-HDPG_PATHS(value_row, (float *restrict v, const float *restrict c, const float *restrict s,
-                       const float *restrict M_re, const float *restrict M_im, float inv_D, int D),
-           (v, c, s, M_re, M_im, inv_D, D))
+
+/* V of the R <= HDPG_VALUE_ROWS rows from c, s. */
+HDPG_INLINE void value_rows_body(float *restrict v, const float *restrict c,
+                                 const float *restrict s, const float *restrict M_re,
+                                 const float *restrict M_im, float inv_D, int D, int R)
+{
+    float acc[HDPG_VALUE_ROWS][HDPG_LANES] = {{0}};
+    switch (R) {  /* a constant row count in each instance */
+    case 4: dot2_rows_lanes(acc, c, s, M_re, M_im, D, 4); break;
+    case 3: dot2_rows_lanes(acc, c, s, M_re, M_im, D, 3); break;
+    case 2: dot2_rows_lanes(acc, c, s, M_re, M_im, D, 2); break;
+    default: dot2_rows_lanes(acc, c, s, M_re, M_im, D, 1); break;
+    }
+    for (int r = 0; r < R; r++)
+        v[r] = hdpg_lanes_sum(acc[r]) * inv_D;
+}
+HDPG_PATHS(value_rows, (float *restrict v, const float *restrict c, const float *restrict s,
+                        const float *restrict M_re, const float *restrict M_im, float inv_D,
+                        int D, int R),
+           (v, c, s, M_re, M_im, inv_D, D, R))
 
 hdpg_status hdpg_critic_value_f32(float *V, const float *cos_P,
                                   const float *sin_P, const float *M_re,
@@ -21,9 +53,13 @@ hdpg_status hdpg_critic_value_f32(float *V, const float *cos_P,
     HDPG_CHECK(V && cos_P && sin_P && M_re && M_im, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);
     const float inv_D = 1.0f / (float)D;
-    HDPG_FOR_SAMPLES(N, 64,
-        HDPG_RUN(value_row, (V + i, cos_P + (size_t)i * D, sin_P + (size_t)i * D, M_re, M_im,
-                             inv_D, D)));
+    const int blocks = (N + HDPG_VALUE_ROWS - 1) / HDPG_VALUE_ROWS;
+    HDPG_FOR_SAMPLES(blocks, 16, {
+        const int i0 = i * HDPG_VALUE_ROWS;
+        const int R = N - i0 < HDPG_VALUE_ROWS ? N - i0 : HDPG_VALUE_ROWS;
+        HDPG_RUN(value_rows, (V + i0, cos_P + (size_t)i0 * D, sin_P + (size_t)i0 * D,
+                              M_re, M_im, inv_D, D, R));
+    });
     return HDPG_OK;
 }
 
