@@ -176,6 +176,7 @@ HDPG_TGT static void HDPG_FN(mean_rows)(float *restrict mu, const float *restric
  * HDPG_LANES. */
 HDPG_TGT HDPG_INLINE void HDPG_FN(grad_block)(float *restrict gradT, const float *restrict X,
                                               const int *restrict row, const float *restrict G,
+                                              const float (*restrict xtail)[HDPG_LANES],
                                               float scale, int k0, int k1, int first, int last,
                                               int D, int m, int j0, const int mb, int d0, int d1)
 {
@@ -205,23 +206,35 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(grad_block)(float *restrict gradT, const float
                 memcpy(gradT + (size_t)(j0 + j) * D + d + q * HDPG_VW, &v, sizeof v);
             }
     }
-    if (d < d1) {  /* the last, partial block */
+    if (d < d1) {  /* the last, partial block: w < 16 columns, from xtail */
         const int w = d1 - d;
-        float acc[HDPG_GB][HDPG_LANES] = {{0}};
-        if (!first)
-            for (int j = 0; j < mb; j++)
-                for (int l = 0; l < w; l++)
-                    acc[j][l] = gradT[(size_t)(j0 + j) * D + d + l];
-        for (int k = k0; k < k1; k++) {
-            const float *restrict x = X + (size_t)row[k] * D + d;
-            const float *restrict g = G + (size_t)k * m + j0;
-            for (int j = 0; j < mb; j++)
-                for (int l = 0; l < w; l++)
-                    acc[j][l] += g[j] * x[l];
+        HDPG_FN(vec_t) acc[HDPG_GB][HDPG_NV];
+        for (int j = 0; j < mb; j++) {
+            float a[HDPG_LANES] = {0};
+            if (!first)
+                memcpy(a, gradT + (size_t)(j0 + j) * D + d, (size_t)w * sizeof *a);
+            for (int q = 0; q < HDPG_NV; q++)
+                acc[j][q] = HDPG_FN(load)(a + q * HDPG_VW);
         }
-        for (int j = 0; j < mb; j++)
-            for (int l = 0; l < w; l++)
-                gradT[(size_t)(j0 + j) * D + d + l] = last ? acc[j][l] * scale : acc[j][l];
+        for (int k = k0; k < k1; k++) {
+            const float *restrict g = G + (size_t)k * m + j0;
+            HDPG_FN(vec_t) xv[HDPG_NV];
+            for (int q = 0; q < HDPG_NV; q++)
+                xv[q] = HDPG_FN(load)(xtail[k - k0] + q * HDPG_VW);
+            for (int j = 0; j < mb; j++) {
+                const float gj = g[j];
+                for (int q = 0; q < HDPG_NV; q++)
+                    acc[j][q] += gj * xv[q];
+            }
+        }
+        for (int j = 0; j < mb; j++) {  /* lanes l < w: the sums of the scalar loop */
+            float a[HDPG_LANES];
+            for (int q = 0; q < HDPG_NV; q++) {
+                const HDPG_FN(vec_t) v = last ? acc[j][q] * scale : acc[j][q];
+                memcpy(a + q * HDPG_VW, &v, sizeof v);
+            }
+            memcpy(gradT + (size_t)(j0 + j) * D + d, a, (size_t)w * sizeof *a);
+        }
     }
 }
 
@@ -238,10 +251,20 @@ HDPG_TGT static void HDPG_FN(xt_g)(float *restrict gradT, const float *restrict 
     for (int k0 = 0;; k0 += HDPG_GRAD_ROWS) {
         const int k1 = Ta - k0 < HDPG_GRAD_ROWS ? Ta : k0 + HDPG_GRAD_ROWS;
         const int first = init && k0 == 0, last = fin && k1 == Ta;
+        /* The samples' columns of the last, partial block (d1 - d0 not a
+         * multiple of 16), zero-padded to 16, written here so that no load
+         * waits on the pieces just stored. */
+        float xtail[HDPG_GRAD_ROWS][HDPG_LANES] __attribute__((aligned(64)));
+        const int dt = d0 + (d1 - d0) / HDPG_LANES * HDPG_LANES;
+        if (dt < d1)
+            for (int k = k0; k < k1; k++) {
+                memset(xtail[k - k0], 0, sizeof xtail[k - k0]);
+                memcpy(xtail[k - k0], X + (size_t)row[k] * D + dt, (size_t)(d1 - dt) * sizeof *X);
+            }
         for (int j0 = 0; j0 < m; j0 += HDPG_GB) {
             const int mb = m - j0 < HDPG_GB ? m - j0 : HDPG_GB;
-#define HDPG_GRAD(b) HDPG_FN(grad_block)(gradT, X, row, G, scale, k0, k1, first, last, \
-                                         D, m, j0, b, d0, d1)
+#define HDPG_GRAD(b) HDPG_FN(grad_block)(gradT, X, row, G, (const float (*)[HDPG_LANES])xtail, \
+                                         scale, k0, k1, first, last, D, m, j0, b, d0, d1)
             switch (mb) {
 #if HDPG_GB > 6
             case 8: HDPG_GRAD(8); break;
