@@ -64,36 +64,45 @@ HDPG_TGT HDPG_INLINE float HDPG_FN(lanes_total)(const HDPG_FN(vec_t) *acc)
     return (r[0] + r[2]) + (r[1] + r[3]);
 }
 
-/* acc += x * c on the first w < 16 lanes, for the tail of a row: x and c
- * zero-padded to 16, so the other lanes add +0 (exact: a lane that starts at
- * +0 is never -0 in round-to-nearest, so a + 0 = a bit for bit). */
-HDPG_TGT HDPG_INLINE void HDPG_FN(tail_add)(HDPG_FN(vec_t) *acc, const float *xpad,
-                                            const float *c, int w)
-{
-    float cpad[HDPG_LANES] = {0};
-    memcpy(cpad, c, (size_t)w * sizeof *c);
-    for (int q = 0; q < HDPG_NV; q++)
-        acc[q] += HDPG_FN(load)(xpad + q * HDPG_VW) * HDPG_FN(load)(cpad + q * HDPG_VW);
-}
-
 /* mu[t, j0 + j] = hdpg_dot(X[row t], Ct_{j0 + j}, D) for j < mb and the
  * samples t0 <= t < t1 (at most HDPG_MEAN_ROWS). D is walked in chunks of
- * HDPG_MEAN_CHUNK columns, each chunk of C (mb x 2 KB) staying in L1 while every
- * sample's lanes pass over it; between chunks a sample's lanes wait in
+ * HDPG_MEAN_CHUNK columns, each chunk of C (mb x 2 KB) copied into cb, where
+ * its rows are aligned to the vector (Ct's rows, D floats apart, are not: at
+ * D = 1500 half the loads of every other row crossed a cache line) and stay in
+ * L1 while every sample's lanes pass over it; the last chunk ends with the
+ * rows' tails, zero-padded to 16 lanes. Between chunks a sample's lanes wait in
  * `lanes` (stored and loaded exactly, so the sums are those of one pass). */
 HDPG_TGT HDPG_INLINE void HDPG_FN(dots_rows)(float *restrict mu, const float *restrict X,
                                              const int64_t *restrict rows,
                                              const float *restrict Ct, int t0, int t1,
                                              int D, int m, int j0, const int mb)
 {
+    enum { CB = HDPG_MEAN_CHUNK + HDPG_LANES };  /* a row of cb */
     HDPG_FN(vec_t) lanes[HDPG_MEAN_ROWS][HDPG_MB][HDPG_NV];
+    float cb[HDPG_MB][CB] __attribute__((aligned(64)));
     const int full = D / HDPG_LANES * HDPG_LANES;  /* columns in whole lane blocks */
     const float *restrict C = Ct + (size_t)j0 * D;
     for (int c0 = 0;; c0 += HDPG_MEAN_CHUNK) {
         const int c1 = full - c0 < HDPG_MEAN_CHUNK ? full : c0 + HDPG_MEAN_CHUNK;
+        /* The chunk's columns, then (last chunk) the padded tail: end. */
+        const int tail = c1 == full && full < D;
+        const int end = c1 - c0 + (tail ? HDPG_LANES : 0);
+        for (int j = 0; j < mb; j++) {
+            memcpy(cb[j], C + (size_t)j * D + c0, (size_t)(c1 - c0) * sizeof *C);
+            if (tail) {
+                memset(cb[j] + (c1 - c0), 0, HDPG_LANES * sizeof *C);
+                memcpy(cb[j] + (c1 - c0), C + (size_t)j * D + full,
+                       (size_t)(D - full) * sizeof *C);
+            }
+        }
         for (int t = t0; t < t1; t++) {
             const float *restrict x = X + row_of(rows, t) * D;
             HDPG_FN(vec_t) (*restrict saved)[HDPG_NV] = lanes[t - t0];
+            /* The row's tail, zero-padded, written long before it is read
+             * (a load of just-stored pieces waits for them). */
+            float xpad[HDPG_LANES] __attribute__((aligned(64))) = {0};
+            if (tail)
+                memcpy(xpad, x + full, (size_t)(D - full) * sizeof *x);
             HDPG_FN(vec_t) acc[HDPG_MB][HDPG_NV];
             for (int j = 0; j < mb; j++)
                 for (int q = 0; q < HDPG_NV; q++)
@@ -101,12 +110,12 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(dots_rows)(float *restrict mu, const float *re
             /* The next sample's slice of X is fetched meanwhile, a line per
              * step (rows come from L3 at a batch's sizes). */
             const float *xn = X + row_of(rows, t + 1 < t1 ? t + 1 : t) * D;
-            for (int d = c0; d < c1; d += HDPG_LANES) {
-                __builtin_prefetch(xn + d);
+            for (int e = 0; e < c1 - c0; e += HDPG_LANES) {
+                __builtin_prefetch(xn + c0 + e);
                 for (int q = 0; q < HDPG_NV; q++) {
-                    const HDPG_FN(vec_t) xv = HDPG_FN(load)(x + d + q * HDPG_VW);
+                    const HDPG_FN(vec_t) xv = HDPG_FN(load)(x + c0 + e + q * HDPG_VW);
                     for (int j = 0; j < mb; j++)
-                        acc[j][q] += xv * HDPG_FN(load)(C + (size_t)j * D + d + q * HDPG_VW);
+                        acc[j][q] += xv * HDPG_FN(load)(cb[j] + e + q * HDPG_VW);
                 }
             }
             if (c1 < full) {
@@ -115,11 +124,15 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(dots_rows)(float *restrict mu, const float *re
                         saved[j][q] = acc[j][q];
                 continue;
             }
-            if (full < D) {
-                float xpad[HDPG_LANES] = {0};
-                memcpy(xpad, x + full, (size_t)(D - full) * sizeof *x);
-                for (int j = 0; j < mb; j++)
-                    HDPG_FN(tail_add)(acc[j], xpad, C + (size_t)j * D + full, D - full);
+            if (tail) {  /* x and C zero-padded to 16: the other lanes add +0, exact (a
+                         * lane that starts at +0 is never -0 in round-to-nearest,
+                         * so a + 0 = a bit for bit) */
+                const int e = end - HDPG_LANES;
+                for (int q = 0; q < HDPG_NV; q++) {
+                    const HDPG_FN(vec_t) xv = HDPG_FN(load)(xpad + q * HDPG_VW);
+                    for (int j = 0; j < mb; j++)
+                        acc[j][q] += xv * HDPG_FN(load)(cb[j] + e + q * HDPG_VW);
+                }
             }
             for (int j = 0; j < mb; j++)
                 mu[(size_t)t * m + j0 + j] = HDPG_FN(lanes_total)(acc[j]);
@@ -163,6 +176,7 @@ HDPG_TGT static void HDPG_FN(mean_rows)(float *restrict mu, const float *restric
  * HDPG_LANES. */
 HDPG_TGT HDPG_INLINE void HDPG_FN(grad_block)(float *restrict gradT, const float *restrict X,
                                               const int *restrict row, const float *restrict G,
+                                              const float (*restrict xtail)[HDPG_LANES],
                                               float scale, int k0, int k1, int first, int last,
                                               int D, int m, int j0, const int mb, int d0, int d1)
 {
@@ -192,23 +206,35 @@ HDPG_TGT HDPG_INLINE void HDPG_FN(grad_block)(float *restrict gradT, const float
                 memcpy(gradT + (size_t)(j0 + j) * D + d + q * HDPG_VW, &v, sizeof v);
             }
     }
-    if (d < d1) {  /* the last, partial block */
+    if (d < d1) {  /* the last, partial block: w < 16 columns, from xtail */
         const int w = d1 - d;
-        float acc[HDPG_GB][HDPG_LANES] = {{0}};
-        if (!first)
-            for (int j = 0; j < mb; j++)
-                for (int l = 0; l < w; l++)
-                    acc[j][l] = gradT[(size_t)(j0 + j) * D + d + l];
-        for (int k = k0; k < k1; k++) {
-            const float *restrict x = X + (size_t)row[k] * D + d;
-            const float *restrict g = G + (size_t)k * m + j0;
-            for (int j = 0; j < mb; j++)
-                for (int l = 0; l < w; l++)
-                    acc[j][l] += g[j] * x[l];
+        HDPG_FN(vec_t) acc[HDPG_GB][HDPG_NV];
+        for (int j = 0; j < mb; j++) {
+            float a[HDPG_LANES] = {0};
+            if (!first)
+                memcpy(a, gradT + (size_t)(j0 + j) * D + d, (size_t)w * sizeof *a);
+            for (int q = 0; q < HDPG_NV; q++)
+                acc[j][q] = HDPG_FN(load)(a + q * HDPG_VW);
         }
-        for (int j = 0; j < mb; j++)
-            for (int l = 0; l < w; l++)
-                gradT[(size_t)(j0 + j) * D + d + l] = last ? acc[j][l] * scale : acc[j][l];
+        for (int k = k0; k < k1; k++) {
+            const float *restrict g = G + (size_t)k * m + j0;
+            HDPG_FN(vec_t) xv[HDPG_NV];
+            for (int q = 0; q < HDPG_NV; q++)
+                xv[q] = HDPG_FN(load)(xtail[k - k0] + q * HDPG_VW);
+            for (int j = 0; j < mb; j++) {
+                const float gj = g[j];
+                for (int q = 0; q < HDPG_NV; q++)
+                    acc[j][q] += gj * xv[q];
+            }
+        }
+        for (int j = 0; j < mb; j++) {  /* lanes l < w: the sums of the scalar loop */
+            float a[HDPG_LANES];
+            for (int q = 0; q < HDPG_NV; q++) {
+                const HDPG_FN(vec_t) v = last ? acc[j][q] * scale : acc[j][q];
+                memcpy(a + q * HDPG_VW, &v, sizeof v);
+            }
+            memcpy(gradT + (size_t)(j0 + j) * D + d, a, (size_t)w * sizeof *a);
+        }
     }
 }
 
@@ -225,10 +251,20 @@ HDPG_TGT static void HDPG_FN(xt_g)(float *restrict gradT, const float *restrict 
     for (int k0 = 0;; k0 += HDPG_GRAD_ROWS) {
         const int k1 = Ta - k0 < HDPG_GRAD_ROWS ? Ta : k0 + HDPG_GRAD_ROWS;
         const int first = init && k0 == 0, last = fin && k1 == Ta;
+        /* The samples' columns of the last, partial block (d1 - d0 not a
+         * multiple of 16), zero-padded to 16, written here so that no load
+         * waits on the pieces just stored. */
+        float xtail[HDPG_GRAD_ROWS][HDPG_LANES] __attribute__((aligned(64)));
+        const int dt = d0 + (d1 - d0) / HDPG_LANES * HDPG_LANES;
+        if (dt < d1)
+            for (int k = k0; k < k1; k++) {
+                memset(xtail[k - k0], 0, sizeof xtail[k - k0]);
+                memcpy(xtail[k - k0], X + (size_t)row[k] * D + dt, (size_t)(d1 - dt) * sizeof *X);
+            }
         for (int j0 = 0; j0 < m; j0 += HDPG_GB) {
             const int mb = m - j0 < HDPG_GB ? m - j0 : HDPG_GB;
-#define HDPG_GRAD(b) HDPG_FN(grad_block)(gradT, X, row, G, scale, k0, k1, first, last, \
-                                         D, m, j0, b, d0, d1)
+#define HDPG_GRAD(b) HDPG_FN(grad_block)(gradT, X, row, G, (const float (*)[HDPG_LANES])xtail, \
+                                         scale, k0, k1, first, last, D, m, j0, b, d0, d1)
             switch (mb) {
 #if HDPG_GB > 6
             case 8: HDPG_GRAD(8); break;
