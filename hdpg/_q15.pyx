@@ -26,6 +26,7 @@ that ``Q15Model.act`` only checks the observation and the outputs.
 import numpy as np
 cimport numpy as cnp
 from libc.stdint cimport int8_t, int16_t, uint16_t, int32_t, uint32_t, int64_t
+from libc.string cimport memcpy
 
 from hdpg.chdpg cimport *
 from hdpg.cq15 cimport *
@@ -37,6 +38,7 @@ cnp.import_array()
 __all__ = ["cos_table", "simd_level", "SIMD_NONE", "SIMD_AVX2", "gen_projection",
            "quantize_obs", "project",
            "sincos", "encode", "actor_mean", "critic_value", "critic_update", "Q15Model",
+           "Q15StepSampler",
            "act_work_bytes"]
 
 include "_checks.pxi"
@@ -403,3 +405,119 @@ cdef class Q15Model:
                 st = hdpg_forward_q15(_i32(mu), vp, ap, &self.model, _i16(sq))
         _raise_status(st, "forward")
         return mu, (int(V) if self.has_critic else None)
+
+
+cdef class Q15StepSampler:
+    """The int16 collection step of one Q15Model over one rollout buffer, in C: what
+    hdpg.forward.ViewSampler computes over the int16 forward pass with NumPy, in the
+    same operations (the same bits), with every array checked once, here.
+
+    ``sampler(t, obs)`` for the K observations obs (K, n) float64 of step t, rows
+    r = t*stride + offset ... + K - 1: copies obs into raw_obs[r]; hdpg_act_q15 (mu_q,
+    V_q and the quantised s_q); the encodings cos_q, sin_q of s_q (hdpg_encode_q15,
+    H_q and B_q as the model's); then, in the float32 buffer, s = s_q 2^-s_frac,
+    cos = cos_q 2^-15, sin = sin_q 2^-15, mu = mu_q 2^-16, values = V_q 2^-16 (each
+    exact or rounded once), actions = mu + noise and clipped = min(max(actions, low),
+    high). KernelError (STATUS_NONFINITE) when obs holds NaN or inf."""
+    cdef Q15Model model
+    cdef cnp.ndarray h, b, raw, so, co, sno, muo, vo, acts, noise, low, high, clipped
+    cdef cnp.ndarray mu_q, V_q, s_q, c_q, sn_q
+    cdef int K, n, D, m, N, stride, offset, phase_shift
+    cdef float s_scale
+
+    def __init__(self, Q15Model model, H_q, B_q, raw_obs, s, cos, sin, mu, values, actions,
+                 noise, low, high, clipped, int stride=1, int offset=0):
+        if not model.has_critic:
+            raise ValueError("the sampler needs a model with its critic (V)")
+        self.model = model
+        self.n, self.D, self.m = model.n, model.D, model.m
+        cdef int n = self.n, D = self.D, m = self.m
+        self.h = _check("H_q", H_q, cnp.NPY_INT16, 2)
+        _shape("H_q", self.h, n, D)
+        self.b = _check("B_q", B_q, cnp.NPY_UINT16, 1)
+        _shape("B_q", self.b, D)
+        self.phase_shift = model.phase_shift
+        self.s_scale = <float>(2.0 ** -model.model.s_frac)
+        self.raw = _check("raw_obs", raw_obs, cnp.NPY_FLOAT64, 2, True)
+        self.N = self.raw.shape[0]
+        cdef int N = self.N
+        _shape("raw_obs", self.raw, N, n)
+        self.so = _out("s", s, cnp.NPY_FLOAT32, N, n)
+        self.co = _out("cos", cos, cnp.NPY_FLOAT32, N, D)
+        self.sno = _out("sin", sin, cnp.NPY_FLOAT32, N, D)
+        self.muo = _out("mu", mu, cnp.NPY_FLOAT32, N, m)
+        self.vo = _out("values", values, cnp.NPY_FLOAT32, N)
+        self.acts = _out("actions", actions, cnp.NPY_FLOAT32, N, m)
+        self.noise = _check("noise", noise, cnp.NPY_FLOAT32, 2)
+        _shape("noise", self.noise, N, m)
+        self.clipped = _check("clipped", clipped, cnp.NPY_FLOAT32, 2, True)
+        self.K = self.clipped.shape[0]
+        _shape("clipped", self.clipped, self.K, m)
+        self.low = _check("low", low, cnp.NPY_FLOAT32, 1)
+        self.high = _check("high", high, cnp.NPY_FLOAT32, 1)
+        _shape("low", self.low, m)
+        _shape("high", self.high, m)
+        if stride < self.K or offset < 0 or offset + self.K > stride:
+            raise ValueError(f"stride={stride}, offset={offset}: rows t*stride + offset .. "
+                             f"+ {self.K} - 1 must not overlap from one step to the next")
+        self.stride, self.offset = stride, offset
+        cdef int K = self.K
+        self.mu_q = np.empty((K, m), np.int32)
+        self.V_q = np.empty(K, np.int32)
+        self.s_q = np.empty((K, n), np.int16)
+        self.c_q = np.empty((K, D), np.int16)
+        self.sn_q = np.empty((K, D), np.int16)
+
+    def __call__(self, Py_ssize_t t, obs):
+        cdef int K = self.K, n = self.n, D = self.D, m = self.m
+        cdef Py_ssize_t r = t * self.stride + self.offset
+        if t < 0 or r + K > self.N:
+            raise ValueError(f"step {t} is outside the buffer")
+        cdef double *raw = _f64(self.raw) + r * n
+        if (cnp.PyArray_CheckExact(obs) and cnp.PyArray_TYPE(<cnp.ndarray>obs) == cnp.NPY_FLOAT64
+                and cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray>obs)
+                and cnp.PyArray_SIZE(<cnp.ndarray>obs) == K * n):
+            memcpy(raw, cnp.PyArray_DATA(<cnp.ndarray>obs), K * n * sizeof(double))
+        else:  # any other array-like: NumPy's conversion, as np.copyto
+            np.copyto(self.raw[r:r + K], np.reshape(obs, (K, n)))
+        cdef float *so = <float *>cnp.PyArray_DATA(self.so) + r * n
+        cdef float *co = <float *>cnp.PyArray_DATA(self.co) + r * D
+        cdef float *sno = <float *>cnp.PyArray_DATA(self.sno) + r * D
+        cdef float *muo = <float *>cnp.PyArray_DATA(self.muo) + r * m
+        cdef float *vo = <float *>cnp.PyArray_DATA(self.vo) + r
+        cdef float *acts = <float *>cnp.PyArray_DATA(self.acts) + r * m
+        cdef const float *noise = <float *>cnp.PyArray_DATA(self.noise) + r * m
+        cdef float *clipped = <float *>cnp.PyArray_DATA(self.clipped)
+        cdef const float *low = <float *>cnp.PyArray_DATA(self.low)
+        cdef const float *high = <float *>cnp.PyArray_DATA(self.high)
+        cdef int32_t *mu_q = _i32(self.mu_q)
+        cdef int32_t *V_q = _i32(self.V_q)
+        cdef int16_t *s_q = _i16(self.s_q)
+        cdef int16_t *c_q = _i16(self.c_q)
+        cdef int16_t *sn_q = _i16(self.sn_q)
+        cdef int64_t *acc = <int64_t *>cnp.PyArray_DATA(self.model._acc)
+        cdef float cs = <float>(2.0 ** -15), ss = self.s_scale, a
+        cdef double out_scale = 2.0 ** -16
+        cdef Py_ssize_t i
+        cdef hdpg_status st
+        with nogil:
+            st = hdpg_act_q15(mu_q, V_q, s_q, acc, &self.model.model, raw, K)
+            if st == HDPG_OK:
+                st = hdpg_encode_q15(c_q, sn_q, s_q, _i16(self.h),
+                                     <uint16_t *>cnp.PyArray_DATA(self.b), self.phase_shift,
+                                     K, n, D)
+            if st == HDPG_OK:
+                for i in range(K * D):
+                    co[i] = <float>c_q[i] * cs
+                    sno[i] = <float>sn_q[i] * cs
+                for i in range(K * n):
+                    so[i] = <float>s_q[i] * ss
+                for i in range(K):
+                    vo[i] = <float>(V_q[i] * out_scale)
+                for i in range(K * m):
+                    muo[i] = <float>(mu_q[i] * out_scale)
+                    a = muo[i] + noise[i]
+                    acts[i] = a
+                    a = a if (a >= low[i % m] or a != a) else low[i % m]    # np.maximum
+                    clipped[i] = a if (a <= high[i % m] or a != a) else high[i % m]
+        _raise_status(st, "act")

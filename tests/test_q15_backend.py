@@ -176,3 +176,46 @@ def test_the_int16_backend_quantises_again_when_what_it_was_bound_to_changes():
     m.critic.W_re[:] += 1000
     assert m.bound() is not first
     m.close()
+
+
+@pytest.mark.parametrize("K, stride, offset", [(1, 1, 0), (3, 3, 0), (1, 2, 1)])
+def test_the_int16_step_sampler_is_the_forward_pass_plus_noise_and_clip(K, stride, offset):
+    """Q15StepSampler (one C call per step) writes the buffer rows the int16 forward pass
+    and NumPy write (the step as hdpg/forward.py's ViewSampler took it before), bit for
+    bit: raw and normalised observation, cos, sin, μ, V, the noisy action and its clip
+    (NaN propagates through the clip as np.maximum/np.minimum)."""
+    from types import SimpleNamespace
+    from hdpg.agent import HDPG
+    m = HDPG("InvertedPendulum-v4", seed=3, precision="int16", update_every=500, dim=64)
+    m.learn(500)
+    bound = m.bound()
+    n, D, mm, T = m.n, m.dim, m.m, 6
+    N = T * stride
+    rng = np.random.default_rng(K)
+    bufs = []
+    for _ in range(2):
+        b = SimpleNamespace(raw_obs=np.zeros((N, n)), s=np.zeros((N, n), np.float32),
+                            cos=np.zeros((N, D), np.float32), sin=np.zeros((N, D), np.float32),
+                            mu=np.zeros((N, mm), np.float32), values=np.zeros(N, np.float32),
+                            actions=np.zeros((N, mm), np.float32),
+                            noise=(rng.standard_normal((N, mm)) * 3).astype(np.float32))
+        bufs.append(b)
+    bufs[1].noise[:] = bufs[0].noise
+    bufs[0].noise[0, 0] = np.nan
+    bufs[1].noise[0, 0] = np.nan
+    low, high = np.full(mm, -1.0, np.float32), np.full(mm, 0.5, np.float32)
+    clipped = np.zeros((K, mm), np.float32)
+    sample = bound.sampler(bufs[0], low, high, clipped, stride, offset)
+    for t in range(T):
+        obs = rng.standard_normal((K, n))
+        sample(t, obs)
+        rows = slice(t * stride + offset, t * stride + offset + K)
+        b = bufs[1]
+        np.copyto(b.raw_obs[rows], obs)
+        bound.forward(b.raw_obs[rows], b.s[rows], b.cos[rows], b.sin[rows], b.mu[rows],
+                      b.values[rows])
+        np.add(b.mu[rows], b.noise[rows], out=b.actions[rows])
+        np.testing.assert_array_equal(clipped, np.minimum(np.maximum(b.actions[rows], low), high))
+    for name in ("raw_obs", "s", "cos", "sin", "mu", "values", "actions"):
+        np.testing.assert_array_equal(getattr(bufs[0], name), getattr(bufs[1], name), name)
+    m.close()

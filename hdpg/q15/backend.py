@@ -24,7 +24,7 @@ statistics, the noise and log-probabilities stay float64, as in float training.
 import numpy as np
 
 from ..errors import ObservationError
-from ..forward import BoundModel, ViewSampler, float32_model
+from ..forward import BoundModel, float32_model
 from .formats import INT32_MAX, INT32_MIN, OUT_FRAC, W_FRAC
 from .policy import QuantizedPolicy
 from .quantize import quantize_model, weights_to_q15
@@ -127,7 +127,9 @@ class Int16Backend:
             np.multiply(mu_q, out_scale, out=mu, casting="unsafe")
             np.multiply(V_q, out_scale, out=v, casting="unsafe")
         def sampler(buf, low, high, clipped, stride=1, offset=0):
-            return ViewSampler(forward, buf, low, high, clipped, stride, offset)
+            return self._q15.Q15StepSampler(model, p.H_q, p.B_q, buf.raw_obs, buf.s, buf.cos,
+                                            buf.sin, buf.mu, buf.values, buf.actions,
+                                            buf.noise, low, high, clipped, stride, offset)
         return BoundModel(forward, (mean32, inv_std32, C, self.critic.W_re, self.critic.W_im),
                           sampler)
 
