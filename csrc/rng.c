@@ -7,6 +7,7 @@
 #include <math.h>
 
 #include "hdpg_learn.h"
+#include "hdpg_math.h"
 
 #define GOLDEN 0x9E3779B97F4A7C15ULL
 
@@ -45,5 +46,7 @@ double hdpg_rng_normal(hdpg_rng *rng)
     const double two_pi = 6.283185307179586;
     double u1 = (double)((hdpg_rng_next(rng) >> 11) + 1) * 0x1p-53; /* (0, 1] */
     double u2 = (double)(hdpg_rng_next(rng) >> 11) * 0x1p-53;       /* [0, 1) */
-    return sqrt(-2.0 * log(u1)) * cos(two_pi * u2);
+    /* hdpg_math.h's log and cos (sqrt is exact everywhere): the same bits on
+     * every machine, where libm's need not be */
+    return sqrt(-2.0 * hdpg_log(u1)) * hdpg_cos(two_pi * u2);
 }

@@ -26,7 +26,8 @@ class Pendulum(ctypes.Structure):
 def lib(tmp_path_factory):
     so = tmp_path_factory.mktemp("pendulum") / "libpendulum.so"
     subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-shared", "-fPIC",
-                    os.path.join(CSRC, "envs", "pendulum.c"), "-o", str(so), "-lm"], check=True)
+                    os.path.join(CSRC, "envs", "pendulum.c"), os.path.join(CSRC, "pmath.c"),
+                    "-o", str(so), "-lm"], check=True)
     lib = ctypes.CDLL(str(so))
     dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
     lib.hdpg_pendulum_set_state.argtypes = [ctypes.POINTER(Pendulum), dp, ctypes.c_double,

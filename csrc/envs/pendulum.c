@@ -3,6 +3,8 @@
  */
 #include <math.h>
 
+#include "../hdpg_math.h"
+
 #include "pendulum.h"
 
 #define PI 3.141592653589793
@@ -22,8 +24,8 @@ static double angle_normalize(double x)
 
 static void observe(double *obs, const hdpg_pendulum *env)
 {
-    obs[0] = (double)(float)cos(env->th);
-    obs[1] = (double)(float)sin(env->th);
+    obs[0] = (double)(float)hdpg_cos(env->th);
+    obs[1] = (double)(float)hdpg_sin(env->th);
     obs[2] = (double)(float)env->thdot;
 }
 
@@ -61,7 +63,7 @@ hdpg_status hdpg_pendulum_step(hdpg_pendulum *env, double *obs, double *reward,
     const double a = angle_normalize(th);
     const float torque_cost = 0.001f * (u * u); /* float32, as NumPy computes it */
     *reward = -(a * a + 0.1 * (thdot * thdot) + (double)torque_cost);
-    double newthdot = thdot + (15.0 * sin(th) + (double)(3.0f * u)) * DT;
+    double newthdot = thdot + (15.0 * hdpg_sin(th) + (double)(3.0f * u)) * DT;
     newthdot = newthdot < -MAX_SPEED ? -MAX_SPEED : newthdot > MAX_SPEED ? MAX_SPEED : newthdot;
     env->th = th + newthdot * DT;
     env->thdot = newthdot;

@@ -17,9 +17,10 @@
  * float32 ulp off in about 0.1% of steps: the reward then differs by 2^-33
  * (1.2e-10). Everything else follows gymnasium to the rounding of sin and cos.
  *
- * No state outside the struct, no allocation, no OS: sin, cos and fmod only,
- * which a bare-metal newlib gives. Randomness comes from the caller: a reset
- * takes two uniforms in [0, 1).
+ * No state outside the struct, no allocation, no OS: hdpg_math.h's sin and cos
+ * (csrc/pmath.c: the same bits on every machine, where glibc's and newlib's
+ * differ in a last bit now and then) and libm's fmod (exact everywhere).
+ * Randomness comes from the caller: a reset takes two uniforms in [0, 1).
  */
 #ifndef HDPG_PENDULUM_H
 #define HDPG_PENDULUM_H
