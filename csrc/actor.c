@@ -112,7 +112,7 @@ static void sample_terms(float *restrict G, int *restrict active_row, int *Ta,
                          const float *restrict actions, const float *restrict logp_old,
                          const float *restrict adv, const float *restrict sigma,
                          const int64_t *restrict rows, double log_sigma_sum, float clip_eps,
-                         int want_gls, int t0, int t1, int m)
+                         int want_gls, int t0, int t1, int m, hdpg_fn1 exp_fn)
 {
     const double lo = 1.0 - clip_eps, hi = 1.0 + clip_eps;
     for (int t = t0; t < t1; t++) {
@@ -127,7 +127,7 @@ static void sample_terms(float *restrict G, int *restrict active_row, int *Ta,
         const double logp = -0.5 * quad - log_sigma_sum - m * HDPG_HALF_LOG_2PI;
         if (logp_new)
             logp_new[t] = (float)logp;
-        const double ratio = exp(logp - (double)logp_old[r]);
+        const double ratio = exp_fn(logp - (double)logp_old[r]);
         const double A = adv[r];
         const double rc = ratio < lo ? lo : (ratio > hi ? hi : ratio);
         *total += ratio * A < rc * A ? ratio * A : rc * A;
@@ -165,9 +165,25 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
                                 const int64_t *rows, int count,
                                 float clip_eps, int N, int D, int m)
 {
-    HDPG_CHECK(gradT && loss && scratch && X && actions && logp_old && adv && Ct && sigma,
-               HDPG_ERR_NULL);
-    HDPG_CHECK(N > 0 && D > 0 && m > 0 && m <= HDPG_MAX_ACT, HDPG_ERR_SIZE);
+    HDPG_CHECK(X, HDPG_ERR_NULL);
+    return hdpg_actor_grad_ex(gradT, loss, logp_new, grad_log_sigma, scratch, NULL, X, NULL,
+                              NULL, NULL, actions, logp_old, adv, Ct, sigma, rows, count,
+                              clip_eps, exp, log, N, 1, D, m);
+}
+
+hdpg_status hdpg_actor_grad_ex(float *gradT, double *loss, float *logp_new,
+                               float *grad_log_sigma, float *scratch, float *enc,
+                               const float *X, const float *S, const float *H,
+                               const float *B, const float *actions,
+                               const float *logp_old, const float *adv,
+                               const float *Ct, const float *sigma,
+                               const int64_t *rows, int count, float clip_eps,
+                               hdpg_fn1 exp_fn, hdpg_fn1 log_fn,
+                               int N, int n, int D, int m)
+{
+    HDPG_CHECK(gradT && loss && scratch && actions && logp_old && adv && Ct && sigma &&
+               exp_fn && log_fn && (X || (S && H && B && enc)), HDPG_ERR_NULL);
+    HDPG_CHECK(N > 0 && n > 0 && D > 0 && m > 0 && m <= HDPG_MAX_ACT, HDPG_ERR_SIZE);
     HDPG_CHECK(clip_eps >= 0.0f && isfinite(clip_eps), HDPG_ERR_VALUE);
     const int T = rows ? count : N;  /* samples in the sums */
     HDPG_CHECK(T > 0, HDPG_ERR_SIZE);
@@ -177,7 +193,7 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
     double log_sigma_sum = 0.0;
     for (int j = 0; j < m; j++) {
         HDPG_CHECK(sigma[j] > 0.0f && isfinite(sigma[j]), HDPG_ERR_VALUE);
-        log_sigma_sum += log((double)sigma[j]);
+        log_sigma_sum += log_fn((double)sigma[j]);
     }
 
     float *G = scratch;  /* T x m: mu, then G in place, then compacted */
@@ -187,11 +203,31 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
     int Ta = 0;                       /* active samples so far */
     const float scale = -1.0f / (float)T;
 #ifdef _OPENMP
-    const int serial = omp_get_max_threads() == 1 || T * (size_t)D < 32768;
+    const int serial = !X || omp_get_max_threads() == 1 || T * (size_t)D < 32768;
 #else
     const int serial = 1;
 #endif
-    if (serial) {
+    if (!X) {
+        /* Re-encoded: the one-thread path below with blocks of one sample, its
+         * row of X encoded into enc just before it is read (twice: its mean,
+         * then its part of the gradient). */
+        const int zero = 0;
+        memset(gradT, 0, sizeof(float) * (size_t)m * D);
+        for (int t = 0; t < T; t++) {
+            const size_t r = row_of(rows, t);
+            hdpg_encode_row(enc, enc + D, S + r * n, H, B, n, D);
+            HDPG_RUN(mean_rows, (G + (size_t)t * m, enc, NULL, Ct, 0, 1, D, m));
+            const int Ta0 = Ta;
+            sample_terms(G, active_row, &Ta, &total, gls, logp_new, actions, logp_old, adv,
+                         sigma, rows, log_sigma_sum, clip_eps, grad_log_sigma != NULL, t, t + 1,
+                         m, exp_fn);
+            if (Ta > Ta0)
+                accumulate_xt_g(gradT, enc, &zero, G + (size_t)Ta0 * m, scale, 1, D, m, 0, D,
+                                0, 0);
+        }
+        for (size_t i = 0; i < (size_t)m * D; i++)
+            gradT[i] *= scale;
+    } else if (serial) {
         /* One thread: both passes per block of HDPG_GRAD_ROWS samples, so the
          * block's rows of X are read from memory once (pass 2 finds them in
          * L2). gradT holds the partial sums (from 0, times scale at the end):
@@ -205,7 +241,8 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
             }
             const int Ta0 = Ta;
             sample_terms(G, active_row, &Ta, &total, gls, logp_new, actions, logp_old, adv,
-                         sigma, rows, log_sigma_sum, clip_eps, grad_log_sigma != NULL, t0, t1, m);
+                         sigma, rows, log_sigma_sum, clip_eps, grad_log_sigma != NULL, t0, t1, m,
+                         exp_fn);
             if (Ta > Ta0)
                 accumulate_xt_g(gradT, X, active_row + Ta0, G + (size_t)Ta0 * m, scale, Ta - Ta0,
                                 D, m, 0, D, 0, 0);
@@ -215,7 +252,7 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
     } else {
         minibatch_mean(G, X, rows, Ct, T, D, m);
         sample_terms(G, active_row, &Ta, &total, gls, logp_new, actions, logp_old, adv, sigma,
-                     rows, log_sigma_sum, clip_eps, grad_log_sigma != NULL, 0, T, m);
+                     rows, log_sigma_sum, clip_eps, grad_log_sigma != NULL, 0, T, m, exp_fn);
     }
     *loss = -total / T;
     if (grad_log_sigma)

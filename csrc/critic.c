@@ -110,3 +110,57 @@ hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
     HDPG_RUN(update_loop, (M_re, M_im, cos_P, sin_P, targets, rows, beta, D, count));
     return HDPG_OK;
 }
+
+/* ---- re-encoding twins: each row's (cos P, sin P) computed where it is read ---- */
+
+/* One sample of eq. 6 on its row (c, s): the dot, then the update, as the
+ * batch loop above computes them (hdpg_dot2 gives update_and_dot_next's sums). */
+HDPG_INLINE void update_row_body(float *restrict M_re, float *restrict M_im,
+                                 const float *restrict c, const float *restrict s,
+                                 float target, float beta, int D)
+{
+    const float inv_D = 1.0f / (float)D;
+    const float step = beta * (target - hdpg_dot2(c, M_re, s, M_im, D) * inv_D);
+    for (int d = 0; d < D; d++) {
+        M_re[d] = M_re[d] + step * c[d];
+        M_im[d] = M_im[d] + step * s[d];
+    }
+}
+HDPG_PATHS(update_row, (float *restrict M_re, float *restrict M_im, const float *restrict c,
+                        const float *restrict s, float target, float beta, int D),
+           (M_re, M_im, c, s, target, beta, D))
+
+hdpg_status hdpg_critic_update_enc_f32(float *M_re, float *M_im, float *enc, const float *S,
+                                       const float *H, const float *B, const float *targets,
+                                       const int64_t *rows, float beta, int N, int n, int D,
+                                       int count)
+{
+    HDPG_CHECK(M_re && M_im && enc && S && H && B && targets, HDPG_ERR_NULL);
+    HDPG_CHECK(N > 0 && n > 0 && D > 0, HDPG_ERR_SIZE);
+    if (!rows)
+        count = N;
+    HDPG_CHECK(count > 0, HDPG_ERR_SIZE);
+    if (rows)
+        for (int i = 0; i < count; i++)
+            HDPG_CHECK(rows[i] >= 0 && rows[i] < N, HDPG_ERR_VALUE);
+    for (int i = 0; i < count; i++) {
+        const size_t r = rows ? (size_t)rows[i] : (size_t)i;
+        hdpg_encode_row(enc, enc + D, S + r * n, H, B, n, D);
+        HDPG_RUN(update_row, (M_re, M_im, enc, enc + D, targets[r], beta, D));
+    }
+    return HDPG_OK;
+}
+
+hdpg_status hdpg_critic_value_enc_f32(float *V, float *enc, const float *S, const float *H,
+                                      const float *B, const float *M_re, const float *M_im,
+                                      int N, int n, int D)
+{
+    HDPG_CHECK(V && enc && S && H && B && M_re && M_im, HDPG_ERR_NULL);
+    HDPG_CHECK(N > 0 && n > 0 && D > 0, HDPG_ERR_SIZE);
+    const float inv_D = 1.0f / (float)D;
+    for (int i = 0; i < N; i++) {
+        hdpg_encode_row(enc, enc + D, S + (size_t)i * n, H, B, n, D);
+        HDPG_RUN(value_row, (V + i, enc, enc + D, M_re, M_im, inv_D, D));
+    }
+    return HDPG_OK;
+}

@@ -126,6 +126,20 @@ hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
                                    const float *targets, const int64_t *rows,
                                    float beta, int N, int D, int count);
 
+/* Re-encoding twins of the two above, for a batch kept as observations: row r's
+ * (cos P, sin P) is computed from S[r] (N x n, the normalised observations)
+ * with H (n x D) and B (D) where it is read, into enc (2 D floats, the
+ * caller's), as hdpg_encode_f32 and hdpg_act_f32 compute it; so the results are
+ * the encoded kernels' on the encoded batch, bit for bit. Memory O(D), time
+ * one encoding per row read. Arguments otherwise as above. */
+hdpg_status hdpg_critic_update_enc_f32(float *M_re, float *M_im, float *enc, const float *S,
+                                       const float *H, const float *B, const float *targets,
+                                       const int64_t *rows, float beta, int N, int n, int D,
+                                       int count);
+hdpg_status hdpg_critic_value_enc_f32(float *V, float *enc, const float *S, const float *H,
+                                      const float *B, const float *M_re, const float *M_im,
+                                      int N, int n, int D);
+
 /* Clipped policy loss and its analytic gradient w.r.t. C (docs/algorithm.md):
  *   mu = X.C;  logp_t = sum_j -(a_tj-mu_tj)^2/(2 sigma_j^2) - log sigma_j - log(2 pi)/2
  *   r_t = exp(logp_t - logp_old_t)

@@ -190,4 +190,19 @@ void hdpg_encode_row(float *restrict cos_P, float *restrict sin_P,
                      const float *restrict s, const float *restrict H,
                      const float *restrict B, int n, int D);
 
+/* hdpg_actor_grad_f32 with the exp and log it calls named (libm's, or
+ * hdpg_math.h's), and X either given (S NULL) or re-encoded row by row:
+ * X[r] = cos of hdpg_encode_row(S[r], H, B) into enc (2 D floats), the same
+ * sums in the same order as the one-thread path on the encoded batch. */
+typedef double (*hdpg_fn1)(double);
+hdpg_status hdpg_actor_grad_ex(float *gradT, double *loss, float *logp_new,
+                               float *grad_log_sigma, float *scratch, float *enc,
+                               const float *X, const float *S, const float *H,
+                               const float *B, const float *actions,
+                               const float *logp_old, const float *adv,
+                               const float *Ct, const float *sigma,
+                               const int64_t *rows, int count, float clip_eps,
+                               hdpg_fn1 exp_fn, hdpg_fn1 log_fn,
+                               int N, int n, int D, int m);
+
 #endif /* HDPG_INTERNAL_H */

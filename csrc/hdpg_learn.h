@@ -62,7 +62,8 @@ uint32_t hdpg_rng_below(hdpg_rng *rng, uint32_t bound);
 hdpg_status hdpg_rng_permutation(int64_t *perm, hdpg_rng *rng, int N);
 
 /* A standard normal float64 (Box-Muller on two words, the cosine branch; 53-bit
- * uniforms in (0, 1]). For a board's noise; the host trainer draws NumPy's. */
+ * uniforms in (0, 1]), with hdpg_math.h's log and cos: the same bits on every
+ * machine. For a board's noise; the host trainer draws NumPy's. */
 double hdpg_rng_normal(hdpg_rng *rng);
 
 /* ---- running statistics (normaliser, reward scaling) ----------------------
@@ -92,6 +93,7 @@ enum { HDPG_LEARN_F32 = 0, HDPG_LEARN_Q15 = 1 };          /* precision */
 enum { HDPG_TARGET_GAE = 0, HDPG_TARGET_MC = 1 };         /* critic_target */
 enum { HDPG_OPT_ADAM = 0, HDPG_OPT_SGD = 1 };             /* optimizer */
 enum { HDPG_SIGMA_SCHEDULE = 0, HDPG_SIGMA_LEARNED = 1 }; /* sigma_mode */
+enum { HDPG_MATH_LIBM = 0, HDPG_MATH_PORTABLE = 1 };      /* math */
 
 /* The hyperparameters (hdpg/config.py names them all and gives the defaults)
  * and the sizes. T_max: the most steps per batch (a shorter last batch is fine). */
@@ -113,6 +115,17 @@ typedef struct {
     double sigma_init, sigma_min, sigma_half_life, log_sigma_lr;
     int critic_epochs, critic_shuffle;
     double critic_beta;
+    /* How, not what: neither changes a result's bits but as said. */
+    int reencode;                  /* 0: a batch holds its encodings cos_P, sin_P (N x D);
+                                      1: it holds the normalised observations S (N x n)
+                                      and the projection H, B, and the update re-encodes
+                                      each row where it reads it (as an FPGA would): the
+                                      same bits when the act path encoded those rows with
+                                      the same kernel (hdpg_act_f32), scratch O(N + D)
+                                      instead of O(N D), float32 only */
+    int math;                      /* HDPG_MATH_LIBM: the platform's exp, log and pow (the
+                                      host trainer); HDPG_MATH_PORTABLE: hdpg_math.h's,
+                                      the same bits on every machine (a board's loop) */
 } hdpg_learn_config;
 
 /* What an update changes, all caller memory (a NumPy model's own arrays, or
@@ -148,6 +161,10 @@ typedef struct {
     const double *last_values;     /* K, V(obs after the last step) */
     const double *raw_obs;         /* N x n, the observations as the env gave them */
     int merged_rows;               /* rows of raw_obs already merged (obs_norm_every) */
+    /* cfg.reencode = 1 (cos_P and sin_P are then not read and may be NULL): */
+    const float *S;                /* N x n, each row's normalised observation as encoded */
+    const float *H, *B;            /* n x D and D, the projection: row r's encoding is
+                                      hdpg_encode_f32 of S[r] */
 } hdpg_batch;
 
 typedef struct {
@@ -166,7 +183,11 @@ hdpg_status hdpg_learn_check(const hdpg_learn_config *cfg);
 /* Bytes of scratch one update needs (0 when cfg is refused), 64-byte aligned
  * blocks inside: returns, advantages and targets (N), the orders (N x
  * (critic_epochs + 1)), the gradient (m x D) and, for int16, the batch as int16
- * (2 N D). The scratch holds nothing between updates. */
+ * (2 N D). With reencode: returns, advantages, targets, V (N), one critic order
+ * and one actor order (N; the critic's epochs are drawn again from the
+ * generator's counter, the same words), the per-minibatch arrays, the gradient
+ * and two rows of encodings (one for the actor, one for the critic, so that the
+ * phases may still run at once). The scratch holds nothing between updates. */
 size_t hdpg_learn_scratch_bytes(const hdpg_learn_config *cfg);
 
 /* The state's arrays carved from one block of hdpg_learn_state_bytes(cfg) bytes

@@ -3,11 +3,18 @@
  * and advantages, the actor's clipped-gradient epochs with Adam, the critic's
  * eq. 6 passes (float32 or int16), the observation statistics, sigma's
  * schedule. The NumPy reference it is tested against is tests/reference_update.py.
+ *
+ * cfg.math picks whose exp, log and pow run (libm's or hdpg_math.h's); with
+ * HDPG_MATH_LIBM every call is the libm call it always was. cfg.reencode keeps
+ * the batch as observations and encodes a row where a phase reads it (the
+ * *_enc kernels and hdpg_actor_grad_ex), with the same sums in the same order.
  */
 #include <math.h>
 #include <string.h>
 
+#include "hdpg_internal.h"
 #include "hdpg_learn.h"
+#include "hdpg_math.h"
 #include "hdpg_q15.h"
 
 #define W_FRAC 20      /* the int16 critic's master copy: M / D in Q20 */
@@ -19,17 +26,43 @@
 
 #define CHECK(cond, status) do { if (!(cond)) return (status); } while (0)
 
+/* ---- exp, log, pow: the platform's or the portable ones (cfg.math) ---------- */
+static double m_exp(const hdpg_learn_config *c, double x)
+{
+    return c->math == HDPG_MATH_PORTABLE ? hdpg_exp(x) : exp(x);
+}
+
+static double m_log(const hdpg_learn_config *c, double x)
+{
+    return c->math == HDPG_MATH_PORTABLE ? hdpg_log(x) : log(x);
+}
+
+static double m_pow(const hdpg_learn_config *c, double x, double y)
+{
+    return c->math == HDPG_MATH_PORTABLE ? hdpg_pow(x, y) : pow(x, y);
+}
+
 /* ---- the scratch block: one layout, computed by one function ------------- */
 typedef struct {
     double *ret, *adv, *rew, *tmp;  /* N each */
     float *adv32, *targets, *logp_new, *V;  /* N each */
-    int64_t *plan;                  /* N x critic_epochs (shuffled critic) */
+    int64_t *plan;                  /* N x critic_epochs (shuffled critic); reencode: N */
     int64_t *perm;                  /* N (the actor's order of one epoch) */
     float *grad, *gls, *grad_scratch;
     float *M_re, *M_im;             /* D each: the int16 critic's float values */
     int16_t *cos_q, *sin_q;         /* N x D each (int16 training) */
     int32_t *R_q;                   /* N */
+    float *enc_actor, *enc_critic;  /* reencode: 2 D each, a row's cos P and sin P */
+    uint64_t *plan_counter;         /* reencode: the generator's counter at the critic's orders */
 } scratch_t;
+
+/* The most rows a minibatch of a batch of at most N rows has: np.array_split
+ * into n_mb = rint(N / size) chunks (1..N), so ceil(N / n_mb) <= 1.5 size + 1. */
+static size_t max_minibatch(size_t N, int size)
+{
+    const size_t bound = (size_t)size + (size_t)size / 2 + 2;
+    return N < bound ? N : bound;
+}
 
 static size_t round_up(size_t x) { return (x + ALIGN - 1) / ALIGN * ALIGN; }
 
@@ -45,6 +78,26 @@ static size_t layout(scratch_t *s, const hdpg_learn_config *c, void *base)
         s->field = base ? (type *)(void *)(p + off) : NULL;            \
         off += round_up((count) * sizeof(type));                       \
     } while (0)
+    if (c->reencode) {
+        /* float32 only (hdpg_learn_check); what is not read is not kept */
+        const size_t mb = max_minibatch(N, c->minibatch_size);
+        const size_t tmp = c->reward_scale || c->critic_target == HDPG_TARGET_MC ? N : 1;
+        TAKE(ret, double, N); TAKE(adv, double, N);
+        TAKE(rew, double, c->reward_scale ? N : 1); TAKE(tmp, double, tmp);
+        TAKE(adv32, float, N); TAKE(targets, float, N); TAKE(logp_new, float, mb);
+        TAKE(V, float, N);
+        TAKE(plan, int64_t, c->critic_shuffle ? N : 1); TAKE(perm, int64_t, N);
+        TAKE(grad, float, m * D); TAKE(gls, float, m);
+        TAKE(grad_scratch, float, (size_t)hdpg_actor_grad_scratch_f32((int)mb, (int)m));
+        TAKE(enc_actor, float, 2 * D); TAKE(enc_critic, float, 2 * D);
+        TAKE(plan_counter, uint64_t, 1);
+        s->M_re = s->M_im = NULL;
+        s->cos_q = s->sin_q = NULL;
+        s->R_q = NULL;
+        return off;
+    }
+    s->enc_actor = s->enc_critic = NULL;
+    s->plan_counter = NULL;
     TAKE(ret, double, N); TAKE(adv, double, N); TAKE(rew, double, N); TAKE(tmp, double, N);
     TAKE(adv32, float, N); TAKE(targets, float, N); TAKE(logp_new, float, N); TAKE(V, float, N);
     TAKE(plan, int64_t, c->critic_shuffle ? N * (size_t)c->critic_epochs : 1);
@@ -83,6 +136,9 @@ hdpg_status hdpg_learn_check(const hdpg_learn_config *c)
           c->sigma_min <= c->sigma_init && c->sigma_half_life >= 0 && c->log_sigma_lr > 0,
           HDPG_ERR_VALUE);
     CHECK(c->critic_beta > 0 && c->critic_beta <= 1, HDPG_ERR_VALUE);
+    CHECK(c->reencode == 0 || (c->reencode == 1 && c->precision == HDPG_LEARN_F32),
+          HDPG_ERR_VALUE);
+    CHECK(c->math == HDPG_MATH_LIBM || c->math == HDPG_MATH_PORTABLE, HDPG_ERR_VALUE);
     return HDPG_OK;
 }
 
@@ -139,7 +195,7 @@ hdpg_status hdpg_learn_state_layout(hdpg_learn_state *st, const hdpg_learn_confi
     memset(mem, 0, state_layout(st, c, NULL));
     state_layout(st, c, mem);
     for (int j = 0; j < c->m; j++) {
-        st->log_sigma[j] = log(c->sigma_init);
+        st->log_sigma[j] = m_log(c, c->sigma_init);
         st->sigma[j] = (float)c->sigma_init;
     }
     for (int j = 0; j < c->n; j++) {
@@ -157,7 +213,7 @@ static void set_sigma(hdpg_learn_state *st, const hdpg_learn_config *c, double s
 {
     s = s > c->sigma_min ? s : c->sigma_min;
     for (int j = 0; j < c->m; j++) {
-        st->log_sigma[j] = log(s);
+        st->log_sigma[j] = m_log(c, s);
         st->sigma[j] = (float)s;
     }
 }
@@ -170,7 +226,7 @@ hdpg_status hdpg_learn_begin_batch(hdpg_learn_state *st, const hdpg_learn_config
         return HDPG_OK;
     double s = c->sigma_init;
     if (c->sigma_half_life > 0) {
-        s = c->sigma_init * pow(0.5, steps / c->sigma_half_life);
+        s = c->sigma_init * m_pow(c, 0.5, steps / c->sigma_half_life);
         s = s > c->sigma_min ? s : c->sigma_min;
     }
     set_sigma(st, c, s);
@@ -214,7 +270,8 @@ static hdpg_status check_batch(const hdpg_learn_state *st, const hdpg_learn_conf
         return s;
     CHECK(b->T >= 1 && b->T <= c->T_max, HDPG_ERR_SIZE);
     CHECK(b->merged_rows >= 0 && b->merged_rows <= b->T * c->K, HDPG_ERR_SIZE);
-    CHECK(b->cos_P && b->sin_P && b->actions && b->logp && b->values && b->rewards &&
+    CHECK((c->reencode ? b->S && b->H && b->B : b->cos_P && b->sin_P) && b->actions &&
+          b->logp && b->values && b->rewards &&
           b->terminated && b->truncated && b->trunc_values && b->last_values &&
           (b->raw_obs || !c->normalize_obs), HDPG_ERR_NULL);
     CHECK(st->Ct && st->adam_m && st->adam_v && st->log_sigma && st->sigma && st->sigma_m &&
@@ -288,9 +345,15 @@ hdpg_status hdpg_learn_prepare(hdpg_learn_state *st, const hdpg_learn_config *c,
     }
     /* The critic's orders are drawn before the actor's, so that the stream does
      * not depend on which phase runs first. */
-    if (c->critic_shuffle)
+    if (c->critic_shuffle && c->reencode) {
+        /* The same words, drawn again epoch by epoch in the critic's phase:
+         * hdpg_rng_permutation of N takes N - 1 words. */
+        *s.plan_counter = st->rng->counter;
+        st->rng->counter += (uint64_t)c->critic_epochs * (uint64_t)(N - 1);
+    } else if (c->critic_shuffle) {
         for (int e = 0; e < c->critic_epochs; e++)
             hdpg_rng_permutation(s.plan + (size_t)e * N, st->rng, N);
+    }
     return HDPG_OK;
 }
 
@@ -301,8 +364,8 @@ static void adam_f32(float *param, float *m, float *v, const float *g, size_t le
     const float b1 = (float)c->adam_beta1, b1c = (float)(1.0 - c->adam_beta1);
     const float b2 = (float)c->adam_beta2, b2c = (float)(1.0 - c->adam_beta2);
     const float eps = (float)c->adam_eps;
-    const float step = (float)(lr * sqrt(1.0 - pow(c->adam_beta2, (double)t)) /
-                               (1.0 - pow(c->adam_beta1, (double)t)));
+    const float step = (float)(lr * sqrt(1.0 - m_pow(c, c->adam_beta2, (double)t)) /
+                               (1.0 - m_pow(c, c->adam_beta1, (double)t)));
     for (size_t i = 0; i < len; i++) {
         m[i] = m[i] * b1 + b1c * g[i];
         v[i] = v[i] * b2 + g[i] * g[i] * b2c;
@@ -314,7 +377,8 @@ static void adam_f64(double *param, double *m, double *v, const float *g, int le
                      const hdpg_learn_config *c, int64_t t, double lr)
 {
     const double b1 = c->adam_beta1, b2 = c->adam_beta2;
-    const double step = lr * sqrt(1.0 - pow(b2, (double)t)) / (1.0 - pow(b1, (double)t));
+    const double step =
+        lr * sqrt(1.0 - m_pow(c, b2, (double)t)) / (1.0 - m_pow(c, b1, (double)t));
     for (int i = 0; i < len; i++) {
         const double gi = (double)g[i];
         m[i] = m[i] * b1 + (1.0 - b1) * gi;
@@ -339,11 +403,14 @@ hdpg_status hdpg_learn_actor(hdpg_learn_state *st, const hdpg_learn_config *c,
     n_mb = n_mb < 1 ? 1 : n_mb > N ? N : n_mb;
     double sig_mean = 0.0;
     for (int j = 0; j < m; j++)
-        sig_mean += exp(st->log_sigma[j]);
+        sig_mean += m_exp(c, st->log_sigma[j]);
     const double sig_ratio = sig_mean / m / c->sigma_init;
-    const double lr = c->lr * pow(sig_ratio, c->lr_sigma_power) *
+    const double lr = c->lr * m_pow(c, sig_ratio, c->lr_sigma_power) *
                       (c->lr_anneal ? 1.0 - progress : 1.0);
-    const double log_floor = log(c->sigma_min);
+    const double log_floor = m_log(c, c->sigma_min);
+    const hdpg_fn1 exp_fn = c->math == HDPG_MATH_PORTABLE ? hdpg_exp : exp;
+    const hdpg_fn1 log_fn = c->math == HDPG_MATH_PORTABLE ? hdpg_log : log;
+    const size_t mb_max = max_minibatch((size_t)c->T_max * c->K, c->minibatch_size);
     double loss = 0.0, kl_epoch = 0.0, clip_epoch = 0.0;
     int epochs_run = 0;
     for (int e = 0; e < c->epochs; e++) {
@@ -356,16 +423,19 @@ hdpg_status hdpg_learn_actor(hdpg_learn_state *st, const hdpg_learn_config *c,
             const int k = q + (mb < extra);
             const int64_t *idx = s.perm + start;
             start += k;
-            status = hdpg_actor_grad_f32(s.grad, &loss, s.logp_new, learned ? s.gls : NULL,
-                                         s.grad_scratch, b->cos_P, b->actions, b->logp,
-                                         s.adv32, st->Ct, st->sigma, idx, k,
-                                         (float)c->clip_eps, N, D, m);
+            if (c->reencode && (size_t)k > mb_max)
+                return HDPG_ERR_SIZE; /* cannot be: max_minibatch bounds every chunk */
+            status = hdpg_actor_grad_ex(s.grad, &loss, s.logp_new, learned ? s.gls : NULL,
+                                        s.grad_scratch, s.enc_actor,
+                                        c->reencode ? NULL : b->cos_P, b->S, b->H, b->B,
+                                        b->actions, b->logp, s.adv32, st->Ct, st->sigma, idx,
+                                        k, (float)c->clip_eps, exp_fn, log_fn, N, c->n, D, m);
             if (status != HDPG_OK)
                 return status;
             double kl = 0.0, clipped = 0.0;
             for (int i = 0; i < k; i++) {
                 const double logr = (double)s.logp_new[i] - (double)b->logp[idx[i]];
-                const double r = exp(logr);
+                const double r = exp_fn(logr);
                 kl += (r - 1.0) - logr;
                 clipped += fabs(r - 1.0) > c->clip_eps ? 1.0 : 0.0;
             }
@@ -387,7 +457,7 @@ hdpg_status hdpg_learn_actor(hdpg_learn_state *st, const hdpg_learn_config *c,
                 for (int j = 0; j < m; j++) {
                     if (st->log_sigma[j] < log_floor)
                         st->log_sigma[j] = log_floor;
-                    st->sigma[j] = (float)exp(st->log_sigma[j]);
+                    st->sigma[j] = (float)m_exp(c, st->log_sigma[j]);
                 }
             }
         }
@@ -420,6 +490,20 @@ hdpg_status hdpg_learn_critic(hdpg_learn_state *st, const hdpg_learn_config *c,
     scratch_t s;
     layout(&s, c, scratch);
     const int N = b->T * c->K, D = c->D;
+    if (c->reencode) {
+        for (int e = 0; e < c->critic_epochs && status == HDPG_OK; e++) {
+            if (c->critic_shuffle) {
+                hdpg_rng again = {st->rng->key,
+                                  *s.plan_counter + (uint64_t)e * (uint64_t)(N - 1)};
+                hdpg_rng_permutation(s.plan, &again, N);
+            }
+            status = hdpg_critic_update_enc_f32(st->M_re, st->M_im, s.enc_critic, b->S, b->H,
+                                                b->B, s.targets,
+                                                c->critic_shuffle ? s.plan : NULL,
+                                                (float)c->critic_beta, N, c->n, D, N);
+        }
+        return status;
+    }
     if (c->precision == HDPG_LEARN_F32) {
         for (int e = 0; e < c->critic_epochs && status == HDPG_OK; e++)
             status = hdpg_critic_update_f32(st->M_re, st->M_im, b->cos_P, b->sin_P, s.targets,
@@ -473,7 +557,10 @@ hdpg_status hdpg_learn_finish(hdpg_learn_state *st, const hdpg_learn_config *c,
         M_re = s.M_re;
         M_im = s.M_im;
     }
-    status = hdpg_critic_value_f32(s.V, b->cos_P, b->sin_P, M_re, M_im, N, D);
+    status = c->reencode
+           ? hdpg_critic_value_enc_f32(s.V, s.enc_critic, b->S, b->H, b->B, M_re, M_im, N,
+                                       c->n, D)
+           : hdpg_critic_value_f32(s.V, b->cos_P, b->sin_P, M_re, M_im, N, D);
     out->explained_variance_fit = explained_variance(s.ret, s.V, N);
     return status;
 }

@@ -100,6 +100,9 @@ cdef class Learner:
         self.cfg.sigma_half_life, self.cfg.log_sigma_lr = c.sigma_half_life, c.log_sigma_lr
         self.cfg.critic_epochs, self.cfg.critic_shuffle = c.critic_epochs, bool(c.critic_shuffle)
         self.cfg.critic_beta = c.critic_beta
+        # the batch holds its encodings; the platform's libm (the reference test's)
+        self.cfg.reencode = 0
+        self.cfg.math = HDPG_MATH_LIBM
         _raise_status(hdpg_learn_check(&self.cfg), "Learner",
                       "the sizes or hyperparameters are out of range")
         cdef size_t nbytes = hdpg_learn_scratch_bytes(&self.cfg)
@@ -169,6 +172,7 @@ cdef class Learner:
         if not 0 <= buf.merged_rows <= N:
             raise ValueError(f"merged_rows must be in [0, {N}], got {buf.merged_rows}")
         b.merged_rows = buf.merged_rows
+        b.S = b.H = b.B = NULL
         return 0
 
     def begin_batch(self, dict state, double steps):

@@ -22,6 +22,7 @@ cdef extern from "hdpg_learn.h" nogil:
     int HDPG_TARGET_GAE, HDPG_TARGET_MC
     int HDPG_OPT_ADAM, HDPG_OPT_SGD
     int HDPG_SIGMA_SCHEDULE, HDPG_SIGMA_LEARNED
+    int HDPG_MATH_LIBM, HDPG_MATH_PORTABLE
 
     ctypedef struct hdpg_learn_config:
         int n, m, D, K, T_max
@@ -41,6 +42,8 @@ cdef extern from "hdpg_learn.h" nogil:
         double sigma_init, sigma_min, sigma_half_life, log_sigma_lr
         int critic_epochs, critic_shuffle
         double critic_beta
+        int reencode
+        int math
 
     ctypedef struct hdpg_learn_state:
         float *Ct
@@ -78,6 +81,9 @@ cdef extern from "hdpg_learn.h" nogil:
         const double *last_values
         const double *raw_obs
         int merged_rows
+        const float *S
+        const float *H
+        const float *B
 
     ctypedef struct hdpg_learn_stats:
         double loss, approx_kl, clip_frac, lr

@@ -18,7 +18,10 @@ LEARN_FIELDS = [  # hdpg_learn_config, in csrc/hdpg_learn.h's order
     ("lr_anneal", I), ("optimizer", I), ("adam_beta1", D), ("adam_beta2", D),
     ("adam_eps", D), ("target_kl", D), ("sigma_mode", I), ("sigma_init", D),
     ("sigma_min", D), ("sigma_half_life", D), ("log_sigma_lr", D), ("critic_epochs", I),
-    ("critic_shuffle", I), ("critic_beta", D)]
+    ("critic_shuffle", I), ("critic_beta", D), ("reencode", I), ("math", I)]
+# How the update runs, not what it computes (no HDPGConfig field): the loop keeps
+# the batch's encodings and uses the portable exp / log / pow (HDPG_MATH_PORTABLE).
+HOW_FIELDS = {"reencode": 0, "math": 1}
 
 
 class LearnConfig(ctypes.Structure):
@@ -47,7 +50,9 @@ def test_loop_defaults_are_hdpg_config_defaults(defaults):
     py = HDPGConfig()
     c = defaults.learn
     assert (c.n, c.m, c.D, c.K, c.T_max) == (3, 1, 500, 1, py.update_every)
-    for name, _ in LEARN_FIELDS[5:]:
+    for name, want in HOW_FIELDS.items():
+        assert getattr(c, name) == want, name
+    for name, _ in LEARN_FIELDS[5:-len(HOW_FIELDS)]:
         want = getattr(py, name)
         if name in ZERO_NAMES:
             assert want == ZERO_NAMES[name] and getattr(c, name) == 0, name
