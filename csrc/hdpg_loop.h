@@ -22,6 +22,14 @@
  * The noise has its own generator (not the learner's), so that the learner's
  * minibatch and critic orders are the stream the host trainer's learner draws.
  *
+ * With learn.reencode = 1 the batch keeps each step's normalised observation s
+ * (n floats) instead of its encodings (2 D floats), and the update re-encodes
+ * rows as it reads them (hdpg_learn.h): the same model, bit for bit, in
+ * O(T n + D) memory instead of O(T D) -- what lets a 128 KB part learn. With
+ * learn.math = HDPG_MATH_PORTABLE (the default here) every exp, log and pow of
+ * the loop and the learner is hdpg_math.h's, and the noise's (hdpg_rng_normal)
+ * always is: a seed gives the same bits on every machine.
+ *
  * Conventions are hdpg.h's: the caller owns every byte -- hdpg_loop_bytes(&cfg)
  * first, then hdpg_loop_init carves from that one block (any alignment) the
  * learner's state (hdpg_learn_state_layout), its scratch, the batch and, when
@@ -64,7 +72,7 @@ typedef struct {
     float *act_low, *act_high;           /* m each */
     /* the batch, T_max rows each (hdpg_batch's fields) */
     double *raw_obs;                     /* T x n */
-    float *s, *cos_P, *sin_P, *mu;       /* T x n, T x D, T x D, T x m */
+    float *s, *cos_P, *sin_P, *mu;       /* T x n, T x D (1 x D when re-encoding), same, T x m */
     float *actions, *logp, *values;      /* T x m, T, T */
     double *rewards, *trunc_values;      /* T each */
     uint8_t *terminated, *truncated;     /* T each */
@@ -78,7 +86,8 @@ typedef struct {
 } hdpg_loop;
 
 /* hdpg/config.py's defaults (HDPGConfig()) for n observations, m actions, D
- * dimensions, K = 1, T_max = update_every = 3000, H drawn. */
+ * dimensions, K = 1, T_max = update_every = 3000, H drawn; the batch keeps its
+ * encodings (reencode 0), the math is the portable one. */
 hdpg_loop_config hdpg_loop_defaults(int n, int m, int D);
 
 /* HDPG_OK, or the status of the first field out of its domain. */

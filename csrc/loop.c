@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include "hdpg_loop.h"
+#include "hdpg_math.h"
 
 #define ALIGN 64
 #define LOG_2PI 1.8378770664093453 /* log(2 pi) */
@@ -34,6 +35,8 @@ hdpg_loop_config hdpg_loop_defaults(int n, int m, int D)
     l->sigma_init = 0.6; l->sigma_min = 0.05; l->sigma_half_life = 300000.0;
     l->log_sigma_lr = 3e-4;
     l->critic_epochs = 10; l->critic_shuffle = 1; l->critic_beta = 0.05;
+    l->reencode = 0;
+    l->math = HDPG_MATH_PORTABLE;
     c.obs_clip = 10.0;
     c.bandwidth = 3.0;
     c.draw_projection = 1;
@@ -73,6 +76,7 @@ static size_t layout(hdpg_loop *lp, carved *k, const hdpg_loop_config *c, char *
     const hdpg_learn_config *l = &c->learn;
     const size_t T = (size_t)l->T_max, n = (size_t)l->n, m = (size_t)l->m, D = (size_t)l->D;
     const int drawn = c->draw_projection;
+    const size_t rows = l->reencode ? 1 : T; /* rows of encodings kept */
     size_t off = 0;
 #define TAKE(ptr, type, count)                                      \
     do {                                                            \
@@ -84,13 +88,19 @@ static size_t layout(hdpg_loop *lp, carved *k, const hdpg_loop_config *c, char *
     TAKE(k->H, float, drawn ? n * D : 0); TAKE(k->B, float, drawn ? D : 0);
     TAKE(lp->act_low, float, m); TAKE(lp->act_high, float, m);
     TAKE(lp->raw_obs, double, T * n); TAKE(lp->s, float, T * n);
-    TAKE(lp->cos_P, float, T * D); TAKE(lp->sin_P, float, T * D);
+    TAKE(lp->cos_P, float, rows * D); TAKE(lp->sin_P, float, rows * D);
     TAKE(lp->mu, float, T * m); TAKE(lp->actions, float, T * m);
     TAKE(lp->logp, float, T); TAKE(lp->values, float, T);
     TAKE(lp->rewards, double, T); TAKE(lp->trunc_values, double, T);
     TAKE(lp->terminated, uint8_t, T); TAKE(lp->truncated, uint8_t, T);
-    TAKE(lp->s1, float, n); TAKE(lp->cos1, float, D); TAKE(lp->sin1, float, D);
-    TAKE(lp->mu1, float, m);
+    TAKE(lp->s1, float, n); TAKE(lp->mu1, float, m);
+    /* re-encoding: next_obs's forward pass uses the act's row (read by nobody
+     * after the act) */
+    TAKE(lp->cos1, float, l->reencode ? 0 : D); TAKE(lp->sin1, float, l->reencode ? 0 : D);
+    if (base && l->reencode) {
+        lp->cos1 = lp->cos_P;
+        lp->sin1 = lp->sin_P;
+    }
 #undef TAKE
     return off;
 }
@@ -168,16 +178,18 @@ hdpg_status hdpg_loop_act(hdpg_loop *lp, float *action, const double *obs)
     CHECK(lp && action && obs, HDPG_ERR_NULL);
     CHECK(!lp->pending, HDPG_ERR_VALUE);
     const int n = lp->cfg.learn.n, m = lp->cfg.learn.m, D = lp->cfg.learn.D;
-    const size_t t = (size_t)lp->t;
+    const size_t t = (size_t)lp->t, row = lp->cfg.learn.reencode ? 0 : t;
     hdpg_status s = forward(lp, lp->mu + t * m, lp->values + t, lp->s + t * n,
-                            lp->cos_P + t * D, lp->sin_P + t * D, obs);
+                            lp->cos_P + row * D, lp->sin_P + row * D, obs);
     if (s != HDPG_OK)
         return s;
     memcpy(lp->raw_obs + t * n, obs, (size_t)n * sizeof(double));
     double sq = 0.0, log_sigma = 0.0;
     for (int j = 0; j < m; j++) {
         const double eps = hdpg_rng_normal(&lp->noise_rng);
-        const float a = lp->mu[t * m + j] + (float)(eps * exp(lp->st.log_sigma[j]));
+        const double sigma = lp->cfg.learn.math == HDPG_MATH_PORTABLE
+                           ? hdpg_exp(lp->st.log_sigma[j]) : exp(lp->st.log_sigma[j]);
+        const float a = lp->mu[t * m + j] + (float)(eps * sigma);
         lp->actions[t * m + j] = a;
         action[j] = a < lp->act_low[j] ? lp->act_low[j] : a > lp->act_high[j] ? lp->act_high[j] : a;
         sq += eps * eps;
@@ -204,7 +216,11 @@ static hdpg_status update(hdpg_loop *lp)
     hdpg_batch b;
     memset(&b, 0, sizeof b);
     b.T = T;
-    b.cos_P = lp->cos_P; b.sin_P = lp->sin_P;
+    if (l->reencode) {
+        b.S = lp->s; b.H = lp->H; b.B = lp->B;
+    } else {
+        b.cos_P = lp->cos_P; b.sin_P = lp->sin_P;
+    }
     b.actions = lp->actions; b.logp = lp->logp; b.values = lp->values;
     b.rewards = lp->rewards;
     b.terminated = lp->terminated; b.truncated = lp->truncated;
