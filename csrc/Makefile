@@ -9,6 +9,9 @@
 #   make -s pendulum-learn SEED=0 STEPS=150000
 #                             HDPG learns the C Pendulum-v1 (envs/) with the
 #                             firmware loop (hdpg_loop.h): one line per update
+#   make -s m4-learn SEED=0 STEPS=150000
+#                             the same run on a Cortex-M4 under qemu-system-arm:
+#                             the same lines (the image: 256K flash, 128K RAM)
 #   make table                regenerate q15_table.c (the cosine table) from
 #                             hdpg/q15/formats.py (needs Python and NumPy)
 #   make m4 MODEL_C=policy.c  bare-metal Cortex-M4 image of an exported model
@@ -70,8 +73,10 @@ ENV_HEADERS := $(wildcard envs/*.h)
 SEED ?= 0
 STEPS ?= 150000
 
-$(BUILD)/pendulum_learn: envs/main_pendulum_learn.c envs/pendulum.c $(BUILD)/libhdpg.a $(HEADERS) $(ENV_HEADERS)
-	$(CC) $(WARN) $(CFLAGS) envs/main_pendulum_learn.c envs/pendulum.c $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
+ENV_LEARN_SRC = envs/pendulum_learn.c envs/pendulum.c
+
+$(BUILD)/pendulum_learn: envs/main_pendulum_learn.c $(ENV_LEARN_SRC) $(BUILD)/libhdpg.a $(HEADERS) $(ENV_HEADERS)
+	$(CC) $(WARN) $(CFLAGS) envs/main_pendulum_learn.c $(ENV_LEARN_SRC) $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
 
 pendulum-learn: $(BUILD)/pendulum_learn
 	@$< $(SEED) $(STEPS)
@@ -172,6 +177,57 @@ m4-run: $(M4_RUN)/hdpg_m4_run.elf
 	@test -n "$(OBS)" || { echo "make m4-run: set OBS=<a file of observations, one per line>"; exit 2; }
 	@$(QEMU_M4) -kernel $< < $(OBS_FILE)
 
+# ---- learning on the Cortex-M4: the run of envs/pendulum_learn.h (the same code
+# as pendulum-learn) in a bare-metal image for the netduinoplus2 memory map cut
+# to the issue's budget -- 256 KB of flash, 128 KB of RAM with M4_LEARN_STACK of
+# it reserved for the stack (the link fails when data + bss + stack do not fit),
+# no heap -- run under qemu-system-arm: `make -s -C csrc m4-learn SEED=0
+# STEPS=150000` prints pendulum-learn's lines and nothing else. The library is
+# compiled -O2 here (training is time-bound; the act images are -Os, size-bound).
+# The sizes go to $(M4_LEARN)/size.txt (arm-none-eabi-size -A), not to stdout.
+M4_LEARN = $(BUILD)/m4-learn
+M4_LEARN_CFLAGS = $(filter-out -Os,$(M4_CFLAGS)) -O2
+M4_LEARN_FLASH ?= 256K
+M4_LEARN_RAM ?= 128K
+M4_LEARN_STACK ?= 8192
+M4_LEARN_ELF = $(M4_LEARN)/hdpg_m4_learn_s$(SEED)_n$(STEPS).elf
+
+$(M4_LEARN) $(M4_LEARN)/envs:
+	mkdir -p $@
+
+$(M4_LEARN)/%.o: %.c $(HEADERS) $(ENV_HEADERS) | $(M4_LEARN) $(M4_LEARN)/envs
+	$(M4_CC) $(M4_LEARN_CFLAGS) -c $< -o $@
+
+$(M4_LEARN)/libhdpg_m4_learn.a: $(LIB_SRC:%.c=$(M4_LEARN)/%.o)
+	$(AR) rcs $@ $^
+
+$(M4_LEARN)/m4_learn.ld: Makefile | $(M4_LEARN)
+	printf '%s\n' 'MEMORY {' \
+	  '  FLASH (rx) : ORIGIN = 0x08000000, LENGTH = $(M4_LEARN_FLASH)' \
+	  '  RAM (rwx) : ORIGIN = 0x20000000, LENGTH = $(M4_LEARN_RAM)' '}' \
+	  'ENTRY(Reset_Handler)' 'SECTIONS {' \
+	  '  .text : { KEEP(*(.isr_vector)) *(.text*) *(.rodata*) . = ALIGN(8); } > FLASH' \
+	  '  .ARM.exidx : { *(.ARM.exidx*) } > FLASH' \
+	  '  _sidata = LOADADDR(.data);' \
+	  '  .data : { . = ALIGN(4); _sdata = .; *(.data*) . = ALIGN(4); _edata = .; } > RAM AT > FLASH' \
+	  '  .bss (NOLOAD) : { . = ALIGN(4); _sbss = .; *(.bss*) *(COMMON) . = ALIGN(4); _ebss = .; } > RAM' \
+	  '  .stack (NOLOAD) : { . = ALIGN(8); . = . + $(M4_LEARN_STACK); _estack = .; } > RAM' \
+	  '}' > $@
+
+$(M4_LEARN_ELF): embed/main_m4_learn.c embed/m4_startup.h $(M4_LEARN)/envs/pendulum_learn.o $(M4_LEARN)/envs/pendulum.o $(M4_LEARN)/libhdpg_m4_learn.a $(M4_LEARN)/m4_learn.ld $(HEADERS) $(ENV_HEADERS)
+	$(M4_CC) $(M4_LEARN_CFLAGS) -DSEED=$(SEED) -DSTEPS=$(STEPS) -c embed/main_m4_learn.c \
+	  -o $(M4_LEARN)/main_m4_learn_s$(SEED)_n$(STEPS).o
+	$(M4_CC) $(M4_LEARN_CFLAGS) -nostartfiles --specs=nano.specs -T $(M4_LEARN)/m4_learn.ld \
+	  -Wl,--gc-sections -Wl,-Map=$(M4_LEARN)/hdpg_m4_learn.map \
+	  $(M4_LEARN)/main_m4_learn_s$(SEED)_n$(STEPS).o $(M4_LEARN)/envs/pendulum_learn.o \
+	  $(M4_LEARN)/envs/pendulum.o $(M4_LEARN)/libhdpg_m4_learn.a -lm -o $@
+	$(M4_SIZE) -A $@ > $(M4_LEARN)/size.txt
+
+m4-learn-elf: $(M4_LEARN_ELF)
+
+m4-learn: $(M4_LEARN_ELF)
+	@$(QEMU_M4) -kernel $<
+
 PYTHON ?= python3
 table:
 	cd .. && $(PYTHON) -m hdpg.q15.formats > csrc/q15_table.c.tmp && mv csrc/q15_table.c.tmp csrc/q15_table.c
@@ -179,4 +235,4 @@ table:
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all run test clean m4 m4-run table pendulum-learn
+.PHONY: all run test clean m4 m4-run table pendulum-learn m4-learn m4-learn-elf

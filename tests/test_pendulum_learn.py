@@ -35,23 +35,23 @@ def learn(tmp_path_factory):
 
 
 def test_one_line_per_update_steps_then_mean(learn):
-    out = learn(0, 4000)
+    out = learn(0, 2000)
     assert out.endswith("\n")
     lines = out.splitlines()
     assert len(lines) == 4
     parsed = [LINE.match(line) for line in lines]
     assert all(parsed), lines
-    assert [int(p.group(1)) for p in parsed] == [1000, 2000, 3000, 4000]
+    assert [int(p.group(1)) for p in parsed] == [500, 1000, 1500, 2000]
     means = [float(p.group(2)) for p in parsed]
-    # Pendulum's returns over 200 steps lie in [-16.3 * 200, 0]; 5 episodes per batch.
+    # Pendulum's returns over 200 steps lie in [-16.3 * 200, 0]; 2.5 episodes per batch.
     assert all(-3300.0 < m < 0.0 for m in means), means
 
 
 def test_a_seed_prints_the_same_lines_every_run(learn):
-    first = learn(1, 3000)
-    assert learn(1, 3000) == first
-    assert learn(2, 3000) != first
+    first = learn(1, 1500)
+    assert learn(1, 1500) == first
+    assert learn(2, 1500) != first
 
 
 def test_a_shorter_run_is_a_prefix(learn):
-    assert learn(0, 4000).startswith(learn(0, 2500))
+    assert learn(0, 2000).startswith(learn(0, 1250))
