@@ -18,8 +18,9 @@
  * errors are fdlibm's, below 1 ulp (tests/test_pmath.py measures them against
  * the host's libm). Domains: sin and cos reduce |x| < 2^19 pi/2 (about 8e5)
  * exactly; beyond it the result is still deterministic but loses accuracy.
- * pow(x, y) is exp(y log x) for x > 0 (about 2 ulp more error than libm's
- * pow); pow(x, 0) = 1, pow(x, 1) = x exactly; x <= 0: 0, inf or NaN as C's pow.
+ * pow(x, y) is exp(y log x) for x > 0, so its error grows with |y log x|
+ * (about 1 + |y log x| ulps: 16 at most for Adam's 0.999^t, t <= 10 000);
+ * pow(x, 0) = 1, pow(x, 1) = x exactly; x <= 0: 0, inf or NaN as C's pow.
  *
  * Used by: the C Pendulum (csrc/envs/pendulum.c), the learner's generator of
  * normals (hdpg_rng_normal), and the learner and the firmware loop when
