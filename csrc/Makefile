@@ -180,7 +180,9 @@ m4-run: $(M4_RUN)/hdpg_m4_run.elf
 # ---- learning on the Cortex-M4: the run of envs/pendulum_learn.h (the same code
 # as pendulum-learn) in a bare-metal image for the netduinoplus2 memory map cut
 # to the issue's budget -- 256 KB of flash, 128 KB of RAM with M4_LEARN_STACK of
-# it reserved for the stack (the link fails when data + bss + stack do not fit),
+# it reserved for the stack (12K: the deepest chain GCC's call graph shows is
+# 8.4K, the actor's register blocks spilled on a 32-register FPU; the link fails
+# when data + bss + stack do not fit),
 # no heap -- run under qemu-system-arm: `make -s -C csrc m4-learn SEED=0
 # STEPS=150000` prints pendulum-learn's lines and nothing else. The library is
 # compiled -O2 here (training is time-bound; the act images are -Os, size-bound).
@@ -189,7 +191,7 @@ M4_LEARN = $(BUILD)/m4-learn
 M4_LEARN_CFLAGS = $(filter-out -Os,$(M4_CFLAGS)) -O2
 M4_LEARN_FLASH ?= 256K
 M4_LEARN_RAM ?= 128K
-M4_LEARN_STACK ?= 8192
+M4_LEARN_STACK ?= 12288
 M4_LEARN_ELF = $(M4_LEARN)/hdpg_m4_learn_s$(SEED)_n$(STEPS).elf
 
 $(M4_LEARN) $(M4_LEARN)/envs:

@@ -82,14 +82,14 @@ def obs_text(obs):
 
 def deepest_stack(folder, root="Reset_Handler"):
     """(bytes, call chain) of the deepest stack from ``root``, from the GCC
-    ``-fcallgraph-info=su`` files (*.ci) in ``folder``: the sum of the static
+    ``-fcallgraph-info=su`` files (*.ci) in ``folder`` and below: the sum of the static
     frame sizes along the worst call path. Functions without a frame size
     (libgcc's soft-float helpers, libc) count 0: allow for them separately.
     Raises ValueError on recursion or a dynamic frame (neither is bounded)."""
     import glob
     import re
     frames, edges = {}, {}
-    for path in glob.glob(f"{folder}/*.ci"):
+    for path in glob.glob(f"{folder}/**/*.ci", recursive=True):
         text = open(path).read()
         for title, label in re.findall(r'node: \{ title: "([^"]+)" label: "([^"]*)"', text):
             m = re.search(r"\\n(\d+) bytes \((\w+)", label)

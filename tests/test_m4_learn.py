@@ -1,0 +1,120 @@
+"""A Cortex-M4 learns, bit for bit with the host: `make -s -C csrc m4-learn SEED=S
+STEPS=N` (csrc/embed/main_m4_learn.c under qemu-system-arm's netduinoplus2) prints
+the lines of `make -s -C csrc pendulum-learn SEED=S STEPS=N` (the same run,
+csrc/envs/pendulum_learn.c, on the host), from an image within the issue's budget:
+data + bss + stack <= 128 KB, flash <= 256 KB, no heap, a stack reserve above the
+deepest call chain. A short run here (three updates); the full 150k-step run is a
+benchmark (bench/bench_embedded.py --learn, README "Learning on a Cortex-M4").
+Also: the line formatter, which writes without stdio, is printf's "%lld %.3f"."""
+import os
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from embedded_models import deepest_stack
+
+CSRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "csrc")
+needs_cc = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
+                              reason="needs make and a C compiler")
+MISSING = [t for t in ("arm-none-eabi-gcc", "arm-none-eabi-nm", "qemu-system-arm")
+           if shutil.which(t) is None]
+needs_arm = pytest.mark.skipif(bool(MISSING), reason=f"needs {', '.join(MISSING)} (apt-get "
+                               "install gcc-arm-none-eabi libnewlib-arm-none-eabi "
+                               "qemu-system-arm)")
+SEED, STEPS = 3, 1500
+
+
+def make(build, *args, timeout=300):
+    r = subprocess.run(["make", "-s", "-C", CSRC, f"BUILD={build}", *args],
+                       capture_output=True, text=True, timeout=timeout)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r
+
+
+@pytest.fixture(scope="module")
+def host(tmp_path_factory):
+    """The host's run (and libhdpg.a, in the build folder)."""
+    build = tmp_path_factory.mktemp("pendulum-learn")
+    return build, make(build, "pendulum-learn", f"SEED={SEED}", f"STEPS={STEPS}", "CFLAGS=-O1")
+
+
+@pytest.fixture(scope="module")
+def board(tmp_path_factory):
+    build = tmp_path_factory.mktemp("m4-learn")
+    r = make(build, "m4-learn", f"SEED={SEED}", f"STEPS={STEPS}")
+    return build, r
+
+
+@needs_arm
+def test_the_board_prints_the_hosts_lines(board, host):
+    build, r = board
+    assert r.stderr == ""
+    assert r.stdout == host[1].stdout                   # bit for bit, line for line
+    steps = [int(line.split()[0]) for line in r.stdout.splitlines()]
+    assert steps == [500, 1000, 1500]
+
+
+@needs_arm
+def test_the_image_fits_the_board(board):
+    build, _ = board
+    sizes = {m.group(1): int(m.group(2)) for m in
+             re.finditer(r"^(\.[\w.]+)\s+(\d+)\s+\d+", (build / "m4-learn" / "size.txt")
+                         .read_text(), re.M)}
+    ram = sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"]
+    flash = sizes[".text"] + sizes.get(".ARM.exidx", 0) + sizes.get(".data", 0)
+    assert ram <= 128 * 1024 and flash <= 256 * 1024, sizes
+    elf = next((build / "m4-learn").glob("hdpg_m4_learn_*.elf"))
+    symbols = set(subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True,
+                                 text=True, check=True).stdout.split())
+    assert not symbols & {"malloc", "_malloc_r", "_sbrk", "_sbrk_r", "free"}   # no heap
+    # the reserve covers the deepest chain of GCC's call graph with 1 KB to spare for
+    # the frames it cannot see (libgcc's soft-float helpers, libm, calls by pointer)
+    chain, path = deepest_stack(build / "m4-learn")
+    assert "hdpg_learn_update" in path and chain + 1024 <= sizes[".stack"], (chain, path)
+
+
+@needs_cc
+def test_the_line_is_printfs(host, tmp_path):
+    """hdpg_pendulum_learn_line against glibc's printf("%lld %.3f\\n") on ties,
+    near-ties, the means' range and beyond, zeros and the special values."""
+    rng = np.random.default_rng(0)
+    values = [0.0, -0.0, 0.0005, -0.0005, 0.0015, 0.0025, 1.0005, -147.3835, -1e-300, 5e-324,
+              2.0 ** 52 + 1, -(2.0 ** 60), 123456789.0125, float("nan"), 2.0 ** 53 - 0.5]
+    values += list(rng.uniform(-3300, 0, 2000)) + list(np.round(rng.uniform(-3300, 0, 500), 4))
+    values += list(rng.uniform(-3300, 0, 500) * 10.0 ** rng.integers(-8, 12, 500))
+    src = tmp_path / "line.c"
+    src.write_text(r'''
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "pendulum_learn.h"
+int main(int argc, char **argv) {
+    int bad = 0;
+    for (int i = 1; i < argc; i++) {
+        const double v = strtod(argv[i], NULL);
+        char want[64], got[HDPG_PENDULUM_LEARN_LINE];
+        snprintf(want, sizeof want, "%lld %.3f\n", (long long)(i * 500), v);
+        hdpg_pendulum_learn_line(got, i * 500, v);
+        if (strcmp(want, got) != 0) {
+            printf("%s -> %s", want, got);
+            bad++;
+        }
+    }
+    printf("%d bad\n", bad);
+    return bad != 0;
+}
+''')
+    exe = tmp_path / "line"
+    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
+                    f"-I{os.path.join(CSRC, 'envs')}", str(src),
+                    os.path.join(CSRC, "envs", "pendulum_learn.c"),
+                    os.path.join(CSRC, "envs", "pendulum.c"), str(host[0] / "libhdpg.a"),
+                    "-lm", "-o", str(exe)], check=True, capture_output=True)
+    r = subprocess.run([str(exe), *(repr(float(v)) for v in values)], capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stdout
+    nan = subprocess.run([str(exe), "nan"], capture_output=True, text=True).stdout
+    assert nan == "0 bad\n"
