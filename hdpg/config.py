@@ -27,7 +27,7 @@ from typing import Any, Callable, Dict, Optional, Tuple
 
 # Hypervector dimension by environment family when --dim is not given: the
 # paper's D for its two tasks, 1000 otherwise.
-DIM_BY_ENV = {"HalfCheetah": 1000, "Walker2d": 1500}
+DIM_BY_ENV = {"HalfCheetah": 1000, "Walker2d": 1500, "Pendulum": 500}
 DEFAULT_DIM = 1000
 
 # Per-env differences from the "default" preset, chosen by env family (the part
@@ -42,6 +42,13 @@ ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {
     # is Walker2d's alone. (An earlier entry, {"critic_target": "mc", "epochs": 20},
     # chosen on three seeds, lost on five: IQM 2067, 82% falls, and was removed.)
     "Walker2d": {"reward_scale": "return_std", "sigma_half_life": 450_000.0},
+    # Pendulum-v1 (the swing-up), D = 500: at the global defaults the
+    # 100-episode mean is -962 after 150k steps (random play: about -1200); a short
+    # horizon (gamma 0.9: the reward is the pose now), a 30x rate, updates every 1000
+    # steps and bandwidth 1 (3 observation components on [-1, 1] and [-8, 8]) learn the
+    # swing-up in ~60k steps. The rate stays annealed: without it seed 0 peaked at -193
+    # and fell back to -466 by 200k. Five seeds at 200k: docs/results.md, "Pendulum".
+    "Pendulum": {"gamma": 0.9, "lr": 3e-3, "update_every": 1000, "bandwidth": 1.0},
 }
 
 
@@ -140,7 +147,7 @@ class HDPGConfig:
 
     dim: Optional[int] = _f(
         None, "Hypervector dimension D. Default by env id: HalfCheetah 1000, Walker2d 1500, "
-              "anything else 1000.", check=positive_int)
+              "Pendulum 500, anything else 1000.", check=positive_int)
     update_every: int = _f(
         3000, "Environment steps collected per update (summed over --num-envs; rounded up to "
               "a multiple of it).", check=positive_int)

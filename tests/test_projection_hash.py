@@ -144,8 +144,9 @@ def test_float_projection_quantises_back_exactly():
 def hashed_model(tmp_path_factory):
     from hdpg import HDPG
     d = tmp_path_factory.mktemp("hash")
+    # bandwidth 3, the global default (Pendulum's own is 1: hdpg/config.py ENV_DEFAULTS)
     model = HDPG("Pendulum-v1", 128, seed=3, projection="hash", update_every=1000, epochs=2,
-                 critic_epochs=2)
+                 critic_epochs=2, bandwidth=3.0)
     try:
         model.learn(2000)
         model.save(d / "model.npz")
@@ -163,9 +164,9 @@ def test_training_draws_the_generators_projection(hashed_model):
     H, B = generated_arrays(gen, model.n, model.dim)
     np.testing.assert_array_equal(model.encoder.H, H)
     np.testing.assert_array_equal(model.encoder.B, B)
-    again = HDPG("Pendulum-v1", 128, seed=3, projection="hash")
+    again = HDPG("Pendulum-v1", 128, seed=3, projection="hash", bandwidth=3.0)
     assert again.encoder.generator == gen                      # same seed, same projection
-    other = HDPG("Pendulum-v1", 128, seed=4, projection="hash")
+    other = HDPG("Pendulum-v1", 128, seed=4, projection="hash", bandwidth=3.0)
     assert other.encoder.generator.seed != gen.seed
 
 
