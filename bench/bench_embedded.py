@@ -6,6 +6,7 @@ reserve; the stack reserve is checked against the deepest call chain of
 GCC's -fcallgraph-info=su), and the cost of one act on the Cortex-M4.
 
     python bench/bench_embedded.py [--dims 1000 1500] [--latency-dim 1500] [--json]
+    python bench/bench_embedded.py --learn [--json]     # learning on the M4 (minutes)
 
 The cost on the M4 is counted, not timed: the image of `make -C csrc m4-run`
 runs under qemu-system-arm (netduinoplus2, a Cortex-M4F) with one guest
@@ -21,6 +22,12 @@ VDIV / VSQRT 14), with memory at zero wait states (at 168 MHz an STM32F4's
 flash needs 5, hidden by its ART accelerator's prefetch and cache on
 straight-line code, not on every branch): so a lower bound near the truth
 for this loop-heavy code, not a measurement. Time = cycles / 168 MHz.
+
+--learn: the cost of learning on the M4 instead (m4_learn_cost): the image of
+`make -C csrc m4-learn` (HDPG learns the C Pendulum, D = 500, float32, batch 500,
+re-encoded), instructions per training step counted from the same kind of trace
+over one batch and its update, cycles estimated as above, the seconds 150,000
+steps would take at 168 MHz, RAM and flash.
 
 Models are synthetic (hdpg.q15.synthetic.random_model magnitudes), n = 17, m = 6
 (HalfCheetah / Walker2d sizes): the footprint and the latency depend on the
@@ -186,6 +193,83 @@ def m4_act_cost(tmp, D, critic=True, projection="stored", observations=3):
             "us_at_168mhz": float(np.median(cycles)) / M4_MHZ}
 
 
+LEARN_STEPS = 150_000     # the learning run's length (issue 21: within 150k steps)
+
+
+def m4_learn_cost(tmp, seed=0):
+    """Instructions (exact) and estimated cycles per training step of the Cortex-M4
+    learning image (`make m4-learn`: HDPG learns the C Pendulum, D = 500, batch 500):
+    one batch of env steps and its update, counted between the second and the third
+    line the image prints (hdpg_m4_learn_emit), so the steady state, not the start.
+
+    Counted as m4_act_cost counts an act, but per translation block: QEMU logs each
+    block once as translated (``-d in_asm``: its instructions) and each execution
+    (``-d exec,nochain``), so a block's instructions times its executions is exact
+    (with ``-singlestep`` the log would have one line per instruction, 10^8 per
+    batch). Also the flat profile (instructions by the function a block belongs to),
+    the image's RAM and flash, and the seconds of LEARN_STEPS steps at 168 MHz. None
+    when qemu-system-arm or the arm toolchain is missing."""
+    if not (shutil.which("qemu-system-arm") and shutil.which("arm-none-eabi-gcc")):
+        return None
+    build = os.path.join(tmp, "m4learn")
+    steps = 3 * 500
+    sh(["make", "-s", "-C", CSRC, f"BUILD={build}", "m4-learn-elf", f"SEED={seed}",
+        f"STEPS={steps}"])
+    elf = os.path.join(build, "m4-learn", f"hdpg_m4_learn_s{seed}_n{steps}.elf")
+    emit = next(int(line.split()[0], 16) for line in sh(["arm-none-eabi-nm", elf]).splitlines()
+                if line.split()[-1] == "hdpg_m4_learn_emit")
+    sizes = {m.group(1): int(m.group(2)) for m in re.finditer(
+        r"^(\.[\w.]+)\s+(\d+)\s+\d+", open(os.path.join(build, "m4-learn", "size.txt")).read(),
+        re.M)}
+    cmd = ["qemu-system-arm", "-M", "netduinoplus2", "-nographic", "-monitor", "none",
+           "-serial", "none", "-semihosting-config", "enable=on,target=native",
+           "-d", "in_asm,exec,nochain", "-kernel", elf]
+    blocks = {}                  # pc -> (instructions, estimated cycles)
+    cur_pc, cur_n, cur_c = None, 0, 0
+    emits, insns, cycles, profile = 0, 0, 0, {}
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, bufsize=1 << 20)
+    for line in proc.stderr:
+        c0 = line[0]
+        if c0 == "T":            # Trace 0: 0x... [flags/pc/cs_base/flags] symbol
+            i = line.index("[")
+            pc = int(line[i + 10:i + 18], 16)
+            if pc == emit:
+                emits += 1
+                if emits == 3:
+                    proc.kill()
+                    break
+            if emits == 2:
+                n, c = blocks[pc]
+                insns += n
+                cycles += c
+                sym = line[line.index("]") + 2:].strip()
+                profile[sym] = profile.get(sym, 0) + n
+        elif c0 == "0" and line[1] == "x":   # an instruction of the block being translated
+            if cur_pc is None:
+                cur_pc = int(line[2:10], 16)
+            cur_n += 1
+            cur_c += _cycles_of(line[24:].split()[0])
+        elif cur_pc is not None:             # the block's end
+            blocks[cur_pc] = (cur_n, cur_c)
+            cur_pc, cur_n, cur_c = None, 0, 0
+    proc.wait()
+    if emits < 3:
+        raise SystemExit(f"the M4 learning image under qemu: {emits} lines, exit {proc.returncode}")
+    per_step = insns / 500
+    cyc_step = cycles / 500
+    return {"D": 500, "batch": 500, "instructions_per_step": per_step,
+            "cycles_per_step_estimate": cyc_step,
+            "us_per_step_at_168mhz": cyc_step / M4_MHZ,
+            "seconds_for_learn_steps": cyc_step * LEARN_STEPS / (M4_MHZ * 1e6),
+            "learn_steps": LEARN_STEPS,
+            "ram": sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"],
+            "flash": sizes[".text"] + sizes.get(".ARM.exidx", 0) + sizes.get(".data", 0),
+            "bss": sizes.get(".bss", 0), "stack_reserve": sizes[".stack"],
+            "profile": sorted(((k, v / insns) for k, v in profile.items()),
+                              key=lambda kv: -kv[1])[:10]}
+
+
 def _blob_size(npz, critic, projection):
     from hdpg.export import build_blob
     from hdpg.modelio import load_model
@@ -199,7 +283,23 @@ def main():
     ap.add_argument("--latency-dim", type=int, default=1500)
     ap.add_argument("--reps", type=int, default=20000)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--learn", action="store_true",
+                    help="only the cost of learning on the M4 (make m4-learn): instructions "
+                         "per training step, counted over one batch; minutes of emulation")
     args = ap.parse_args()
+    if args.learn:
+        tmp = tempfile.mkdtemp(prefix="hdpg-bench-embedded-")
+        try:
+            r = m4_learn_cost(tmp)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if args.json:
+            print(json.dumps(r))
+        elif r is None:
+            print("Cortex-M4 learning cost: skipped (needs qemu-system-arm and arm-none-eabi-gcc)")
+        else:
+            print_learn(r)
+        return
     tmp = tempfile.mkdtemp(prefix="hdpg-bench-embedded-")
     try:
         result = {"latency_us": latency(tmp, args.latency_dim, args.reps),
@@ -243,6 +343,21 @@ def main():
     for r in result["m4_act"]:
         print(f"  {r['D']:>5} {r['projection']:>10} {r['instructions']:>12,} "
               f"{r['cycles_estimate']:>12,} {r['us_at_168mhz']:>18,.0f}")
+
+
+def print_learn(r):
+    print(f"Learning Pendulum-v1 on the Cortex-M4 (make m4-learn: D = {r['D']}, float32, batch "
+          f"{r['batch']}, re-encoded; qemu-system-arm netduinoplus2, instructions counted from "
+          "its trace, cycles estimated as for an act):")
+    print(f"  instructions per training step  {r['instructions_per_step']:>12,.0f}   "
+          "(env step + act + observe + 1/500 of an update)")
+    print(f"  est. cycles per training step   {r['cycles_per_step_estimate']:>12,.0f}   "
+          f"= {r['us_per_step_at_168mhz']:,.0f} us at {M4_MHZ} MHz")
+    print(f"  est. time for {r['learn_steps']:,} steps      {r['seconds_for_learn_steps']:>12,.0f} s"
+          f"   ({r['seconds_for_learn_steps'] / 60:.1f} min)")
+    print(f"  RAM {r['ram']:,} bytes (bss {r['bss']:,} + stack reserve {r['stack_reserve']:,}), "
+          f"flash {r['flash']:,} bytes; no heap")
+    print("  where the instructions go: " + ", ".join(f"{k} {v:.0%}" for k, v in r["profile"]))
 
 
 if __name__ == "__main__":
