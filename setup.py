@@ -29,7 +29,8 @@ CSRC = sorted(os.path.relpath(p, HERE) for p in glob.glob(os.path.join(HERE, "cs
 # -fno-wrapv undoes Python's own -fwrapv, which stops gcc vectorising the
 # kernels' reductions (actor_mean 10x slower, measured); csrc never relies on
 # signed overflow (the int16 kernels wrap in unsigned types).
-BASE_FLAGS = ["-O3", "-std=c99", "-fno-wrapv", "-fno-math-errno", "-fno-trapping-math", "-Wall", "-Wextra", "-Wno-unused-function"]
+BASE_FLAGS = ["-O3", "-std=c99", "-fno-wrapv", "-fno-math-errno", "-fno-trapping-math", "-Wall", "-Wextra",
+              "-Wno-unused-function", "-Werror=implicit-function-declaration"]
 
 
 def _compiler_accepts(compiler, flags):

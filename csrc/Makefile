@@ -21,7 +21,8 @@
 CC ?= cc
 AR ?= ar
 CFLAGS ?= -O3
-WARN = -std=c99 -Wall -Wextra -Wno-unknown-pragmas -fno-math-errno -fno-trapping-math
+WARN = -std=c99 -Wall -Wextra -Wno-unknown-pragmas -fno-math-errno -fno-trapping-math \
+  -Werror=implicit-function-declaration
 LDLIBS = -lm
 BUILD ?= build
 

@@ -196,7 +196,7 @@ hdpg_status hdpg_critic_value_enc_f32(float *V, float *enc, const float *S, cons
     const float inv_D = 1.0f / (float)D;
     for (int i = 0; i < N; i++) {
         hdpg_encode_row(enc, enc + D, S + (size_t)i * n, H, B, n, D);
-        HDPG_RUN(value_row, (V + i, enc, enc + D, M_re, M_im, inv_D, D));
+        HDPG_RUN(value_rows, (V + i, enc, enc + D, M_re, M_im, inv_D, D, 1));
     }
     return HDPG_OK;
 }
