@@ -181,15 +181,16 @@ m4-run: $(M4_RUN)/hdpg_m4_run.elf
 # ---- learning on the Cortex-M4: the run of envs/pendulum_learn.h (the same code
 # as pendulum-learn) in a bare-metal image for the netduinoplus2 memory map cut
 # to the issue's budget -- 256 KB of flash, 128 KB of RAM with M4_LEARN_STACK of
-# it reserved for the stack (12K: the deepest chain GCC's call graph shows is
-# 8.4K, the actor's register blocks spilled on a 32-register FPU; the link fails
-# when data + bss + stack do not fit),
+# it reserved for the stack (12K: above the deepest chain GCC's call graph shows,
+# with the actor's mean pass cut to blocks of 8 samples x 128 columns, which
+# changes no sum; tests/test_m4_learn.py checks the reserve; the link fails when
+# data + bss + stack do not fit),
 # no heap -- run under qemu-system-arm: `make -s -C csrc m4-learn SEED=0
 # STEPS=150000` prints pendulum-learn's lines and nothing else. The library is
 # compiled -O2 here (training is time-bound; the act images are -Os, size-bound).
 # The sizes go to $(M4_LEARN)/size.txt (arm-none-eabi-size -A), not to stdout.
 M4_LEARN = $(BUILD)/m4-learn
-M4_LEARN_CFLAGS = $(filter-out -Os,$(M4_CFLAGS)) -O2
+M4_LEARN_CFLAGS = $(filter-out -Os,$(M4_CFLAGS)) -O2 -DHDPG_MEAN_ROWS=8 -DHDPG_MEAN_CHUNK=128
 M4_LEARN_FLASH ?= 256K
 M4_LEARN_RAM ?= 128K
 M4_LEARN_STACK ?= 12288

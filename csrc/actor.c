@@ -31,11 +31,15 @@ static inline size_t row_of(const int64_t *rows, int t)
  * D = 1500, in L2), and per block of the one-thread actor_grad. */
 #define HDPG_GRAD_ROWS 32
 /* Samples per pass of the mean over a chunk of C, and the chunk (columns):
- * 6 x 512 floats of C, 12 KB, stay in L1. */
+ * 6 x 512 floats of C, 12 KB, stay in L1. Neither changes a sum (a sample's
+ * lanes are stored and reloaded exactly between chunks), only the stack the
+ * pass takes: a board's build may set them smaller (make m4-learn does). */
 #ifndef HDPG_MEAN_ROWS
 #define HDPG_MEAN_ROWS 32
 #endif
+#ifndef HDPG_MEAN_CHUNK
 #define HDPG_MEAN_CHUNK 512
+#endif
 #define HDPG_VW 4   /* default: SSE2 (x86-64), NEON (aarch64), scalar pairs elsewhere */
 #define HDPG_MB 3
 #define HDPG_GB 2
