@@ -14,7 +14,8 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from hdpg import HDPG, kernels
+from hdpg import HDPG, kernels, training
+from hdpg.update import make_learner
 
 
 class NullEnv(gym.Env):
@@ -44,10 +45,10 @@ def main():
     model = HDPG(env, seed=0, dim=a.dim, update_every=a.batch, precision=a.precision)
     model.learn(a.batch)  # a trained-once model, buffers allocated
     buf = model.collector.buffer
+    learner = make_learner(model, buf.T)
     best = float("inf")
     for _ in range(a.repeats):
-        model.actor.begin_batch(buf, model.rng, model.num_timesteps)
-        buf.reset()
+        training.start_batch(model, learner, buf)
         t = time.perf_counter()
         model.collector.collect(buf, model.bound(), [False])
         best = min(best, time.perf_counter() - t)
