@@ -130,6 +130,19 @@ HDPG_PATHS(update_loop, (float *restrict M_re, float *restrict M_im,
                          float beta, int D, int count),
            (M_re, M_im, cos_P, sin_P, targets, rows, beta, D, count))
 
+/* The visiting order of an update: rows[0..count) (each in [0, N)), or all N
+ * rows when rows is NULL (count is then set to N). */
+static hdpg_status check_rows(const int64_t *rows, int *count, int N)
+{
+    if (!rows)
+        *count = N;
+    HDPG_CHECK(*count > 0, HDPG_ERR_SIZE);
+    if (rows)
+        for (int i = 0; i < *count; i++)
+            HDPG_CHECK(rows[i] >= 0 && rows[i] < N, HDPG_ERR_VALUE);
+    return HDPG_OK;
+}
+
 hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
                                    const float *cos_P, const float *sin_P,
                                    const float *targets, const int64_t *rows,
@@ -137,12 +150,9 @@ hdpg_status hdpg_critic_update_f32(float *M_re, float *M_im,
 {
     HDPG_CHECK(M_re && M_im && cos_P && sin_P && targets, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && D > 0, HDPG_ERR_SIZE);
-    if (!rows)
-        count = N;
-    HDPG_CHECK(count > 0, HDPG_ERR_SIZE);
-    if (rows)
-        for (int i = 0; i < count; i++)
-            HDPG_CHECK(rows[i] >= 0 && rows[i] < N, HDPG_ERR_VALUE);
+    const hdpg_status rs = check_rows(rows, &count, N);
+    if (rs != HDPG_OK)
+        return rs;
     HDPG_RUN(update_loop, (M_re, M_im, cos_P, sin_P, targets, rows, beta, D, count));
     return HDPG_OK;
 }
@@ -173,12 +183,9 @@ hdpg_status hdpg_critic_update_enc_f32(float *M_re, float *M_im, float *enc, con
 {
     HDPG_CHECK(M_re && M_im && enc && S && H && B && targets, HDPG_ERR_NULL);
     HDPG_CHECK(N > 0 && n > 0 && D > 0, HDPG_ERR_SIZE);
-    if (!rows)
-        count = N;
-    HDPG_CHECK(count > 0, HDPG_ERR_SIZE);
-    if (rows)
-        for (int i = 0; i < count; i++)
-            HDPG_CHECK(rows[i] >= 0 && rows[i] < N, HDPG_ERR_VALUE);
+    const hdpg_status rs = check_rows(rows, &count, N);
+    if (rs != HDPG_OK)
+        return rs;
     for (int i = 0; i < count; i++) {
         const size_t r = rows ? (size_t)rows[i] : (size_t)i;
         hdpg_encode_row(enc, enc + D, S + r * n, H, B, n, D);

@@ -261,8 +261,10 @@ static double explained_variance(const double *targets, const float *values, int
     return vt > 0 ? 1.0 - vd / vt : NAN;
 }
 
-static hdpg_status check_batch(const hdpg_learn_state *st, const hdpg_learn_config *c,
-                               const hdpg_batch *b, const void *scratch)
+/* What every phase does first: check the config, the batch and the state, then
+ * lay the scratch block out as *sp. */
+static hdpg_status open_phase(scratch_t *sp, const hdpg_learn_state *st,
+                              const hdpg_learn_config *c, const hdpg_batch *b, void *scratch)
 {
     CHECK(st && c && b && scratch, HDPG_ERR_NULL);
     hdpg_status s = hdpg_learn_check(c);
@@ -282,6 +284,7 @@ static hdpg_status check_batch(const hdpg_learn_state *st, const hdpg_learn_conf
         CHECK(st->W_re && st->W_im, HDPG_ERR_NULL);
     else
         CHECK(st->M_re && st->M_im, HDPG_ERR_NULL);
+    layout(sp, c, scratch);
     return HDPG_OK;
 }
 
@@ -289,12 +292,11 @@ static hdpg_status check_batch(const hdpg_learn_state *st, const hdpg_learn_conf
 hdpg_status hdpg_learn_prepare(hdpg_learn_state *st, const hdpg_learn_config *c,
                                const hdpg_batch *b, void *scratch, hdpg_learn_stats *out)
 {
-    hdpg_status status = check_batch(st, c, b, scratch);
+    scratch_t s;
+    hdpg_status status = open_phase(&s, st, c, b, scratch);
     if (status != HDPG_OK)
         return status;
     CHECK(out, HDPG_ERR_NULL);
-    scratch_t s;
-    layout(&s, c, scratch);
     const int T = b->T, K = c->K, N = T * K;
     const double *rewards = b->rewards;
     out->reward_std = NAN;
@@ -391,12 +393,11 @@ hdpg_status hdpg_learn_actor(hdpg_learn_state *st, const hdpg_learn_config *c,
                              const hdpg_batch *b, void *scratch, double progress,
                              hdpg_learn_stats *out)
 {
-    hdpg_status status = check_batch(st, c, b, scratch);
+    scratch_t s;
+    hdpg_status status = open_phase(&s, st, c, b, scratch);
     if (status != HDPG_OK)
         return status;
     CHECK(out, HDPG_ERR_NULL);
-    scratch_t s;
-    layout(&s, c, scratch);
     const int N = b->T * c->K, D = c->D, m = c->m;
     const int learned = c->sigma_mode == HDPG_SIGMA_LEARNED;
     int n_mb = (int)rint((double)N / c->minibatch_size);
@@ -484,11 +485,10 @@ static int32_t sat32(double x)
 hdpg_status hdpg_learn_critic(hdpg_learn_state *st, const hdpg_learn_config *c,
                               const hdpg_batch *b, void *scratch)
 {
-    hdpg_status status = check_batch(st, c, b, scratch);
+    scratch_t s;
+    hdpg_status status = open_phase(&s, st, c, b, scratch);
     if (status != HDPG_OK)
         return status;
-    scratch_t s;
-    layout(&s, c, scratch);
     const int N = b->T * c->K, D = c->D;
     if (c->reencode) {
         for (int e = 0; e < c->critic_epochs && status == HDPG_OK; e++) {
@@ -532,12 +532,11 @@ hdpg_status hdpg_learn_critic(hdpg_learn_state *st, const hdpg_learn_config *c,
 hdpg_status hdpg_learn_finish(hdpg_learn_state *st, const hdpg_learn_config *c,
                               const hdpg_batch *b, void *scratch, hdpg_learn_stats *out)
 {
-    hdpg_status status = check_batch(st, c, b, scratch);
+    scratch_t s;
+    hdpg_status status = open_phase(&s, st, c, b, scratch);
     if (status != HDPG_OK)
         return status;
     CHECK(out, HDPG_ERR_NULL);
-    scratch_t s;
-    layout(&s, c, scratch);
     const int N = b->T * c->K, D = c->D;
     if (c->normalize_obs) {
         status = hdpg_stats_merge(st->obs_mean, st->obs_var, st->obs_count, st->obs_mean32,

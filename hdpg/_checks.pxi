@@ -95,3 +95,33 @@ cdef const int64_t *_rows(object rows, int *count) except? NULL:
     cdef cnp.ndarray r = _check("rows", rows, cnp.NPY_INT64, 1)
     count[0] = r.shape[0]
     return <const int64_t *>cnp.PyArray_DATA(r)
+
+
+# ---- the collection step, shared by kernels.StepSampler and _q15.Q15StepSampler ----
+from libc.string cimport memcpy as _memcpy
+
+
+cdef int _step_obs(cnp.ndarray raw, Py_ssize_t r, int K, int n, object obs) except -1:
+    """obs (K x n values) into rows r .. r + K - 1 of raw (float64, C order): one memcpy
+    for a C-contiguous float64 ndarray of that size, else NumPy's conversion (np.copyto)."""
+    if (cnp.PyArray_CheckExact(obs) and cnp.PyArray_TYPE(<cnp.ndarray>obs) == cnp.NPY_FLOAT64
+            and cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray>obs)
+            and cnp.PyArray_SIZE(<cnp.ndarray>obs) == K * n):
+        _memcpy(<double *>cnp.PyArray_DATA(raw) + r * n, cnp.PyArray_DATA(<cnp.ndarray>obs),
+                K * n * sizeof(double))
+    else:
+        np.copyto(raw[r:r + K], np.reshape(obs, (K, n)))
+    return 0
+
+
+cdef inline void _noise_and_clip(float *a, float *clipped, const float *mu, const float *z,
+                                 const float *lo, const float *hi, int K, int m) noexcept nogil:
+    """a = mu + z (float32, K x m) and clipped = np.minimum(np.maximum(a, lo), hi), NaN
+    propagating as NumPy's do."""
+    cdef Py_ssize_t i
+    cdef float x
+    for i in range(K * m):
+        x = mu[i] + z[i]
+        a[i] = x
+        x = x if (x >= lo[i % m] or x != x) else lo[i % m]
+        clipped[i] = x if (x <= hi[i % m] or x != x) else hi[i % m]

@@ -17,7 +17,6 @@ C-ordered C is accepted and transposed into a temporary.
 import numpy as np
 cimport numpy as cnp
 from libc.stdint cimport int64_t
-from libc.string cimport memmove
 
 from hdpg.chdpg cimport *
 
@@ -430,13 +429,8 @@ cdef class StepSampler:
         cdef int K = self.K, n = self.n, D = self.D, m = self.m
         if t < 0 or r + K > self.N:
             raise ValueError(f"step {t} is outside the buffer")
+        _step_obs(self.raw, r, K, n, obs)
         cdef double *raw = <double *>cnp.PyArray_DATA(self.raw) + r * n
-        if (cnp.PyArray_CheckExact(obs) and cnp.PyArray_TYPE(<cnp.ndarray>obs) == cnp.NPY_FLOAT64
-                and cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray>obs)
-                and cnp.PyArray_SIZE(<cnp.ndarray>obs) == K * n):
-            memmove(raw, cnp.PyArray_DATA(<cnp.ndarray>obs), K * n * sizeof(double))
-        else:  # any other array-like: NumPy's conversion, as np.copyto
-            np.copyto(self.raw[r:r + K], np.reshape(obs, (K, n)))
         cdef float *mu = _p(self.muo) + r * m
         cdef float *a = _p(self.acts) + r * m
         cdef const float *z = _p(self.noise) + r * m
@@ -444,27 +438,11 @@ cdef class StepSampler:
         cdef const float *lo = _p(self.low)
         cdef const float *hi = _p(self.high)
         cdef hdpg_status st
-        cdef Py_ssize_t i
-        cdef float x
         with nogil:
             st = hdpg_act_f32(mu, _p(self.vo) + r, _p(self.so) + r * n, _p(self.co) + r * D,
                               _p(self.sno) + r * D, raw, _p(self.mean), _p(self.istd),
                               self.clip, _p(self.h), _p(self.b), _p(self.ct), _p(self.mr),
                               _p(self.mi), K, n, D, m)
             if st == HDPG_OK:
-                for i in range(K * m):
-                    x = mu[i] + z[i]
-                    a[i] = x
-                    x = _fmax(x, lo[i % m])
-                    c[i] = _fmin(x, hi[i % m])
+                _noise_and_clip(a, c, mu, z, lo, hi, K, m)
         _raise_status(st, "act")
-
-
-cdef inline float _fmax(float x, float lo) noexcept nogil:
-    """np.maximum(x, lo) for float32: NaN propagates."""
-    return x if (x >= lo or x != x) else lo
-
-
-cdef inline float _fmin(float x, float hi) noexcept nogil:
-    """np.minimum(x, hi) for float32: NaN propagates."""
-    return x if (x <= hi or x != x) else hi

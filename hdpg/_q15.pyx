@@ -26,7 +26,6 @@ that ``Q15Model.act`` only checks the observation and the outputs.
 import numpy as np
 cimport numpy as cnp
 from libc.stdint cimport int8_t, int16_t, uint16_t, int32_t, uint32_t, int64_t
-from libc.string cimport memcpy
 
 from hdpg.chdpg cimport *
 from hdpg.cq15 cimport *
@@ -473,13 +472,8 @@ cdef class Q15StepSampler:
         cdef Py_ssize_t r = t * self.stride + self.offset
         if t < 0 or r + K > self.N:
             raise ValueError(f"step {t} is outside the buffer")
+        _step_obs(self.raw, r, K, n, obs)
         cdef double *raw = _f64(self.raw) + r * n
-        if (cnp.PyArray_CheckExact(obs) and cnp.PyArray_TYPE(<cnp.ndarray>obs) == cnp.NPY_FLOAT64
-                and cnp.PyArray_IS_C_CONTIGUOUS(<cnp.ndarray>obs)
-                and cnp.PyArray_SIZE(<cnp.ndarray>obs) == K * n):
-            memcpy(raw, cnp.PyArray_DATA(<cnp.ndarray>obs), K * n * sizeof(double))
-        else:  # any other array-like: NumPy's conversion, as np.copyto
-            np.copyto(self.raw[r:r + K], np.reshape(obs, (K, n)))
         cdef float *so = <float *>cnp.PyArray_DATA(self.so) + r * n
         cdef float *co = <float *>cnp.PyArray_DATA(self.co) + r * D
         cdef float *sno = <float *>cnp.PyArray_DATA(self.sno) + r * D
@@ -496,7 +490,7 @@ cdef class Q15StepSampler:
         cdef int16_t *c_q = _i16(self.c_q)
         cdef int16_t *sn_q = _i16(self.sn_q)
         cdef int64_t *acc = <int64_t *>cnp.PyArray_DATA(self.model._acc)
-        cdef float cs = <float>(2.0 ** -15), ss = self.s_scale, a
+        cdef float cs = <float>(2.0 ** -15), ss = self.s_scale
         cdef double out_scale = 2.0 ** -16
         cdef Py_ssize_t i
         cdef hdpg_status st
@@ -516,8 +510,5 @@ cdef class Q15StepSampler:
                     vo[i] = <float>(V_q[i] * out_scale)
                 for i in range(K * m):
                     muo[i] = <float>(mu_q[i] * out_scale)
-                    a = muo[i] + noise[i]
-                    acts[i] = a
-                    a = a if (a >= low[i % m] or a != a) else low[i % m]    # np.maximum
-                    clipped[i] = a if (a <= high[i % m] or a != a) else high[i % m]
+                _noise_and_clip(acts, clipped, muo, noise, low, high, K, m)
         _raise_status(st, "act")
