@@ -173,6 +173,17 @@ hdpg_status hdpg_act_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc
 hdpg_status hdpg_act_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
                              const hdpg_q15_model *model, const double *obs, int K);
 
+/* hdpg_act_q15, and each row's encodings too: cos_q, sin_q (K x D) as
+ * hdpg_encode_q15 of s_q with the model's projection gives them (the very
+ * phases the forward pass used; what int16 training stores per step, so it
+ * projects once). */
+hdpg_status hdpg_act_encode_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int16_t *cos_q,
+                                int16_t *sin_q, int64_t *acc, const hdpg_q15_model *model,
+                                const double *obs, int K);
+hdpg_status hdpg_act_encode_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int16_t *cos_q,
+                                    int16_t *sin_q, int64_t *acc, const hdpg_q15_model *model,
+                                    const double *obs, int K);
+
 /* The int16 critic update (training, csrc/q15_train.c), the twin of
  * hdpg_critic_update_f32 with the same argument order: paper eq. 6 sample by
  * sample over the rows (0..N-1 when rows is NULL, and then count is ignored;

@@ -507,9 +507,11 @@ hdpg_status hdpg_critic_value_q15_ref(int32_t *V_q, const int16_t *cos_q, const 
  *   widen instead (vmull + vpadal into int64 lanes).
  */
 
-/* The portable forward pass of columns [d0, d1) into acc (int64, exact). */
+/* The portable forward pass of columns [d0, d1) into acc (int64, exact); the
+ * encodings of those columns into enc_c, enc_s when they are not NULL. */
 static void q15_forward_cols(int64_t *restrict acc, const hdpg_q15_model *p,
-                             const int16_t *restrict s_q, int critic, int d0, int d1)
+                             const int16_t *restrict s_q, int critic, int d0, int d1,
+                             int16_t *restrict enc_c, int16_t *restrict enc_s)
 {
     const int n = p->n, D = p->D, m = p->m;
     const int sh = 32 - p->s_frac - p->h_frac;
@@ -521,12 +523,16 @@ static void q15_forward_cols(int64_t *restrict acc, const hdpg_q15_model *p,
             q15_phase_block_gen(th, s_q, p->gen_seed, p->gen_mult, sh, n, D, b0, len);
         else
             q15_phase_block(th, s_q, p->H, p->B, sh, n, D, b0, len);
-        if (critic)
+        if (critic || enc_c)
             for (int d = 0; d < len; d++)
                 q15_cos_sin(cb + d, sb + d, th[d]);
         else
             for (int d = 0; d < len; d++)
                 cb[d] = q15_cos(th[d]);
+        if (enc_c) {
+            memcpy(enc_c + b0, cb, sizeof(int16_t) * (size_t)len);
+            memcpy(enc_s + b0, sb, sizeof(int16_t) * (size_t)len);
+        }
         for (int j = 0; j < m; j++)
             acc[j] += q15_dot_cos(cb, p->Ct + (size_t)j * D + b0, len);
         if (critic)
@@ -534,9 +540,11 @@ static void q15_forward_cols(int64_t *restrict acc, const hdpg_q15_model *p,
     }
 }
 
-/* acc[0..m] = the exact actor and critic sums of one observation. */
+/* acc[0..m] = the exact actor and critic sums of one observation (and its
+ * encodings into enc_c, enc_s, D each, when they are not NULL). */
 static void q15_forward_acc(int64_t *restrict acc, const hdpg_q15_model *p,
-                            const int16_t *restrict s_q, int critic, int simd)
+                            const int16_t *restrict s_q, int critic, int simd,
+                            int16_t *restrict enc_c, int16_t *restrict enc_s)
 {
     const int m = p->m;
     int done = 0;
@@ -544,21 +552,22 @@ static void q15_forward_acc(int64_t *restrict acc, const hdpg_q15_model *p,
         acc[j] = 0;
 #if Q15_AVX2
     if (simd == HDPG_Q15_SIMD_AVX2 && p->gen_mult == 0) {
-        hdpg_q15_avx2_forward(acc, p, s_q, critic);
+        hdpg_q15_avx2_forward(acc, p, s_q, critic, enc_c, enc_s);
         done = p->D & ~15;
     }
 #endif
     (void)simd;
     if (done < p->D)
-        q15_forward_cols(acc, p, s_q, critic, done, p->D);
+        q15_forward_cols(acc, p, s_q, critic, done, p->D, enc_c, enc_s);
 }
 
 static void q15_forward(int32_t *restrict mu_q, int32_t *restrict V_q, int64_t *restrict acc,
-                        const hdpg_q15_model *p, const int16_t *restrict s_q, int simd)
+                        const hdpg_q15_model *p, const int16_t *restrict s_q, int simd,
+                        int16_t *restrict enc_c, int16_t *restrict enc_s)
 {
     const int m = p->m;
     const int critic = V_q != NULL && p->M_re != NULL;
-    q15_forward_acc(acc, p, s_q, critic, simd);
+    q15_forward_acc(acc, p, s_q, critic, simd, enc_c, enc_s);
     for (int j = 0; j < m; j++)
         mu_q[j] = q15_sat32(q15_rsr64(acc[j], p->c_frac[j] + 15 - HDPG_Q15_OUT_FRAC));
     if (critic)
@@ -572,7 +581,7 @@ static hdpg_status q15_forward_checked(int32_t *mu_q, int32_t *V_q, int64_t *acc
     hdpg_status st = hdpg_q15_model_check(model);
     if (st != HDPG_OK)
         return st;
-    q15_forward(mu_q, V_q, acc, model, s_q, simd);
+    q15_forward(mu_q, V_q, acc, model, s_q, simd, NULL, NULL);
     return HDPG_OK;
 }
 
@@ -588,10 +597,13 @@ hdpg_status hdpg_forward_q15_ref(int32_t *mu_q, int32_t *V_q, int64_t *acc,
     return q15_forward_checked(mu_q, V_q, acc, model, s_q, HDPG_Q15_SIMD_NONE);
 }
 
-static hdpg_status q15_act(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
-                           const hdpg_q15_model *model, const double *obs, int K, int simd)
+/* The act path of K observations; each row's encodings into cos_q, sin_q
+ * (K x D) when they are not NULL. */
+static hdpg_status q15_act(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int16_t *cos_q,
+                           int16_t *sin_q, int64_t *acc, const hdpg_q15_model *model,
+                           const double *obs, int K, int simd)
 {
-    Q15_CHECK(mu_q && s_q && acc && obs, HDPG_ERR_NULL);
+    Q15_CHECK(mu_q && s_q && acc && obs && (cos_q != NULL) == (sin_q != NULL), HDPG_ERR_NULL);
     Q15_CHECK(K >= 1, HDPG_ERR_SIZE);
     hdpg_status st = hdpg_q15_model_check(model);
     if (st != HDPG_OK)
@@ -603,8 +615,9 @@ static hdpg_status q15_act(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *a
                               model->obs_inv_std, model->obs_clip, scale, n);
         if (st != HDPG_OK)
             return st;
+        const size_t e = (size_t)i * model->D;
         q15_forward(mu_q + (size_t)i * m, V_q ? V_q + i : NULL, acc, model,
-                    s_q + (size_t)i * n, simd);
+                    s_q + (size_t)i * n, simd, cos_q ? cos_q + e : NULL, sin_q ? sin_q + e : NULL);
     }
     return HDPG_OK;
 }
@@ -612,13 +625,29 @@ static hdpg_status q15_act(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *a
 hdpg_status hdpg_act_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
                          const hdpg_q15_model *model, const double *obs, int K)
 {
-    return q15_act(mu_q, V_q, s_q, acc, model, obs, K, hdpg_q15_simd_level());
+    return q15_act(mu_q, V_q, s_q, NULL, NULL, acc, model, obs, K, hdpg_q15_simd_level());
 }
 
 hdpg_status hdpg_act_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
                              const hdpg_q15_model *model, const double *obs, int K)
 {
-    return q15_act(mu_q, V_q, s_q, acc, model, obs, K, HDPG_Q15_SIMD_NONE);
+    return q15_act(mu_q, V_q, s_q, NULL, NULL, acc, model, obs, K, HDPG_Q15_SIMD_NONE);
+}
+
+hdpg_status hdpg_act_encode_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int16_t *cos_q,
+                                int16_t *sin_q, int64_t *acc, const hdpg_q15_model *model,
+                                const double *obs, int K)
+{
+    Q15_CHECK(cos_q && sin_q, HDPG_ERR_NULL);
+    return q15_act(mu_q, V_q, s_q, cos_q, sin_q, acc, model, obs, K, hdpg_q15_simd_level());
+}
+
+hdpg_status hdpg_act_encode_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int16_t *cos_q,
+                                    int16_t *sin_q, int64_t *acc, const hdpg_q15_model *model,
+                                    const double *obs, int K)
+{
+    Q15_CHECK(cos_q && sin_q, HDPG_ERR_NULL);
+    return q15_act(mu_q, V_q, s_q, cos_q, sin_q, acc, model, obs, K, HDPG_Q15_SIMD_NONE);
 }
 
 int hdpg_act_q15_work_bytes(int n, int m)

@@ -143,10 +143,13 @@ static inline int64_t q15_dot2u_avx2(const int16_t *c, const int16_t *u, const i
     return q15_fold_avx2(hi, sum);
 }
 
-/* Columns [0, D & ~15) of the act path into acc; the caller does the tail. */
+/* Columns [0, D & ~15) of the act path into acc; the caller does the tail.
+ * With enc_c (and enc_s) not NULL, the row's encodings cos_q, sin_q of those
+ * columns are written there too (sin_q computed even without the critic). */
 Q15_TARGET
 void hdpg_q15_avx2_forward(int64_t *restrict acc, const hdpg_q15_model *p,
-                           const int16_t *restrict s_q, int critic)
+                           const int16_t *restrict s_q, int critic,
+                           int16_t *restrict enc_c, int16_t *restrict enc_s)
 {
     const int n = p->n, D = p->D, m = p->m, D16 = D & ~15;
     const __m128i sh = _mm_cvtsi32_si128(32 - p->s_frac - p->h_frac);
@@ -156,9 +159,13 @@ void hdpg_q15_avx2_forward(int64_t *restrict acc, const hdpg_q15_model *p,
         for (int g = 0; g < len; g += 16) {
             __m256i lo, hi, c, s = _mm256_setzero_si256();
             q15_phase16_avx2(&lo, &hi, s_q, p->H, p->B, sh, n, (size_t)D, (size_t)(d0 + g));
-            q15_table16_avx2(&c, &s, lo, hi, critic);
+            q15_table16_avx2(&c, &s, lo, hi, critic || enc_c);
             _mm256_store_si256((__m256i *)(cb + g), c);
             _mm256_store_si256((__m256i *)(sb + g), s);
+            if (enc_c) {
+                _mm256_storeu_si256((__m256i *)(enc_c + d0 + g), c);
+                _mm256_storeu_si256((__m256i *)(enc_s + d0 + g), s);
+            }
         }
         for (int j = 0; j < m; j++)
             acc[j] += q15_dot_cos_avx2(cb, p->Ct + (size_t)j * D + d0, len);

@@ -180,7 +180,7 @@ int64_t hdpg_q15_avx2_dot2(const int16_t *c, const int16_t *u, const int16_t *s,
 /* The act path's exact actor sums acc[0..m-1] and critic sum acc[m] (when
  * critic) of one observation, added to acc. */
 void hdpg_q15_avx2_forward(int64_t *acc, const hdpg_q15_model *p, const int16_t *s_q,
-                           int critic);
+                           int critic, int16_t *enc_c, int16_t *enc_s);
 #endif
 
 #endif /* HDPG_Q15_INTERNAL_H */

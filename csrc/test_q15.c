@@ -122,6 +122,17 @@ static void check_act_composition(int n, int D, int m, uint64_t seed)
     int32_t mu3[256], V3;
     CHECK(hdpg_act_q15_ref(mu3, &V3, sq2, acc, &M, obs, 1) == HDPG_OK);
     CHECK(memcmp(mu, mu3, sizeof(int32_t) * m) == 0 && V == V3);
+    /* act_encode: the same mu and V, and the row's encodings, on both paths */
+    int16_t *c2 = malloc(sizeof(int16_t) * D), *s2 = malloc(sizeof(int16_t) * D);
+    for (int ref = 0; ref < 2; ref++) {
+        memset(c2, 0, sizeof(int16_t) * D);
+        memset(s2, 0, sizeof(int16_t) * D);
+        CHECK((ref ? hdpg_act_encode_q15_ref : hdpg_act_encode_q15)(mu3, &V3, sq2, c2, s2, acc,
+                                                                    &M, obs, 1) == HDPG_OK);
+        CHECK(memcmp(mu, mu3, sizeof(int32_t) * m) == 0 && V == V3);
+        CHECK(memcmp(c, c2, sizeof(int16_t) * D) == 0 && memcmp(s, s2, sizeof(int16_t) * D) == 0);
+    }
+    CHECK(hdpg_act_encode_q15(mu3, &V3, sq2, c2, NULL, acc, &M, obs, 1) == HDPG_ERR_NULL);
     /* a generated projection: the act path regenerates H and B and gives the bits
      * of the same model with the generator's arrays stored */
     const int mult = 1 + (int)(seed % HDPG_Q15_GEN_MULT_MAX);
@@ -135,6 +146,9 @@ static void check_act_composition(int n, int D, int m, uint64_t seed)
     CHECK(hdpg_act_q15(mu, &V, sq, acc, &M, obs, 1) == HDPG_OK);
     CHECK(hdpg_act_q15(mu2, &V2, sq2, acc, &G, obs, 1) == HDPG_OK);
     CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0 && V == V2);
+    CHECK(hdpg_act_encode_q15(mu, &V, sq, c, s, acc, &M, obs, 1) == HDPG_OK);
+    CHECK(hdpg_act_encode_q15(mu2, &V2, sq2, c2, s2, acc, &G, obs, 1) == HDPG_OK);
+    CHECK(memcmp(c, c2, sizeof(int16_t) * D) == 0 && memcmp(s, s2, sizeof(int16_t) * D) == 0);
     G.B = B;                                   /* arrays and a generator: refused */
     CHECK(hdpg_q15_model_check(&G) == HDPG_ERR_VALUE);
     G.B = NULL;
@@ -145,6 +159,15 @@ static void check_act_composition(int n, int D, int m, uint64_t seed)
     V2 = 12345;
     CHECK(hdpg_act_q15(mu2, &V2, sq2, acc, &M, obs, 1) == HDPG_OK);
     CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0 && V2 == 12345);
+    for (int ref = 0; ref < 2; ref++) {      /* the encodings, sin_q too, without it */
+        memset(c2, 0, sizeof(int16_t) * D);
+        memset(s2, 0, sizeof(int16_t) * D);
+        CHECK((ref ? hdpg_act_encode_q15_ref : hdpg_act_encode_q15)(mu2, NULL, sq2, c2, s2, acc,
+                                                                    &M, obs, 1) == HDPG_OK);
+        CHECK(memcmp(mu, mu2, sizeof(int32_t) * m) == 0);
+        CHECK(memcmp(c, c2, sizeof(int16_t) * D) == 0 && memcmp(s, s2, sizeof(int16_t) * D) == 0);
+    }
+    free(c2); free(s2);
     free(H); free(Ct); free(Mr); free(Mi); free(B); free(c); free(s); free(sq); free(sq2);
     free(obs); free(mean); free(inv); free(cf); free(mu); free(mu2); free(acc);
 }

@@ -412,30 +412,26 @@ cdef class Q15StepSampler:
     same operations (the same bits), with every array checked once, here.
 
     ``sampler(t, obs)`` for the K observations obs (K, n) float64 of step t, rows
-    r = t*stride + offset ... + K - 1: copies obs into raw_obs[r]; hdpg_act_q15 (mu_q,
-    V_q and the quantised s_q); the encodings cos_q, sin_q of s_q (hdpg_encode_q15,
-    H_q and B_q as the model's); then, in the float32 buffer, s = s_q 2^-s_frac,
+    r = t*stride + offset ... + K - 1: copies obs into raw_obs[r]; hdpg_act_encode_q15
+    (mu_q, V_q, the quantised s_q and its encodings cos_q, sin_q: the phases of the
+    forward pass, as hdpg_encode_q15 with the model's projection gives them); then, in
+    the float32 buffer, s = s_q 2^-s_frac,
     cos = cos_q 2^-15, sin = sin_q 2^-15, mu = mu_q 2^-16, values = V_q 2^-16 (each
     exact or rounded once), actions = mu + noise and clipped = min(max(actions, low),
     high). KernelError (STATUS_NONFINITE) when obs holds NaN or inf."""
     cdef Q15Model model
-    cdef cnp.ndarray h, b, raw, so, co, sno, muo, vo, acts, noise, low, high, clipped
+    cdef cnp.ndarray raw, so, co, sno, muo, vo, acts, noise, low, high, clipped
     cdef cnp.ndarray mu_q, V_q, s_q, c_q, sn_q
-    cdef int K, n, D, m, N, stride, offset, phase_shift
+    cdef int K, n, D, m, N, stride, offset
     cdef float s_scale
 
-    def __init__(self, Q15Model model, H_q, B_q, raw_obs, s, cos, sin, mu, values, actions,
+    def __init__(self, Q15Model model, raw_obs, s, cos, sin, mu, values, actions,
                  noise, low, high, clipped, int stride=1, int offset=0):
         if not model.has_critic:
             raise ValueError("the sampler needs a model with its critic (V)")
         self.model = model
         self.n, self.D, self.m = model.n, model.D, model.m
         cdef int n = self.n, D = self.D, m = self.m
-        self.h = _check("H_q", H_q, cnp.NPY_INT16, 2)
-        _shape("H_q", self.h, n, D)
-        self.b = _check("B_q", B_q, cnp.NPY_UINT16, 1)
-        _shape("B_q", self.b, D)
-        self.phase_shift = model.phase_shift
         self.s_scale = <float>(2.0 ** -model.model.s_frac)
         self.raw = _check("raw_obs", raw_obs, cnp.NPY_FLOAT64, 2, True)
         self.N = self.raw.shape[0]
@@ -495,11 +491,7 @@ cdef class Q15StepSampler:
         cdef Py_ssize_t i
         cdef hdpg_status st
         with nogil:
-            st = hdpg_act_q15(mu_q, V_q, s_q, acc, &self.model.model, raw, K)
-            if st == HDPG_OK:
-                st = hdpg_encode_q15(c_q, sn_q, s_q, _i16(self.h),
-                                     <uint16_t *>cnp.PyArray_DATA(self.b), self.phase_shift,
-                                     K, n, D)
+            st = hdpg_act_encode_q15(mu_q, V_q, s_q, c_q, sn_q, acc, &self.model.model, raw, K)
             if st == HDPG_OK:
                 for i in range(K * D):
                     co[i] = <float>c_q[i] * cs

@@ -67,6 +67,9 @@ cdef extern from "hdpg_q15.h" nogil:
                              const hdpg_q15_model *model, const double *obs, int K)
     hdpg_status hdpg_act_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t *acc,
                                  const hdpg_q15_model *model, const double *obs, int K)
+    hdpg_status hdpg_act_encode_q15(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int16_t *cos_q,
+                                    int16_t *sin_q, int64_t *acc, const hdpg_q15_model *model,
+                                    const double *obs, int K)
     int hdpg_act_q15_work_bytes(int n, int m)
     hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
                                        const int16_t *sin_q, const int32_t *R_q,

@@ -127,9 +127,9 @@ class Int16Backend:
             np.multiply(mu_q, out_scale, out=mu, casting="unsafe")
             np.multiply(V_q, out_scale, out=v, casting="unsafe")
         def sampler(buf, low, high, clipped, stride=1, offset=0):
-            return self._q15.Q15StepSampler(model, p.H_q, p.B_q, buf.raw_obs, buf.s, buf.cos,
-                                            buf.sin, buf.mu, buf.values, buf.actions,
-                                            buf.noise, low, high, clipped, stride, offset)
+            return self._q15.Q15StepSampler(model, buf.raw_obs, buf.s, buf.cos, buf.sin,
+                                            buf.mu, buf.values, buf.actions, buf.noise,
+                                            low, high, clipped, stride, offset)
         return BoundModel(forward, (mean32, inv_std32, C, self.critic.W_re, self.critic.W_im),
                           sampler)
 
