@@ -16,8 +16,11 @@ DEFAULT_EVAL_EVERY training steps.
 
     python bench/train_throughput.py --env Walker2d-v4 --dim 1500 --steps 30000
     python bench/train_throughput.py --env HalfCheetah-v4 --dim 1000 --num-envs 2
+    python bench/train_throughput.py --env HalfCheetah-v4 --dim 1000 --precision both
     python bench/train_throughput.py --api-vs-cli [--busy]     # HDPG(...).learn() against hdpg train
 
+``--precision both`` trains a float32 and an int16 model of the same env in the same
+rounds (each side once per round), and prints int16's steps/s over float32's.
 ``--busy`` keeps a busy loop running on one core for the whole measurement (a
 user's laptop running something else). ``--api-vs-cli`` times, round after
 round, ``hdpg train`` (a subprocess with the CLI's defaults; its own steps/s of
@@ -147,6 +150,8 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--num-envs", type=int, default=1)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--precision", choices=["float32", "int16", "both"], default="float32",
+                    help="the trainer's precision; both: float32 and int16 side by side")
     ap.add_argument("--api-vs-cli", action="store_true",
                     help="hdpg train against HDPG(...).learn(), each at its defaults")
     ap.add_argument("--busy", action="store_true", help="a busy loop on one core throughout")
@@ -172,42 +177,57 @@ def measure(envs, dims, args):
     rows = []
     from hdpg import kernels
     kernels.set_num_threads(args.threads)
+    precisions = ["float32", "int16"] if args.precision == "both" else [args.precision]
     for env_id, dim in zip(envs, dims):
         rr = RandomRunner(env_id)
-        tr = TrainRunner(env_id, dim, args.num_envs)
-        rnds, trns, upds = [], [], []
-        for _ in range(args.rounds):
+        trs = {p: TrainRunner(env_id, dim, args.num_envs, precision=p) for p in precisions}
+        rnds, trns, upds = [], {p: [] for p in precisions}, {p: [] for p in precisions}
+        for _ in range(args.rounds):  # every side once per round, one after the other
             rnds.append(rr.steps_per_s(args.steps))
-            t, u = tr.steps_per_s(args.steps)
-            trns.append(t)
-            upds.append(u)
-        eval_us, limit = eval_us_per_step(tr.model, env_id, 5)
-        tr.model.close()
-        rnd, trn, upd_per_step = (float(np.median(x)) for x in (rnds, trns, upds))
-        trn_eval = with_eval(trn, eval_us, limit)
-        per_step_total = 1e6 / trn
-        row = dict(env=env_id, dim=dim, num_envs=args.num_envs,
-                   steps=args.steps,
-                   rounds=args.rounds, threads=args.threads,
-                   random_steps_per_s=round(rnd, 1), train_steps_per_s=round(trn, 1),
-                   ratio=round(trn / rnd, 3), eval_us_per_step=round(eval_us, 2),
-                   train_steps_per_s_with_eval=round(trn_eval, 1),
-                   ratio_with_eval=round(trn_eval / rnd, 3),
-                   agent_us_per_step=round(per_step_total - 1e6 / rnd, 2),
-                   update_us_per_step=round(upd_per_step * 1e6, 2),
-                   collect_overhead_us_per_step=round(per_step_total - 1e6 / rnd
-                                                      - upd_per_step * 1e6, 2))
-        row["busy"] = args.busy
-        rows.append(row)
-        if not args.json:
-            print(f"{env_id} D={dim} K={args.num_envs}: random {rnd:.0f} steps/s, "
-                  f"train {trn:.0f} steps/s, ratio {trn / rnd:.3f}; agent "
-                  f"{row['agent_us_per_step']:.1f} us/step = update "
-                  f"{row['update_us_per_step']:.1f} + collection "
-                  f"{row['collect_overhead_us_per_step']:.1f}; with the default evaluation "
-                  f"({eval_us:.0f} us per evaluation step, full episodes) "
-                  f"{trn_eval:.0f} steps/s, ratio {trn_eval / rnd:.3f}")
+            for p, tr in trs.items():
+                t, u = tr.steps_per_s(args.steps)
+                trns[p].append(t)
+                upds[p].append(u)
+        rnd = float(np.median(rnds))
+        env_rows = {}
+        for p, tr in trs.items():
+            eval_us, limit = eval_us_per_step(tr.model, env_id, 5)
+            tr.model.close()
+            env_rows[p] = row = result_row(env_id, dim, args, p, rnd, float(np.median(trns[p])),
+                                           float(np.median(upds[p])), eval_us, limit)
+            rows.append(row)
+            if not args.json:
+                print(f"{env_id} D={dim} K={args.num_envs} {p}: random {rnd:.0f} steps/s, "
+                      f"train {row['train_steps_per_s']:.0f} steps/s, ratio {row['ratio']:.3f}; "
+                      f"agent {row['agent_us_per_step']:.1f} us/step = update "
+                      f"{row['update_us_per_step']:.1f} + collection "
+                      f"{row['collect_overhead_us_per_step']:.1f}; with the default evaluation "
+                      f"({row['eval_us_per_step']:.0f} us per evaluation step, full episodes) "
+                      f"{row['train_steps_per_s_with_eval']:.0f} steps/s, ratio "
+                      f"{row['ratio_with_eval']:.3f}")
+        if len(env_rows) == 2:
+            ratio = env_rows["int16"]["train_steps_per_s"] / env_rows["float32"]["train_steps_per_s"]
+            env_rows["int16"]["int16_over_float32"] = round(ratio, 3)
+            if not args.json:
+                print(f"{env_id} D={dim}: int16 training at {ratio:.3f}x float32's steps/s")
     return rows
+
+
+def result_row(env_id, dim, args, precision, rnd, trn, upd_per_step, eval_us, limit):
+    """The figures of one env and precision: medians over the rounds (steps/s, s per step)."""
+    trn_eval = with_eval(trn, eval_us, limit)
+    per_step_total = 1e6 / trn
+    return dict(env=env_id, dim=dim, num_envs=args.num_envs, precision=precision,
+                steps=args.steps, rounds=args.rounds, threads=args.threads,
+                random_steps_per_s=round(rnd, 1), train_steps_per_s=round(trn, 1),
+                ratio=round(trn / rnd, 3), eval_us_per_step=round(eval_us, 2),
+                train_steps_per_s_with_eval=round(trn_eval, 1),
+                ratio_with_eval=round(trn_eval / rnd, 3),
+                agent_us_per_step=round(per_step_total - 1e6 / rnd, 2),
+                update_us_per_step=round(upd_per_step * 1e6, 2),
+                collect_overhead_us_per_step=round(per_step_total - 1e6 / rnd
+                                                   - upd_per_step * 1e6, 2),
+                busy=args.busy)
 
 
 if __name__ == "__main__":
