@@ -22,7 +22,6 @@ def synthetic_model(path, n=17, D=1000, m=6, seed=0, act_bound=1.0, mu_scale=1.0
     from hdpg.modelio import FORMAT_NAME, FORMAT_VERSION, save_model
     from hdpg.q15.synthetic import random_model
     r = random_model(n=n, D=D, m=m, seed=seed)
-    rng = np.random.default_rng(seed + 1)
     cfg = HDPGConfig.preset("default", **config)
     cfg.dim = D
     lo = -act_bound * np.ones(m)
