@@ -185,6 +185,10 @@ hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *
                                    const int16_t *sin_q, const int32_t *R_q,
                                    const int64_t *rows, int32_t step_q, int w_frac,
                                    int N, int D, int count);
+hdpg_status hdpg_critic_update_q15_ref(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
+                                       const int16_t *sin_q, const int32_t *R_q,
+                                       const int64_t *rows, int32_t step_q, int w_frac,
+                                       int N, int D, int count);
 
 /* Bytes of working memory hdpg_act_q15 needs besides its outputs: acc and
  * its own stack buffers (for the static cost model). */

@@ -255,6 +255,192 @@ int64_t hdpg_q15_avx2_dot2(const int16_t *c, const int16_t *u, const int16_t *s,
     return acc;
 }
 
+/* ---- the critic update (hdpg_critic_update_q15, q15_train.c) -------------------
+ * Eight columns per vector, W in int32 lanes, cos_q / sin_q sign-extended to
+ * int32 (vpmovsxwd). vpmuldq multiplies the even int32 lanes (0, 2, 4, 6) into
+ * exact int64 products; the odd lanes are brought down by a 64-bit shift of
+ * 32. No product needs a split or a check for -32768:
+ *   - dot: c W with |c| <= 2^15, |W| <= 2^31 is |c W| <= 2^46, summed in four
+ *     int64 lanes; any partial sum of the row's 2 D products is within
+ *     2 D 2^46 <= 2^62 for D <= 2^15 (checked by the caller), so no lane can
+ *     overflow, and the lanes and the tail add up to the exact int64 acc;
+ *   - update: y = g x + 2^(us-1) (|g| <= 2^31, |x| <= 2^15: |y| < 2^47, exact
+ *     in int64) and rsr(g x, us) = floor(y / 2^us) = y >> us (arithmetic).
+ *     For 16 <= us <= 32 that value lies in [-2^30, 2^30] (|g x| <= 2^46), so
+ *     it is its own low 32 bits: bits [us, us + 32) of y. A logical shift
+ *     gives the same bits there (the two shifts differ only from bit 64 - us
+ *     >= 32 up): even lanes take y >>> us, whose low half is the result, odd
+ *     lanes y << (32 - us), whose high half is, and one blend makes 8 int32;
+ *   - W + r with |r| <= 2^30 wraps in int32 lanes; it overflowed iff W and r
+ *     share a sign the wrapped sum lacks, and then the result is INT32_MIN
+ *     (W < 0) or INT32_MAX, which is (W >> 31) ^ INT32_MAX: q15_sat32 exactly.
+ *     That check is a quarter of the work, and training never saturates, so
+ *     the loop carries a bound B >= max_d |W[d]| (re and im): each row's
+ *     |r| <= rmax = floor(|g| 2^15 / 2^us) + 1 (|rsr(y, us) - y / 2^us| <= 1/2),
+ *     and while B + rmax <= INT32_MAX no column can saturate, so the row
+ *     skips the check (sat32(W + r) = W + r) and B grows by rmax. When the
+ *     bound is too loose it is re-measured from W; a row that may still
+ *     saturate runs the check (and leaves B = 2^31).
+ * The columns past D & ~7 use the int64 definitions (q15_critic_w). */
+
+/* Sum of the 4 int64 lanes (each partial sum within the bound above). */
+Q15_TARGET
+static inline int64_t q15_hsum4q_avx2(__m256i v)
+{
+    const __m128i x = _mm_add_epi64(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+    return _mm_cvtsi128_si64(x) + _mm_extract_epi64(x, 1);
+}
+
+/* acc + x W for 8 columns: the even and the odd lanes' exact products. */
+Q15_TARGET
+static inline __m256i q15_mac8_avx2(__m256i acc, __m256i x, __m256i W)
+{
+    acc = _mm256_add_epi64(acc, _mm256_mul_epi32(x, W));
+    return _mm256_add_epi64(acc, _mm256_mul_epi32(_mm256_srli_epi64(x, 32),
+                                                  _mm256_srli_epi64(W, 32)));
+}
+
+/* sat32(W + rsr(g x, us)) for 8 columns (g in every lane, half = 2^(us-1) in
+ * every int64 lane, sr = us, sl = 32 - us): see above; W + rsr(g x, us)
+ * without the saturation when sat is 0 (a constant in each caller). */
+Q15_TARGET
+static inline __m256i q15_wupdate8_avx2(__m256i W, __m256i x, __m256i g, __m256i half,
+                                        __m128i sr, __m128i sl, const int sat)
+{
+    const __m256i ye = _mm256_add_epi64(_mm256_mul_epi32(g, x), half);
+    const __m256i yo = _mm256_add_epi64(_mm256_mul_epi32(g, _mm256_srli_epi64(x, 32)), half);
+    const __m256i r = _mm256_blend_epi32(_mm256_srl_epi64(ye, sr), _mm256_sll_epi64(yo, sl), 0xAA);
+    const __m256i sum = _mm256_add_epi32(W, r);
+    if (!sat)
+        return sum;
+    const __m256i ov = _mm256_and_si256(_mm256_xor_si256(W, sum), _mm256_xor_si256(r, sum));
+    const __m256i lim = _mm256_xor_si256(_mm256_srai_epi32(W, 31), _mm256_set1_epi32(INT32_MAX));
+    return _mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(sum),
+                                                _mm256_castsi256_ps(lim),
+                                                _mm256_castsi256_ps(ov)));
+}
+
+Q15_TARGET
+static inline __m256i q15_load8x16_avx2(const int16_t *x)
+{
+    return _mm256_cvtepi16_epi32(_mm_loadu_si128((const __m128i *)x));
+}
+
+/* The exact acc = sum_d c[d] W_re[d] + s[d] W_im[d] of one row. */
+Q15_TARGET
+static int64_t q15_critic_dot_avx2(const int16_t *c, const int16_t *s, const int32_t *W_re,
+                                   const int32_t *W_im, int D)
+{
+    __m256i a = _mm256_setzero_si256(), b = _mm256_setzero_si256();
+    int d = 0;
+    for (; d + 8 <= D; d += 8) {
+        a = q15_mac8_avx2(a, q15_load8x16_avx2(c + d), _mm256_loadu_si256((const __m256i *)(W_re + d)));
+        b = q15_mac8_avx2(b, q15_load8x16_avx2(s + d), _mm256_loadu_si256((const __m256i *)(W_im + d)));
+    }
+    int64_t acc = q15_hsum4q_avx2(_mm256_add_epi64(a, b));
+    for (; d < D; d++)
+        acc += (int64_t)c[d] * W_re[d] + (int64_t)s[d] * W_im[d];
+    return acc;
+}
+
+/* max_d |W[d]| over both halves (|INT32_MIN| = 2^31 as uint32). */
+Q15_TARGET
+static int64_t q15_maxabs_avx2(const int32_t *W_re, const int32_t *W_im, int D)
+{
+    __m256i m = _mm256_setzero_si256();
+    int d = 0;
+    for (; d + 8 <= D; d += 8) {
+        m = _mm256_max_epu32(m, _mm256_abs_epi32(_mm256_loadu_si256((const __m256i *)(W_re + d))));
+        m = _mm256_max_epu32(m, _mm256_abs_epi32(_mm256_loadu_si256((const __m256i *)(W_im + d))));
+    }
+    uint32_t lanes[8];
+    _mm256_storeu_si256((__m256i *)lanes, m);
+    int64_t B = 0;
+    for (int l = 0; l < 8; l++)
+        B = lanes[l] > B ? lanes[l] : B;
+    for (; d < D; d++) {
+        const int64_t a = W_re[d] < 0 ? -(int64_t)W_re[d] : W_re[d];
+        const int64_t b = W_im[d] < 0 ? -(int64_t)W_im[d] : W_im[d];
+        B = a > B ? a : B;
+        B = b > B ? b : B;
+    }
+    return B;
+}
+
+/* The update of W by row (c, s) with g, and the exact dot of the updated W
+ * with the next row (cn, sn), in one pass over the columns: the dot of row
+ * r + 1 reads W after the update of row r (every column is updated before it
+ * is read, so the result is that of two passes). sat: whether to saturate
+ * (a constant in each call, so each gets its own loop). */
+Q15_TARGET
+static inline __attribute__((always_inline)) int64_t
+q15_critic_step_avx2(int32_t *restrict W_re, int32_t *restrict W_im, const int16_t *c,
+                     const int16_t *s, int64_t g, int us, const int16_t *cn, const int16_t *sn,
+                     int D, const int sat)
+{
+    const __m256i gv = _mm256_set1_epi32((int32_t)g);
+    const __m256i half = _mm256_set1_epi64x((int64_t)1 << (us - 1));
+    const __m128i sr = _mm_cvtsi32_si128(us), sl = _mm_cvtsi32_si128(32 - us);
+    __m256i a = _mm256_setzero_si256(), b = _mm256_setzero_si256();
+    int d = 0;
+    for (; d + 8 <= D; d += 8) {
+        const __m256i wr = q15_wupdate8_avx2(_mm256_loadu_si256((const __m256i *)(W_re + d)),
+                                             q15_load8x16_avx2(c + d), gv, half, sr, sl, sat);
+        const __m256i wi = q15_wupdate8_avx2(_mm256_loadu_si256((const __m256i *)(W_im + d)),
+                                             q15_load8x16_avx2(s + d), gv, half, sr, sl, sat);
+        _mm256_storeu_si256((__m256i *)(W_re + d), wr);
+        _mm256_storeu_si256((__m256i *)(W_im + d), wi);
+        a = q15_mac8_avx2(a, q15_load8x16_avx2(cn + d), wr);
+        b = q15_mac8_avx2(b, q15_load8x16_avx2(sn + d), wi);
+    }
+    int64_t acc = q15_hsum4q_avx2(_mm256_add_epi64(a, b));
+    for (; d < D; d++) {
+        W_re[d] = q15_critic_w(W_re[d], g, c[d], us);
+        W_im[d] = q15_critic_w(W_im[d], g, s[d], us);
+        acc += (int64_t)cn[d] * W_re[d] + (int64_t)sn[d] * W_im[d];
+    }
+    return acc;
+}
+
+/* Rows in the order of q15_train.c's portable loop; each row's acc comes
+ * from the previous row's pass (the first from q15_critic_dot_avx2). The last
+ * row's pass dots with itself, discarded. B: the bound on |W| (see above). */
+Q15_TARGET
+void hdpg_q15_avx2_critic_update(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
+                                 const int16_t *sin_q, const int32_t *R_q, const int64_t *rows,
+                                 int32_t step_q, int w_frac, int D, int count)
+{
+    const int us = 45 - w_frac;
+    const size_t Dz = (size_t)D;
+    size_t t = rows ? (size_t)rows[0] : 0;
+    int64_t acc = q15_critic_dot_avx2(cos_q + t * Dz, sin_q + t * Dz, W_re, W_im, D);
+    int64_t B = (int64_t)1 << 31;
+    for (int r = 0; r < count; r++) {
+        const size_t tn = r + 1 < count ? (rows ? (size_t)rows[r + 1] : (size_t)(r + 1)) : t;
+        if (r + 2 < count) { /* a shuffled order defeats the hardware prefetcher */
+            const size_t t2 = rows ? (size_t)rows[r + 2] : (size_t)(r + 2);
+            for (size_t off = 0; off < Dz; off += 32) {
+                __builtin_prefetch(cos_q + t2 * Dz + off);
+                __builtin_prefetch(sin_q + t2 * Dz + off);
+            }
+        }
+        const int64_t g = q15_critic_g(acc, R_q[t], step_q, w_frac);
+        const int64_t rmax = (((g < 0 ? -g : g) << 15) >> us) + 1;
+        if (B + rmax > INT32_MAX)
+            B = q15_maxabs_avx2(W_re, W_im, D);
+        const int16_t *c = cos_q + t * Dz, *s = sin_q + t * Dz;
+        const int16_t *cn = cos_q + tn * Dz, *sn = sin_q + tn * Dz;
+        if (B + rmax <= INT32_MAX) {
+            acc = q15_critic_step_avx2(W_re, W_im, c, s, g, us, cn, sn, D, 0);
+            B += rmax;
+        } else {
+            acc = q15_critic_step_avx2(W_re, W_im, c, s, g, us, cn, sn, D, 1);
+            B = (int64_t)1 << 31;
+        }
+        t = tn;
+    }
+}
+
 #else
 /* Not an x86-64 AVX2 build: the portable C of q15.c is the only path (and ISO
  * C wants at least one declaration per translation unit). */

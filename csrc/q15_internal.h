@@ -67,6 +67,27 @@ static inline int32_t q15_sat32(int64_t x)
     return x > INT32_MAX ? INT32_MAX : (x < INT32_MIN ? INT32_MIN : (int32_t)x);
 }
 
+/* ---- the critic update (q15_train.c; its AVX2 path in q15_avx2.c) ----------- */
+
+/* g_q of a visited row from its exact dot acc and its target R (see the
+ * Scaling and Overflow Behavior of q15_train.c): one function for both paths. */
+static inline int64_t q15_critic_g(int64_t acc, int32_t R, int32_t step_q, int w_frac)
+{
+    const int32_t V = q15_sat32(q15_rsr64(acc, w_frac - 1));
+    const int32_t delta = q15_sat32((int64_t)R - V);
+    return q15_sat32(q15_rsr64((int64_t)delta * step_q, 16));
+}
+
+/* sat32(W + rsr(g x, us)): the W update as defined, in int64 (|g x| <= 2^46). */
+static inline int32_t q15_critic_w(int32_t W, int64_t g, int16_t x, int us)
+{
+    return q15_sat32((int64_t)W + q15_rsr64(g * x, us));
+}
+
+/* The shifts us = 45 - w_frac the AVX2 update covers (q15_avx2.c). */
+#define Q15_AVX2_US_MIN 16
+#define Q15_AVX2_US_MAX 32
+
 /* ---- the table (q15_table.c) ------------------------------------------------ */
 
 /* cos_q of a phase: table + linear interpolation (see hdpg_sincos_q15).
@@ -177,6 +198,11 @@ int64_t hdpg_q15_avx2_dot(const int16_t *x, const int16_t *w, int len);
 /* sum_d c[d] u[d] + s[d] v[d], exact when neither c nor s holds -32768. */
 int64_t hdpg_q15_avx2_dot2(const int16_t *c, const int16_t *u, const int16_t *s,
                            const int16_t *v, int len);
+/* hdpg_critic_update_q15 with its arguments checked, for Q15_AVX2_US_MIN <=
+ * 45 - w_frac <= Q15_AVX2_US_MAX (all D columns, tail included). */
+void hdpg_q15_avx2_critic_update(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
+                                 const int16_t *sin_q, const int32_t *R_q, const int64_t *rows,
+                                 int32_t step_q, int w_frac, int D, int count);
 /* The act path's exact actor sums acc[0..m-1] and critic sum acc[m] (when
  * critic) of one observation, added to acc. */
 void hdpg_q15_avx2_forward(int64_t *acc, const hdpg_q15_model *p, const int16_t *s_q,

@@ -47,22 +47,14 @@ static inline int32_t add_rsr32(int32_t W, int32_t gh, int32_t gl, int16_t x, in
     return sum >> 31 ? -(int32_t)(~sum) - 1 : (int32_t)sum;
 }
 
+/* The portable loop (arguments checked). */
 Q15_HOT
-hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
+static void critic_update_portable(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
                                    const int16_t *sin_q, const int32_t *R_q,
-                                   const int64_t *rows, int32_t step_q, int w_frac,
-                                   int N, int D, int count)
+                                   const int64_t *rows, int32_t step_q, int w_frac, int D,
+                                   int count)
 {
-    Q15_CHECK(W_re && W_im && cos_q && sin_q && R_q, HDPG_ERR_NULL);
-    Q15_CHECK(N >= 1 && D >= 1 && D <= (1 << 15), HDPG_ERR_SIZE);
-    if (!rows)
-        count = N;
-    Q15_CHECK(count >= 1, HDPG_ERR_SIZE);
-    Q15_CHECK(w_frac >= 1 && w_frac <= 45 && step_q >= 0, HDPG_ERR_VALUE);
-    if (rows)
-        for (int r = 0; r < count; r++)
-            Q15_CHECK(rows[r] >= 0 && rows[r] < N, HDPG_ERR_VALUE);
-    const int vs = w_frac - 1, us = 45 - w_frac;
+    const int us = 45 - w_frac;
     for (int r = 0; r < count; r++) {
         const size_t t = rows ? (size_t)rows[r] : (size_t)r;
         const int16_t *restrict c = cos_q + t * D, *restrict s = sin_q + t * D;
@@ -76,9 +68,7 @@ hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *
         int64_t acc = 0;
         for (int d = 0; d < D; d++)
             acc += (int64_t)c[d] * W_re[d] + (int64_t)s[d] * W_im[d];
-        const int32_t V = q15_sat32(q15_rsr64(acc, vs));
-        const int32_t delta = q15_sat32((int64_t)R_q[t] - V);
-        const int64_t g = q15_sat32(q15_rsr64((int64_t)delta * step_q, 16));
+        const int64_t g = q15_critic_g(acc, R_q[t], step_q, w_frac);
         if (us >= 17 && us <= 30) {
             /* The same rsr(g x, us) in 32-bit lanes (see add_rsr32): 3x faster on AVX2,
              * which has no 64-bit arithmetic shift. */
@@ -89,10 +79,53 @@ hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *
             }
         } else {
             for (int d = 0; d < D; d++) {
-                W_re[d] = q15_sat32((int64_t)W_re[d] + q15_rsr64(g * c[d], us));
-                W_im[d] = q15_sat32((int64_t)W_im[d] + q15_rsr64(g * s[d], us));
+                W_re[d] = q15_critic_w(W_re[d], g, c[d], us);
+                W_im[d] = q15_critic_w(W_im[d], g, s[d], us);
             }
         }
     }
+}
+
+static hdpg_status critic_update(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
+                                 const int16_t *sin_q, const int32_t *R_q, const int64_t *rows,
+                                 int32_t step_q, int w_frac, int N, int D, int count, int simd)
+{
+    Q15_CHECK(W_re && W_im && cos_q && sin_q && R_q, HDPG_ERR_NULL);
+    Q15_CHECK(N >= 1 && D >= 1 && D <= (1 << 15), HDPG_ERR_SIZE);
+    if (!rows)
+        count = N;
+    Q15_CHECK(count >= 1, HDPG_ERR_SIZE);
+    Q15_CHECK(w_frac >= 1 && w_frac <= 45 && step_q >= 0, HDPG_ERR_VALUE);
+    if (rows)
+        for (int r = 0; r < count; r++)
+            Q15_CHECK(rows[r] >= 0 && rows[r] < N, HDPG_ERR_VALUE);
+#if Q15_AVX2
+    const int us = 45 - w_frac;
+    if (simd == HDPG_Q15_SIMD_AVX2 && us >= Q15_AVX2_US_MIN && us <= Q15_AVX2_US_MAX) {
+        hdpg_q15_avx2_critic_update(W_re, W_im, cos_q, sin_q, R_q, rows, step_q, w_frac, D,
+                                    count);
+        return HDPG_OK;
+    }
+#endif
+    (void)simd;
+    critic_update_portable(W_re, W_im, cos_q, sin_q, R_q, rows, step_q, w_frac, D, count);
     return HDPG_OK;
+}
+
+hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
+                                   const int16_t *sin_q, const int32_t *R_q,
+                                   const int64_t *rows, int32_t step_q, int w_frac,
+                                   int N, int D, int count)
+{
+    return critic_update(W_re, W_im, cos_q, sin_q, R_q, rows, step_q, w_frac, N, D, count,
+                         hdpg_q15_simd_level());
+}
+
+hdpg_status hdpg_critic_update_q15_ref(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
+                                       const int16_t *sin_q, const int32_t *R_q,
+                                       const int64_t *rows, int32_t step_q, int w_frac,
+                                       int N, int D, int count)
+{
+    return critic_update(W_re, W_im, cos_q, sin_q, R_q, rows, step_q, w_frac, N, D, count,
+                         HDPG_Q15_SIMD_NONE);
 }

@@ -355,6 +355,71 @@ static void test_critic_update_order(void)
     CHECK(memcmp(W1, W2, sizeof W1) == 0 && memcmp(V1, V2, sizeof V1) == 0);
 }
 
+/* The critic update's SIMD path == its portable twin, bit for bit, on data at
+ * the bounds: every w_frac (45 - w_frac inside and outside both the SIMD
+ * path's [16, 32] and the portable 32-bit lanes' [17, 30]), D around the
+ * vector width (8) and the training sizes, cos / sin over the whole int16
+ * range (-32768 and 32767 included), masters at and near INT32_MIN and
+ * INT32_MAX, steps up to INT32_MAX and targets at the int32 limits (so that g
+ * and the updates saturate), rows repeated. */
+static void test_critic_update_simd(void)
+{
+    enum { N = 6, COUNT = 14 };
+    const int dims[] = {1, 7, 8, 9, 15, 16, 17, 29, 33, 1000, 1500};
+    const int32_t steps[] = {0, 1, 1 << 20, 53687, INT32_MAX};
+    const int64_t rows[COUNT] = {3, 3, 0, 5, 1, 1, 1, 4, 2, 0, 5, 5, 3, 2};
+    uint64_t st = 7;
+    int32_t R[N];
+    for (int i = 0; i < N; i++) R[i] = (int32_t)(rnd(&st) >> 4) - (1 << 27);
+    R[0] = INT32_MIN; R[1] = INT32_MAX; R[2] = 0;
+    int cases = 0, mismatches = 0;
+    for (size_t k = 0; k < sizeof dims / sizeof dims[0]; k++) {
+        const int D = dims[k];
+        int16_t *c = malloc(sizeof(int16_t) * N * D), *s = malloc(sizeof(int16_t) * N * D);
+        int32_t *W0 = malloc(sizeof(int32_t) * 2 * D), *W1 = malloc(sizeof(int32_t) * 2 * D),
+                *W2 = malloc(sizeof(int32_t) * 2 * D);
+        for (int i = 0; i < N * D; i++) { c[i] = rnd16(&st); s[i] = rnd16(&st); }
+        for (int i = 0; i < N * D; i += 5) { c[i] = INT16_MIN; s[i] = INT16_MIN; }
+        for (int i = 2; i < N * D; i += 7) { c[i] = INT16_MAX; s[i] = INT16_MIN; }
+        for (int d = 0; d < D; d++) c[d] = s[d] = INT16_MIN;       /* row 0: all -32768 */
+        for (int d = 0; d < D; d++) c[D + d] = s[D + d] = INT16_MAX; /* row 1: all 32767 */
+        for (int w_frac = 1; w_frac <= 45; w_frac++)
+            for (size_t j = 0; j < sizeof steps / sizeof steps[0]; j++) {
+            for (int big = 0; big < 2; big++) {
+                /* big: masters at the limits; else |W| < 2^11, where V does not
+                 * saturate and the low bits of the dot decide its rounding */
+                for (int d = 0; d < 2 * D; d++) {
+                    const uint32_t u = rnd(&st);
+                    switch (big ? d % 4 : 4) {
+                    case 0: W0[d] = INT32_MAX - (int32_t)(u & 0xFFFF); break;
+                    case 1: W0[d] = INT32_MIN + (int32_t)(u & 0xFFFF); break;
+                    case 2: W0[d] = (int32_t)u; break;
+                    case 3: W0[d] = (int32_t)(u >> 12) - (1 << 19); break;
+                    default: W0[d] = (int32_t)(u >> 21) - (1 << 10); break;
+                    }
+                }
+                memcpy(W1, W0, sizeof(int32_t) * 2 * D);
+                memcpy(W2, W0, sizeof(int32_t) * 2 * D);
+                CHECK(hdpg_critic_update_q15(W1, W1 + D, c, s, R, rows, steps[j], w_frac, N, D,
+                                             COUNT) == HDPG_OK);
+                CHECK(hdpg_critic_update_q15_ref(W2, W2 + D, c, s, R, rows, steps[j], w_frac, N,
+                                                 D, COUNT) == HDPG_OK);
+                mismatches += memcmp(W1, W2, sizeof(int32_t) * 2 * D) != 0;
+                CHECK(hdpg_critic_update_q15(W1, W1 + D, c, s, R, NULL, steps[j], w_frac, N, D,
+                                             0) == HDPG_OK);
+                CHECK(hdpg_critic_update_q15_ref(W2, W2 + D, c, s, R, NULL, steps[j], w_frac, N,
+                                                 D, 0) == HDPG_OK);
+                mismatches += memcmp(W1, W2, sizeof(int32_t) * 2 * D) != 0;
+                cases += 2;
+            }
+            }
+        free(c); free(s); free(W0); free(W1); free(W2);
+    }
+    CHECK(mismatches == 0);
+    printf("  critic update: SIMD == portable twin on %d cases (%d mismatches)\n", cases,
+           mismatches);
+}
+
 int main(void)
 {
     test_table_error();
@@ -376,6 +441,7 @@ int main(void)
             check_simd_equals_ref(bdims[b][0], bdims[b][1], sizes[i], bdims[b][2], 1000 + 16 * i + b);
     printf("  SIMD level %d: every batch kernel == its portable twin\n", hdpg_q15_simd_level());
     test_critic_update_order();
+    test_critic_update_simd();
     test_rounding_and_quantize();
     test_status_codes();
     if (failures) {

@@ -246,13 +246,15 @@ def critic_value(cos_q, sin_q, M_re_q, M_im_q, int m_frac, out=None, bint portab
     return V
 
 
-def critic_update(cos_q, sin_q, W_re, W_im, R_q, int step_q, int w_frac, rows=None):
+def critic_update(cos_q, sin_q, W_re, W_im, R_q, int step_q, int w_frac, rows=None,
+                  bint portable=False):
     """Paper eq. 6 in fixed point, in place on W_re, W_im (D,) int32 (M / D in Q(w_frac),
     w_frac in [1, 45]): for each visited row t of cos_q, sin_q (N, D) int16, with the
     target R_q[t] (R_q (N,) int32 Q15.16) and step_q = beta / D in Q30. The argument
     order of hdpg.kernels.critic_update. rows (int64, optional): the visiting order
     (rows[0], rows[1], ...; repeats allowed, every index in [0, N)), without copying
-    the rows; None visits 0..N-1. See csrc/q15_train.c."""
+    the rows; None visits 0..N-1. portable: the portable C (the same bits). See
+    csrc/q15_train.c."""
     cdef cnp.ndarray c = _check("cos_q", cos_q, cnp.NPY_INT16, 2)
     cdef int N = c.shape[0], D = c.shape[1]
     cdef cnp.ndarray s = _check("sin_q", sin_q, cnp.NPY_INT16, 2)
@@ -269,8 +271,12 @@ def critic_update(cos_q, sin_q, W_re, W_im, R_q, int step_q, int w_frac, rows=No
     cdef const int64_t *rp = _rows(rows, &count)
     cdef hdpg_status st
     with nogil:
-        st = hdpg_critic_update_q15(_i32(wr), _i32(wi), _i16(c), _i16(s), _i32(r), rp,
-                                    step_q, w_frac, N, D, count)
+        if portable:
+            st = hdpg_critic_update_q15_ref(_i32(wr), _i32(wi), _i16(c), _i16(s), _i32(r), rp,
+                                            step_q, w_frac, N, D, count)
+        else:
+            st = hdpg_critic_update_q15(_i32(wr), _i32(wi), _i16(c), _i16(s), _i32(r), rp,
+                                        step_q, w_frac, N, D, count)
     _raise_status(st, "critic_update",
                   f"rows must be in [0, {N})" if st == HDPG_ERR_VALUE and rp != NULL
                   and 1 <= w_frac <= 45 and step_q >= 0 else None)

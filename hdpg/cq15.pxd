@@ -72,3 +72,7 @@ cdef extern from "hdpg_q15.h" nogil:
                                        const int16_t *sin_q, const int32_t *R_q,
                                        const int64_t *rows, int32_t step_q, int w_frac,
                                        int N, int D, int count)
+    hdpg_status hdpg_critic_update_q15_ref(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
+                                           const int16_t *sin_q, const int32_t *R_q,
+                                           const int64_t *rows, int32_t step_q, int w_frac,
+                                           int N, int D, int count)

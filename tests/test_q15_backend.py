@@ -71,6 +71,44 @@ def test_critic_update_on_the_whole_int_ranges_is_golden(w_frac):
         np.testing.assert_array_equal(Wi, gi)
 
 
+@pytest.mark.parametrize("D", [29, 1000, 1500])
+@pytest.mark.parametrize("w_frac", [W_FRAC, 12, 13, 15, 16, 28, 29, 30, 5])
+def test_critic_update_simd_at_the_bounds_is_golden(D, w_frac):
+    """The AVX2 update (45 - w_frac in [16, 32]; the portable 32-bit lanes cover [17, 30],
+    the int64 fallback the rest) and the portable twin equal the golden model on rows at
+    the bounds: masters at INT32_MIN / INT32_MAX and just inside them (saturation both
+    ways), rows of -32768 and of 32767 only, D not a multiple of the vector width, targets
+    at the int32 limits and near V, steps up to INT32_MAX, and rows repeated; also with
+    masters small enough that nothing saturates (the path that skips the check)."""
+    rng = np.random.default_rng(D * 100 + w_frac)
+    N = 6
+    c = rng.integers(-32768, 32768, (N, D)).astype(np.int16)
+    s = rng.integers(-32768, 32768, (N, D)).astype(np.int16)
+    c[0], s[0] = -32768, -32768
+    c[1], s[1] = 32767, -32768
+    c[2, ::3], s[2, 1::3] = -32768, 32767
+    R = rng.integers(-2 ** 27, 2 ** 27, N).astype(np.int32)
+    R[:2] = (formats.INT32_MIN, formats.INT32_MAX)
+    rows = np.array([0, 0, 3, 1, 5, 5, 2, 4, 1, 0, 2, 2, 3], np.int64)
+    lo, hi = formats.INT32_MIN, formats.INT32_MAX
+    for st in (1, 1 << 20, step_q(0.05, D), formats.INT32_MAX):
+        for big in (True, False):
+            if big:
+                Wr = rng.integers(lo, hi, D, endpoint=True).astype(np.int32)
+                Wi = rng.integers(-2 ** 20, 2 ** 20, D).astype(np.int32)
+                Wr[::4], Wr[1::4] = hi - rng.integers(0, 1 << 16), lo + rng.integers(0, 1 << 16)
+                Wi[2::5], Wi[3::5] = hi, lo
+            else:
+                Wr = rng.integers(-2 ** 10, 2 ** 10, D).astype(np.int32)
+                Wi = rng.integers(-2 ** 10, 2 ** 10, D).astype(np.int32)
+            gr, gi = q.critic_update(c, s, Wr, Wi, R, st, rows=rows, w_frac=w_frac)
+            for portable in (False, True):
+                cr, ci = Wr.copy(), Wi.copy()
+                q15.critic_update(c, s, cr, ci, R, st, w_frac, rows=rows, portable=portable)
+                np.testing.assert_array_equal(cr, gr)
+                np.testing.assert_array_equal(ci, gi)
+
+
 def test_critic_update_moves_value_by_beta_delta():
     """|e^{iP}|^2 = 1 per component, so one update moves V(S_t) by beta * delta
     (docs/algorithm.md); in fixed point up to the rounding of the steps and of cos^2 + sin^2."""
