@@ -37,7 +37,7 @@
  * (tests: csrc/test_q15.c, tests/test_q15.py): the _ref entry points are the
  * reference the SIMD paths are tested against, and what a board without
  * SIMD runs (from Python: portable=True in hdpg._q15). hdpg_quantize_obs_q15
- * and hdpg_critic_update_q15 have no SIMD path (portable C only), so no twin.
+ * has no SIMD path (portable C only), so no twin.
  */
 #ifndef HDPG_Q15_H
 #define HDPG_Q15_H
@@ -180,7 +180,9 @@ hdpg_status hdpg_act_q15_ref(int32_t *mu_q, int32_t *V_q, int16_t *s_q, int64_t 
  * (N x D, Q15), targets R_q (N, Q15.16), on the int32 master copy W_re, W_im
  * (D each, M / D in Q(w_frac), w_frac in [1, 45], updated in place);
  * step_q = beta / D in Q30 (>= 0); D <= 2^15. All integer: see the file's
- * comment. Nothing is written when an argument is refused. */
+ * comment. Nothing is written when an argument is refused. The AVX2 path
+ * covers 16 <= 45 - w_frac <= 32 (the training format, w_frac = 20, is in it);
+ * other w_frac run the portable C. _ref: portable C only. */
 hdpg_status hdpg_critic_update_q15(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
                                    const int16_t *sin_q, const int32_t *R_q,
                                    const int64_t *rows, int32_t step_q, int w_frac,

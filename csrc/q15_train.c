@@ -17,10 +17,18 @@
  *   rsr(x, s) = floor(x / 2^s + 1/2) (round half up), as everywhere in q15.
  * Each row sees the W left by the previous one (sample by sample, in the
  * order of `rows`, or 0..N-1 when rows is NULL), as in the float kernel.
- * Portable C only (no hand-written SIMD twin; gcc clones it for AVX2, which
- * cannot change exact integer results). The W update runs in 32-bit lanes
- * (add_rsr32) for the shifts training uses (17 <= 45 - w_frac <= 30), with
- * the int64 form of the comment above as its definition and its fallback.
+ * Two paths, one result (hdpg_critic_update_q15_ref runs the first only):
+ *   - portable C (gcc clones it for AVX2, which cannot change exact integer
+ *     results): the W update runs in 32-bit lanes (add_rsr32) for the shifts
+ *     training uses (17 <= 45 - w_frac <= 30), with the int64 form of the
+ *     comment above as its definition and its fallback;
+ *   - AVX2 (q15_avx2.c, when hdpg_q15_simd_level() says so and
+ *     16 <= 45 - w_frac <= 32): exact int64 products from vpmuldq, the dot of
+ *     row r + 1 in the same pass as the update of row r (as the float32
+ *     kernel does), and the saturation check skipped while a bound on |W|
+ *     shows it cannot fire; the bounds are in its comment.
+ * Both compute g_q with q15_critic_g and the columns they do not vectorise
+ * with q15_critic_w (q15_internal.h).
  */
 #include "q15_internal.h"
 
