@@ -27,7 +27,18 @@
     !defined(HDPG_NO_CLONES)
 #define HDPG_X86_PATHS 1
 #define HDPG_TARGET_AVX2 __attribute__((target("avx2")))
+#ifdef HDPG_AVX512_ON_AVX2
+/* A test build only: the avx512 path's source (16-float vectors and its block
+ * widths, actor.c and encode.c) compiled for AVX2 and offered wherever AVX2
+ * runs (util.c), so that a machine without AVX-512 runs that path's sums and
+ * blocking and checks them against the others bit for bit (docs/performance.md,
+ * "The AVX-512 path on a machine without it"). Its speed means nothing. */
+#define HDPG_TARGET_AVX512 __attribute__((target("avx2")))
+#define HDPG_AVX512_CPU "avx2"
+#else
 #define HDPG_TARGET_AVX512 __attribute__((target("avx512f")))
+#define HDPG_AVX512_CPU "avx512f"
+#endif
 #else
 #define HDPG_X86_PATHS 0
 #endif

@@ -48,7 +48,7 @@ hdpg_status hdpg_set_num_threads(int n)
 static int simd_best(void)
 {
 #if HDPG_X86_PATHS
-    if (__builtin_cpu_supports("avx512f"))
+    if (__builtin_cpu_supports(HDPG_AVX512_CPU))
         return HDPG_SIMD_AVX512;
     if (__builtin_cpu_supports("avx2"))
         return HDPG_SIMD_AVX2;
@@ -67,7 +67,7 @@ int hdpg_simd_supported(int path)
     if (path == HDPG_SIMD_AVX2)
         return __builtin_cpu_supports("avx2") != 0;
     if (path == HDPG_SIMD_AVX512)
-        return __builtin_cpu_supports("avx512f") != 0;
+        return __builtin_cpu_supports(HDPG_AVX512_CPU) != 0;
 #endif
     return 0;
 }
