@@ -35,6 +35,9 @@
  * "The AVX-512 path on a machine without it"). Its speed means nothing. */
 #define HDPG_TARGET_AVX512 __attribute__((target("avx2")))
 #define HDPG_AVX512_CPU "avx2"
+/* gcc notes that a 64-byte vector passed without AVX-512F has another ABI:
+ * these are static functions of one file, so no caller sees it. */
+#pragma GCC diagnostic ignored "-Wpsabi"
 #else
 #define HDPG_TARGET_AVX512 __attribute__((target("avx512f")))
 #define HDPG_AVX512_CPU "avx512f"

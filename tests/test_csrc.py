@@ -44,3 +44,20 @@ def test_c_tests_under_asan_and_ubsan(tmp_path):
     r = make(tmp_path / "san", "test", "SANITIZE=1", "CFLAGS=-O1")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "test_kernels: all passed" in r.stdout
+
+
+def test_the_avx512_path_source_on_avx2_gives_the_same_bits(tmp_path):
+    """HDPG_AVX512_ON_AVX2 builds the avx512 path's source (16-float vectors, its block
+    widths) for AVX2 and offers it wherever AVX2 runs, so that a machine without
+    AVX-512 runs that path's sums and blocking: test_kernels then checks it against
+    the default path bit for bit, and test_learn's updates run on it by default."""
+    import platform
+    if platform.machine() not in ("x86_64", "AMD64"):
+        pytest.skip("x86-64 only")
+    from hdpg import kernels
+    if "avx2" not in kernels.simd_supported():
+        pytest.skip("this CPU has no AVX2")
+    r = make(tmp_path, "test", "CFLAGS=-O2 -Werror -DHDPG_AVX512_ON_AVX2")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "test_kernels: all passed (openmp=0, simd path avx512," in r.stdout
+    assert "test_learn: all passed" in r.stdout
