@@ -14,7 +14,8 @@
  * this CPU has (hdpg_q15_simd_level()), hdpg_<op>_q15_ref the portable C only.
  * Both run the same static worker with a `simd` argument, so they check their
  * arguments identically; the AVX2 path covers columns [0, D & ~15) of a row
- * and the portable C the rest (all of it in the _ref twins).
+ * and the portable C the rest (all of it in the _ref twins); the act path's
+ * AVX2 loop covers every column of a row with D >= 16.
  */
 #include <math.h>
 #include <stddef.h>
@@ -551,9 +552,9 @@ static void q15_forward_acc(int64_t *restrict acc, const hdpg_q15_model *p,
     for (int j = 0; j <= m; j++)
         acc[j] = 0;
 #if Q15_AVX2
-    if (simd == HDPG_Q15_SIMD_AVX2 && p->gen_mult == 0) {
+    if (simd == HDPG_Q15_SIMD_AVX2 && p->gen_mult == 0 && p->D >= 16) {
         hdpg_q15_avx2_forward(acc, p, s_q, critic, enc_c, enc_s);
-        done = p->D & ~15;
+        done = p->D;
     }
 #endif
     (void)simd;

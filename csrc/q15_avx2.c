@@ -57,7 +57,7 @@ static inline int64_t q15_fold_avx2(__m256i hi, __m256i sum)
  * d + {0..3, 8..11}, hi d + {4..7, 12..15} (the lane order of unpack; the
  * packs in the caller restores the natural order). */
 Q15_TARGET
-static inline void q15_phase16_avx2(__m256i *lo, __m256i *hi, const int16_t *s,
+static Q15_ALWAYS_INLINE void q15_phase16_avx2(__m256i *lo, __m256i *hi, const int16_t *s,
                                     const int16_t *H, const uint16_t *B, __m128i sh,
                                     int n, size_t D, size_t d)
 {
@@ -86,25 +86,77 @@ static inline void q15_phase16_avx2(__m256i *lo, __m256i *hi, const int16_t *s,
     *hi = _mm256_add_epi32(_mm256_sll_epi32(a1, sh), _mm256_unpackhi_epi16(z, b));
 }
 
-/* cos_q (and sin_q) of the 16 phases (lo, hi), as 16 int16 in column order. */
+/* The table entries of 4 indices, two in each 64-bit word: the low and the
+ * high 32 bits of x give the low 128 bits of the result, those of y the high
+ * 128 bits. Scalar loads (vmovq, vmovhpd, vinserti128), not vpgather: a
+ * gather is microcoded on AMD (Zen 3: 16 elements of vpgatherdq cost about
+ * twice these 16 loads and 8 vmovq / vpextrq of the index pairs) and slowed
+ * on Intel by the GDS mitigation. */
 Q15_TARGET
-static inline void q15_table16_avx2(__m256i *c, __m256i *s, __m256i lo, __m256i hi, int want_sin)
+static inline __m256i q15_entries4_avx2(uint64_t x, uint64_t y)
 {
-    const __m256i m16 = _mm256_set1_epi32(0xFFFF), m9 = _mm256_set1_epi32(HDPG_Q15_LUT_SIZE - 1);
-    const __m256i quarter = _mm256_set1_epi32(3 * HDPG_Q15_LUT_SIZE / 4);   /* -1/4 turn */
-    const __m256i ilo = _mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS);
-    const __m256i ihi = _mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS);
+    const uint64_t *tab = hdpg_q15_packed_table;
+    const __m128d l = _mm_loadh_pd(_mm_castsi128_pd(_mm_loadl_epi64((const __m128i *)(tab + (uint32_t)x))),
+                                   (const double *)(tab + (x >> 32)));
+    const __m128d h = _mm_loadh_pd(_mm_castsi128_pd(_mm_loadl_epi64((const __m128i *)(tab + (uint32_t)y))),
+                                   (const double *)(tab + (y >> 32)));
+    return _mm256_inserti128_si256(_mm256_castsi128_si256(_mm_castpd_si128(l)), _mm_castpd_si128(h), 1);
+}
+
+/* The cosine's pairs (the low halves of the table's entries) of the 8
+ * indices of i, as 8 int32. */
+Q15_TARGET
+static inline __m256i q15_cos_entries8_avx2(__m256i i)
+{
+    const int32_t *tab = (const int32_t *)hdpg_q15_packed_table;     /* entry k at 2 k */
+    const __m128i a = _mm256_castsi256_si128(i), b = _mm256_extracti128_si256(i, 1);
+    const uint64_t w[4] = {(uint64_t)_mm_cvtsi128_si64(a), (uint64_t)_mm_extract_epi64(a, 1),
+                           (uint64_t)_mm_cvtsi128_si64(b), (uint64_t)_mm_extract_epi64(b, 1)};
+    return _mm256_setr_epi32(tab[2 * (uint32_t)w[0]], tab[2 * (w[0] >> 32)],
+                             tab[2 * (uint32_t)w[1]], tab[2 * (w[1] >> 32)],
+                             tab[2 * (uint32_t)w[2]], tab[2 * (w[2] >> 32)],
+                             tab[2 * (uint32_t)w[3]], tab[2 * (w[3] >> 32)]);
+}
+
+/* cos_q (and sin_q) of the 16 phases (lo, hi), as 16 int16 in the order
+ * lo[0..3], hi[0..3], lo[4..7], hi[4..7] (the column order for the lanes of
+ * q15_phase16_avx2). With the sine, each 64-bit entry (cos pair | sin pair
+ * << 32, see q15_internal.h) gives both interpolations of its phase: the
+ * entries of lanes 0 1 | 4 5 meet the fractions of unpacklo (f0 f0 f1 f1 |
+ * f4 f4 f5 f5), those of lanes 2 3 | 6 7 unpackhi's, so the interpolated
+ * vectors hold (cos, sin) int32 pairs; packs makes them int16 pairs, the byte
+ * shuffle splits each 128-bit lane into 4 cos and 4 sin, and the 64-bit
+ * unpacks put the quarters in order. */
+Q15_TARGET
+static Q15_ALWAYS_INLINE void q15_table16_avx2(__m256i *c, __m256i *s, __m256i lo, __m256i hi, int want_sin)
+{
+    const __m256i m16 = _mm256_set1_epi32(0xFFFF);
     const __m256i flo = _mm256_and_si256(_mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
     const __m256i fhi = _mm256_and_si256(_mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS - HDPG_Q15_LUT_FRAC), m16);
-    const int *tab = (const int *)hdpg_q15_packed_table;
-    *c = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, ilo, 4), flo),
-                            q15_interp8_avx2(_mm256_i32gather_epi32(tab, ihi, 4), fhi));
-    if (want_sin) {
-        const __m256i jlo = _mm256_and_si256(_mm256_add_epi32(ilo, quarter), m9);
-        const __m256i jhi = _mm256_and_si256(_mm256_add_epi32(ihi, quarter), m9);
-        *s = _mm256_packs_epi32(q15_interp8_avx2(_mm256_i32gather_epi32(tab, jlo, 4), flo),
-                                q15_interp8_avx2(_mm256_i32gather_epi32(tab, jhi, 4), fhi));
+    const __m256i ilo = _mm256_srli_epi32(lo, 32 - HDPG_Q15_LUT_BITS);
+    const __m256i ihi = _mm256_srli_epi32(hi, 32 - HDPG_Q15_LUT_BITS);
+    if (!want_sin) {
+        *c = _mm256_packs_epi32(q15_interp8_avx2(q15_cos_entries8_avx2(ilo), flo),
+                                q15_interp8_avx2(q15_cos_entries8_avx2(ihi), fhi));
+        return;
     }
+    /* index pairs: lanes 0 1, 2 3 (low 128 bits), 4 5, 6 7 (high) of ilo, ihi */
+    const __m128i l0 = _mm256_castsi256_si128(ilo), l1 = _mm256_extracti128_si256(ilo, 1);
+    const __m128i h0 = _mm256_castsi256_si128(ihi), h1 = _mm256_extracti128_si256(ihi, 1);
+    const __m256i rA = q15_interp8_avx2(q15_entries4_avx2((uint64_t)_mm_cvtsi128_si64(l0), (uint64_t)_mm_cvtsi128_si64(l1)),
+                                        _mm256_unpacklo_epi32(flo, flo));
+    const __m256i rB = q15_interp8_avx2(q15_entries4_avx2((uint64_t)_mm_extract_epi64(l0, 1), (uint64_t)_mm_extract_epi64(l1, 1)),
+                                        _mm256_unpackhi_epi32(flo, flo));
+    const __m256i rC = q15_interp8_avx2(q15_entries4_avx2((uint64_t)_mm_cvtsi128_si64(h0), (uint64_t)_mm_cvtsi128_si64(h1)),
+                                        _mm256_unpacklo_epi32(fhi, fhi));
+    const __m256i rD = q15_interp8_avx2(q15_entries4_avx2((uint64_t)_mm_extract_epi64(h0, 1), (uint64_t)_mm_extract_epi64(h1, 1)),
+                                        _mm256_unpackhi_epi32(fhi, fhi));
+    const __m256i split = _mm256_setr_epi8(0, 1, 4, 5, 8, 9, 12, 13, 2, 3, 6, 7, 10, 11, 14, 15,
+                                           0, 1, 4, 5, 8, 9, 12, 13, 2, 3, 6, 7, 10, 11, 14, 15);
+    const __m256i x = _mm256_shuffle_epi8(_mm256_packs_epi32(rA, rB), split);  /* lo: c0-3 s0-3 | c4-7 s4-7 */
+    const __m256i y = _mm256_shuffle_epi8(_mm256_packs_epi32(rC, rD), split);  /* hi: the same */
+    *c = _mm256_unpacklo_epi64(x, y);
+    *s = _mm256_unpackhi_epi64(x, y);
 }
 
 /* sum_d x[d] w[d] over len (a multiple of 16, <= Q15_VBLOCK) columns, exact,
@@ -143,13 +195,18 @@ static inline int64_t q15_dot2u_avx2(const int16_t *c, const int16_t *u, const i
     return q15_fold_avx2(hi, sum);
 }
 
-/* Columns [0, D & ~15) of the act path into acc; the caller does the tail.
- * With enc_c (and enc_s) not NULL, the row's encodings cos_q, sin_q of those
- * columns are written there too (sin_q computed even without the critic). */
+/* The act path of one row (D >= 16, every column) into acc; want_sin and enc
+ * are constants in each caller (one loop each), enc implies want_sin. The
+ * D & 15 tail columns are the last lanes of one more group of 16, the columns
+ * [D - 16, D): its loads stay inside the rows, its first 16 - (D & 15) lanes
+ * are columns done already (their encodings are stored again, the same
+ * values), and the mask zeroes their cos_q and sin_q before the dots, so that
+ * they add nothing. */
 Q15_TARGET
-void hdpg_q15_avx2_forward(int64_t *restrict acc, const hdpg_q15_model *p,
-                           const int16_t *restrict s_q, int critic,
-                           int16_t *restrict enc_c, int16_t *restrict enc_s)
+static Q15_ALWAYS_INLINE void q15_forward_avx2(int64_t *restrict acc, const hdpg_q15_model *p,
+                                               const int16_t *restrict s_q, int critic,
+                                               int16_t *restrict enc_c, int16_t *restrict enc_s,
+                                               const int want_sin, const int enc)
 {
     const int n = p->n, D = p->D, m = p->m, D16 = D & ~15;
     const __m128i sh = _mm_cvtsi32_si128(32 - p->s_frac - p->h_frac);
@@ -159,10 +216,11 @@ void hdpg_q15_avx2_forward(int64_t *restrict acc, const hdpg_q15_model *p,
         for (int g = 0; g < len; g += 16) {
             __m256i lo, hi, c, s = _mm256_setzero_si256();
             q15_phase16_avx2(&lo, &hi, s_q, p->H, p->B, sh, n, (size_t)D, (size_t)(d0 + g));
-            q15_table16_avx2(&c, &s, lo, hi, critic || enc_c);
+            q15_table16_avx2(&c, &s, lo, hi, want_sin);
             _mm256_store_si256((__m256i *)(cb + g), c);
-            _mm256_store_si256((__m256i *)(sb + g), s);
-            if (enc_c) {
+            if (want_sin)
+                _mm256_store_si256((__m256i *)(sb + g), s);
+            if (enc) {
                 _mm256_storeu_si256((__m256i *)(enc_c + d0 + g), c);
                 _mm256_storeu_si256((__m256i *)(enc_s + d0 + g), s);
             }
@@ -172,6 +230,39 @@ void hdpg_q15_avx2_forward(int64_t *restrict acc, const hdpg_q15_model *p,
         if (critic)
             acc[m] += q15_dot2u_avx2(cb, p->M_re + d0, sb, p->M_im + d0, len);
     }
+    if (D16 < D) {
+        const size_t d = (size_t)D - 16;
+        __m256i lo, hi, c, s = _mm256_setzero_si256();
+        q15_phase16_avx2(&lo, &hi, s_q, p->H, p->B, sh, n, (size_t)D, d);
+        q15_table16_avx2(&c, &s, lo, hi, want_sin);
+        if (enc) {
+            _mm256_storeu_si256((__m256i *)(enc_c + d), c);
+            _mm256_storeu_si256((__m256i *)(enc_s + d), s);
+        }
+        const __m256i lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        const __m256i keep = _mm256_cmpgt_epi16(lane, _mm256_set1_epi16((int16_t)(D16 - (int)d - 1)));
+        _mm256_store_si256((__m256i *)cb, _mm256_and_si256(c, keep));
+        _mm256_store_si256((__m256i *)sb, _mm256_and_si256(s, keep));
+        for (int j = 0; j < m; j++)
+            acc[j] += q15_dot_cos_avx2(cb, p->Ct + (size_t)j * D + d, 16);
+        if (critic)
+            acc[m] += q15_dot2u_avx2(cb, p->M_re + d, sb, p->M_im + d, 16);
+    }
+}
+
+/* With enc_c (and enc_s) not NULL, the row's encodings cos_q, sin_q are
+ * written there too (sin_q computed even without the critic). */
+Q15_TARGET
+void hdpg_q15_avx2_forward(int64_t *restrict acc, const hdpg_q15_model *p,
+                           const int16_t *restrict s_q, int critic,
+                           int16_t *restrict enc_c, int16_t *restrict enc_s)
+{
+    if (enc_c)
+        q15_forward_avx2(acc, p, s_q, critic, enc_c, enc_s, 1, 1);
+    else if (critic)
+        q15_forward_avx2(acc, p, s_q, 1, NULL, NULL, 1, 0);
+    else
+        q15_forward_avx2(acc, p, s_q, 0, NULL, NULL, 0, 0);
 }
 
 /* ---- batch helpers: columns [0, len & ~15) of one row ------------------------- */

@@ -172,15 +172,19 @@ static inline int32_t q15_gen_h(uint32_t seed, int32_t mult, uint32_t i)
 }
 
 #if Q15_AVX2
-/* The table packed for SIMD gathers: entry i holds T[i] in its low 16 bits
- * (two's complement) and T[i+1] - T[i] in its high 16 bits, so that one
- * 32-bit read (AVX2 vpgatherdd) gives both operands of the interpolation.
- * A storage layout, not a new format (q15_table.c, generated with the table). */
-extern const int32_t hdpg_q15_packed_table[HDPG_Q15_LUT_SIZE];
+/* The table packed for SIMD gathers. The pair e(i) holds T[i] in its low 16
+ * bits (two's complement) and T[i+1] - T[i] in its high 16 bits, so that one
+ * 32-bit read gives both operands of the interpolation; entry i holds the
+ * cosine's pair e(i) in its low 32 bits and the sine's, e((i - 128) mod 512),
+ * in its high 32 bits: one 64-bit read (vpgatherdq) serves cos and sin, and a
+ * 32-bit read at 8 i (vpgatherdd, scale 8) the cosine alone. A storage
+ * layout, not a new format (q15_table.c, generated with the table). */
+extern const uint64_t hdpg_q15_packed_table[HDPG_Q15_LUT_SIZE];
 
 /* ---- the AVX2 path (q15_avx2.c) ----------------------------------------------
  * Each function covers the columns [0, len & ~15) (or [0, D & ~15)) and leaves
- * the tail to the portable code; every one gives the bits of the portable C.
+ * the tail to the portable code (but hdpg_q15_avx2_forward: every column);
+ * every one gives the bits of the portable C.
  * Call only when hdpg_q15_simd_level() == HDPG_Q15_SIMD_AVX2. */
 
 /* theta of one observation s (n), in column order. */
@@ -204,7 +208,7 @@ void hdpg_q15_avx2_critic_update(int32_t *W_re, int32_t *W_im, const int16_t *co
                                  const int16_t *sin_q, const int32_t *R_q, const int64_t *rows,
                                  int32_t step_q, int w_frac, int D, int count);
 /* The act path's exact actor sums acc[0..m-1] and critic sum acc[m] (when
- * critic) of one observation, added to acc. */
+ * critic) of one observation, added to acc: every column, for D >= 16. */
 void hdpg_q15_avx2_forward(int64_t *acc, const hdpg_q15_model *p, const int16_t *s_q,
                            int critic, int16_t *enc_c, int16_t *enc_s);
 #endif

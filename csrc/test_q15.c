@@ -47,14 +47,18 @@ static void test_table_error(void)
     CHECK(hdpg_q15_cos_table[0] == 32767 && hdpg_q15_cos_table[HDPG_Q15_LUT_SIZE] == 32767);
     CHECK(hdpg_q15_cos_table[HDPG_Q15_LUT_SIZE / 2] == -32767);
 #if Q15_AVX2
-    /* the AVX2 copy: T[i] in the low half, T[i+1] - T[i] in the high half */
+    /* the AVX2 copy: in each 32-bit half, T[k] in the low 16 bits and
+     * T[k+1] - T[k] in the high 16 bits (two's complement), k = i in the low
+     * half (cos) and k = i - 128 mod 512 in the high half (sin) */
     for (int i = 0; i < HDPG_Q15_LUT_SIZE; i++) {
-        const int32_t e = hdpg_q15_packed_table[i];
-        const uint32_t u = (uint32_t)e & 0xFFFFu;                 /* T[i] mod 2^16 */
-        const int32_t lo = u >= 32768u ? (int32_t)u - 65536 : (int32_t)u;
-        const int32_t hi = (int32_t)(((int64_t)e - (int64_t)u) / 65536);   /* exact */
-        CHECK(lo == hdpg_q15_cos_table[i]);
-        CHECK(hi == hdpg_q15_cos_table[i + 1] - hdpg_q15_cos_table[i]);
+        for (int half = 0; half < 2; half++) {
+            const int k = half ? (i + 3 * HDPG_Q15_LUT_SIZE / 4) % HDPG_Q15_LUT_SIZE : i;
+            const uint32_t e = (uint32_t)(hdpg_q15_packed_table[i] >> (32 * half));
+            const int32_t lo = (int32_t)(e & 0xFFFFu) - (e & 0x8000u ? 65536 : 0);
+            const int32_t hi = (int32_t)(e >> 16) - (e & 0x80000000u ? 65536 : 0);
+            CHECK(lo == hdpg_q15_cos_table[k]);
+            CHECK(hi == hdpg_q15_cos_table[k + 1] - hdpg_q15_cos_table[k]);
+        }
     }
 #endif
 }
@@ -449,7 +453,7 @@ int main(void)
     test_project_modular();
     const int dims[][3] = {{1, 1, 1}, {3, 7, 2}, {17, 63, 6}, {17, 64, 6}, {17, 65, 6},
                            {17, 1500, 6}, {5, 129, 1}, {2, 16, 1}, {16, 256, 3}, {16, 257, 3},
-                           {17, 272, 6}, {9, 531, 7}};
+                           {17, 272, 6}, {9, 531, 7}, {4, 17, 2}, {17, 31, 6}};
     for (size_t i = 0; i < sizeof dims / sizeof dims[0]; i++)
         check_act_composition(dims[i][0], dims[i][1], dims[i][2], 7 + i);
     const int edims[][3] = {{1, 1, 1}, {2, 16, 1}, {17, 15, 6}, {17, 16, 6}, {16, 257, 3},

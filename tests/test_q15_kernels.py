@@ -45,6 +45,21 @@ def test_table_matches_golden():
     np.testing.assert_array_equal(q15.cos_table(), formats.cos_table())
 
 
+def test_packed_sincos_table_holds_the_cos_and_sin_pairs():
+    """Entry i: (T[k], T[k+1] - T[k]) as two int16 in each 32-bit half, k = i (cos, low
+    half) and k = i - 128 mod 512 (sin, high half)."""
+    t = formats.cos_table().astype(np.int64)
+    e = formats.packed_sincos_table()
+    assert e.dtype == np.uint64 and e.shape == (512,)
+    u = np.stack([(e >> np.uint64(16 * w)) & np.uint64(0xFFFF) for w in range(4)], 1).astype(np.int64)
+    words = u - (u >= 32768) * 65536                                  # int16, two's complement
+    i = np.arange(512)
+    for half, k in ((0, i), (1, (i - 128) % 512)):
+        np.testing.assert_array_equal(words[:, 2 * half], t[k])
+        np.testing.assert_array_equal(words[:, 2 * half + 1], t[k + 1] - t[k])
+    np.testing.assert_array_equal(e & 0xFFFFFFFF, formats.packed_table().astype(np.int64) & 0xFFFFFFFF)
+
+
 @pytest.mark.skipif(not os.path.isfile(os.path.join(CSRC, "q15_table.c")),
                     reason="needs the source tree's csrc/")
 def test_committed_table_file_is_the_generators_output():

@@ -73,6 +73,17 @@ def packed_table():
     return (((e + (1 << 31)) % (1 << 32)) - (1 << 31)).astype(np.int32)
 
 
+def packed_sincos_table():
+    """The packed table as 512 uint64 (cos, sin) pairs for the AVX2 path: entry i
+    holds packed_table()[i] (the pair of the cosine at index i) in its low 32 bits
+    and packed_table()[(i - 128) % 512] (the pair of the sine, a quarter turn back:
+    sin(theta) = cos(theta - 2^30)) in its high 32 bits, so that one 64-bit read
+    (vpgatherdq) gives the operands of both interpolations. A storage layout only."""
+    e = packed_table().astype(np.int64) & 0xFFFFFFFF
+    return (e.astype(np.uint64)
+            | (np.roll(e, LUT_SIZE // 4).astype(np.uint64) << np.uint64(32)))
+
+
 def dequantize_out(q):
     """An int32 Q15.16 output -> float64, exactly: q * 2^-16 (no rounding in binary64)."""
     return np.asarray(q, np.int32).astype(np.float64) * (2.0 ** -OUT_FRAC)
@@ -96,9 +107,11 @@ _TABLE_HEADER = """\
 
 _PACKED_HEADER = """\
 #if Q15_AVX2
-/* The same table packed for the AVX2 gathers (see q15_internal.h): entry i is
- * T[i] | (T[i+1] - T[i]) << 16. x86-64 only (-DHDPG_Q15_COMPACT drops it and
- * the AVX2 path with it); csrc/test_q15.c checks it against the table. */
+/* The same table packed for the AVX2 gathers (see q15_internal.h): with
+ * e(i) = T[i] | (T[i+1] - T[i]) << 16 (32 bits), entry i is
+ * e(i) | e((i - 128) mod 512) << 32, the cosine's pair and the sine's.
+ * x86-64 only (-DHDPG_Q15_COMPACT drops it and the AVX2 path with it);
+ * csrc/test_q15.c checks it against the table. */
 """
 
 
@@ -106,13 +119,13 @@ def c_table_source():
     """The whole text of csrc/q15_table.c: the table and its packed AVX2 copy."""
     t = cos_table()
     rows = [", ".join(f"{int(v):6d}" for v in t[i:i + 10]) for i in range(0, len(t), 10)]
-    e = packed_table()
-    prow = [", ".join(f"{int(v)}" for v in e[i:i + 8]) for i in range(0, len(e), 8)]
+    e = packed_sincos_table()
+    prow = [", ".join(f"0x{int(v):016x}u" for v in e[i:i + 4]) for i in range(0, len(e), 4)]
     return (_TABLE_HEADER
             + "const int16_t hdpg_q15_cos_table[HDPG_Q15_LUT_SIZE + 1] = {\n    "
             + ",\n    ".join(rows) + "\n};\n\n"
             + _PACKED_HEADER
-            + "const int32_t hdpg_q15_packed_table[HDPG_Q15_LUT_SIZE] = {\n    "
+            + "const uint64_t hdpg_q15_packed_table[HDPG_Q15_LUT_SIZE] = {\n    "
             + ",\n    ".join(prow) + "\n};\n#endif\n")
 
 
