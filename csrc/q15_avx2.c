@@ -213,9 +213,14 @@ static Q15_ALWAYS_INLINE void q15_forward_avx2(int64_t *restrict acc, const hdpg
     int16_t cb[Q15_VBLOCK] __attribute__((aligned(32))), sb[Q15_VBLOCK] __attribute__((aligned(32)));
     for (int d0 = 0; d0 < D16; d0 += Q15_VBLOCK) {
         const int len = D16 - d0 < Q15_VBLOCK ? D16 - d0 : Q15_VBLOCK;
+        /* the phases of the next group are computed before the table reads of
+         * this one: two independent chains in the out-of-order window */
+        __m256i nlo, nhi;
+        q15_phase16_avx2(&nlo, &nhi, s_q, p->H, p->B, sh, n, (size_t)D, (size_t)d0);
         for (int g = 0; g < len; g += 16) {
-            __m256i lo, hi, c, s = _mm256_setzero_si256();
-            q15_phase16_avx2(&lo, &hi, s_q, p->H, p->B, sh, n, (size_t)D, (size_t)(d0 + g));
+            __m256i lo = nlo, hi = nhi, c, s = _mm256_setzero_si256();
+            if (g + 16 < len)
+                q15_phase16_avx2(&nlo, &nhi, s_q, p->H, p->B, sh, n, (size_t)D, (size_t)(d0 + g + 16));
             q15_table16_avx2(&c, &s, lo, hi, want_sin);
             _mm256_store_si256((__m256i *)(cb + g), c);
             if (want_sin)
