@@ -104,18 +104,20 @@ static inline __m256i q15_entries4_avx2(uint64_t x, uint64_t y)
 }
 
 /* The cosine's pairs (the low halves of the table's entries) of the 8
- * indices of i, as 8 int32. */
+ * indices of i, as 8 int32 (the same bits: gcc and clang convert modulo 2^32). */
 Q15_TARGET
 static inline __m256i q15_cos_entries8_avx2(__m256i i)
 {
-    const int32_t *tab = (const int32_t *)hdpg_q15_packed_table;     /* entry k at 2 k */
+    const uint64_t *tab = hdpg_q15_packed_table;
     const __m128i a = _mm256_castsi256_si128(i), b = _mm256_extracti128_si256(i, 1);
     const uint64_t w[4] = {(uint64_t)_mm_cvtsi128_si64(a), (uint64_t)_mm_extract_epi64(a, 1),
                            (uint64_t)_mm_cvtsi128_si64(b), (uint64_t)_mm_extract_epi64(b, 1)};
-    return _mm256_setr_epi32(tab[2 * (uint32_t)w[0]], tab[2 * (w[0] >> 32)],
-                             tab[2 * (uint32_t)w[1]], tab[2 * (w[1] >> 32)],
-                             tab[2 * (uint32_t)w[2]], tab[2 * (w[2] >> 32)],
-                             tab[2 * (uint32_t)w[3]], tab[2 * (w[3] >> 32)]);
+#define Q15_COS_PAIR(k) ((int)(uint32_t)tab[k])
+    return _mm256_setr_epi32(Q15_COS_PAIR((uint32_t)w[0]), Q15_COS_PAIR(w[0] >> 32),
+                             Q15_COS_PAIR((uint32_t)w[1]), Q15_COS_PAIR(w[1] >> 32),
+                             Q15_COS_PAIR((uint32_t)w[2]), Q15_COS_PAIR(w[2] >> 32),
+                             Q15_COS_PAIR((uint32_t)w[3]), Q15_COS_PAIR(w[3] >> 32));
+#undef Q15_COS_PAIR
 }
 
 /* cos_q (and sin_q) of the 16 phases (lo, hi), as 16 int16 in the order
@@ -140,21 +142,22 @@ static Q15_ALWAYS_INLINE void q15_table16_avx2(__m256i *c, __m256i *s, __m256i l
                                 q15_interp8_avx2(q15_cos_entries8_avx2(ihi), fhi));
         return;
     }
-    /* index pairs: lanes 0 1, 2 3 (low 128 bits), 4 5, 6 7 (high) of ilo, ihi */
+    /* the index pairs of lanes (0 1), (2 3), (4 5), (6 7) of ilo and of ihi */
     const __m128i l0 = _mm256_castsi256_si128(ilo), l1 = _mm256_extracti128_si256(ilo, 1);
     const __m128i h0 = _mm256_castsi256_si128(ihi), h1 = _mm256_extracti128_si256(ihi, 1);
-    const __m256i rA = q15_interp8_avx2(q15_entries4_avx2((uint64_t)_mm_cvtsi128_si64(l0), (uint64_t)_mm_cvtsi128_si64(l1)),
-                                        _mm256_unpacklo_epi32(flo, flo));
-    const __m256i rB = q15_interp8_avx2(q15_entries4_avx2((uint64_t)_mm_extract_epi64(l0, 1), (uint64_t)_mm_extract_epi64(l1, 1)),
-                                        _mm256_unpackhi_epi32(flo, flo));
-    const __m256i rC = q15_interp8_avx2(q15_entries4_avx2((uint64_t)_mm_cvtsi128_si64(h0), (uint64_t)_mm_cvtsi128_si64(h1)),
-                                        _mm256_unpacklo_epi32(fhi, fhi));
-    const __m256i rD = q15_interp8_avx2(q15_entries4_avx2((uint64_t)_mm_extract_epi64(h0, 1), (uint64_t)_mm_extract_epi64(h1, 1)),
-                                        _mm256_unpackhi_epi32(fhi, fhi));
+    const uint64_t l01 = (uint64_t)_mm_cvtsi128_si64(l0), l23 = (uint64_t)_mm_extract_epi64(l0, 1);
+    const uint64_t l45 = (uint64_t)_mm_cvtsi128_si64(l1), l67 = (uint64_t)_mm_extract_epi64(l1, 1);
+    const uint64_t h01 = (uint64_t)_mm_cvtsi128_si64(h0), h23 = (uint64_t)_mm_extract_epi64(h0, 1);
+    const uint64_t h45 = (uint64_t)_mm_cvtsi128_si64(h1), h67 = (uint64_t)_mm_extract_epi64(h1, 1);
+    const __m256i rA = q15_interp8_avx2(q15_entries4_avx2(l01, l45), _mm256_unpacklo_epi32(flo, flo));
+    const __m256i rB = q15_interp8_avx2(q15_entries4_avx2(l23, l67), _mm256_unpackhi_epi32(flo, flo));
+    const __m256i rC = q15_interp8_avx2(q15_entries4_avx2(h01, h45), _mm256_unpacklo_epi32(fhi, fhi));
+    const __m256i rD = q15_interp8_avx2(q15_entries4_avx2(h23, h67), _mm256_unpackhi_epi32(fhi, fhi));
     const __m256i split = _mm256_setr_epi8(0, 1, 4, 5, 8, 9, 12, 13, 2, 3, 6, 7, 10, 11, 14, 15,
                                            0, 1, 4, 5, 8, 9, 12, 13, 2, 3, 6, 7, 10, 11, 14, 15);
-    const __m256i x = _mm256_shuffle_epi8(_mm256_packs_epi32(rA, rB), split);  /* lo: c0-3 s0-3 | c4-7 s4-7 */
-    const __m256i y = _mm256_shuffle_epi8(_mm256_packs_epi32(rC, rD), split);  /* hi: the same */
+    /* x: cos, sin of lo[0..3] | cos, sin of lo[4..7] (4 int16 each); y: of hi */
+    const __m256i x = _mm256_shuffle_epi8(_mm256_packs_epi32(rA, rB), split);
+    const __m256i y = _mm256_shuffle_epi8(_mm256_packs_epi32(rC, rD), split);
     *c = _mm256_unpacklo_epi64(x, y);
     *s = _mm256_unpackhi_epi64(x, y);
 }
