@@ -20,7 +20,15 @@ DEFAULT_EVAL_EVERY training steps.
     python bench/train_throughput.py --api-vs-cli [--busy]     # HDPG(...).learn() against hdpg train
 
 ``--precision both`` trains a float32 and an int16 model of the same env in the same
-rounds (each side once per round), and prints int16's steps/s over float32's.
+rounds (each side once per round), and prints int16's steps/s over float32's, and the
+ratio of the agent's own time per step (the run's wall time less the env's step and
+reset, timed inside the run): the two models walk different trajectories, on which the
+env's step does not cost the same.
+With one env the env's ``step`` and ``reset`` are also timed inside the training run:
+``ratio_in_run`` is the env's time over the run's (training's speed against the
+simulator steps it took itself), which does not depend on how much the random actions'
+trajectory costs the simulator against the policy's (on Walker2d a fallen walker's
+contacts make the random baseline's step up to 1.5x dearer than the policy's).
 ``--busy`` keeps a busy loop running on one core for the whole measurement (a
 user's laptop running something else). ``--api-vs-cli`` times, round after
 round, ``hdpg train`` (a subprocess with the CLI's defaults; its own steps/s of
@@ -62,21 +70,42 @@ class RandomRunner:
 
 
 class TrainRunner:
-    """HDPG training, continued round after round (one model)."""
+    """HDPG training, continued round after round (one model). With one env, its
+    ``step`` and ``reset`` are timed inside the run, so that the agent's own time
+    (the run's wall time less the env's) is known apart from what the env costs on
+    this model's trajectory, which the random-action baseline does not pay alike
+    (MuJoCo's step costs more in some states than in others)."""
 
     def __init__(self, env_id, dim, num_envs, seed=0, **hyperparameters):
         from hdpg import HDPG
         self.model = HDPG(env_id, dim=dim, seed=seed, num_envs=num_envs, **hyperparameters)
+        self.env_s = [0.0]
+        if num_envs == 1:
+            env = self.model.collector.env
+            env.step, env.reset = (self._timed(env.step), self._timed(env.reset))
         self.model.learn(self.model.config.update_every)  # warm-up (first touch of buffers)
 
+    def _timed(self, fn):
+        acc, clock = self.env_s, time.perf_counter
+
+        def timed(*args, **kwargs):
+            t = clock()
+            out = fn(*args, **kwargs)
+            acc[0] += clock() - t
+            return out
+        return timed
+
     def steps_per_s(self, steps):
+        """(steps/s, update s per step, env s per step or nan) of ``steps`` more steps."""
         upd = []
         s0 = self.model.num_timesteps
+        self.env_s[0] = 0.0
         t0 = time.perf_counter()
         self.model.learn(steps, callback=lambda m, s: upd.append(s["update_s"]))
         dt = time.perf_counter() - t0
         done = self.model.num_timesteps - s0
-        return done / dt, sum(upd) / done
+        env = self.env_s[0] / done if self.model.num_envs == 1 else float("nan")
+        return done / dt, sum(upd) / done, env
 
 
 def eval_us_per_step(model, env_id, episodes):
@@ -181,13 +210,15 @@ def measure(envs, dims, args):
     for env_id, dim in zip(envs, dims):
         rr = RandomRunner(env_id)
         trs = {p: TrainRunner(env_id, dim, args.num_envs, precision=p) for p in precisions}
-        rnds, trns, upds = [], {p: [] for p in precisions}, {p: [] for p in precisions}
+        rnds = []
+        trns, upds, envs_s = ({p: [] for p in precisions} for _ in range(3))
         for _ in range(args.rounds):  # every side once per round, one after the other
             rnds.append(rr.steps_per_s(args.steps))
             for p, tr in trs.items():
-                t, u = tr.steps_per_s(args.steps)
+                t, u, e = tr.steps_per_s(args.steps)
                 trns[p].append(t)
                 upds[p].append(u)
+                envs_s[p].append(e)
         rnd = float(np.median(rnds))
         env_rows = {}
         for p, tr in trs.items():
@@ -195,6 +226,13 @@ def measure(envs, dims, args):
             tr.model.close()
             env_rows[p] = row = result_row(env_id, dim, args, p, rnd, float(np.median(trns[p])),
                                            float(np.median(upds[p])), eval_us, limit)
+            # The agent's own time per step: the run's wall time less the env's, per round.
+            own = [1e6 * (1.0 / t - e) for t, e in zip(trns[p], envs_s[p])]
+            env_us = 1e6 * float(np.median(envs_s[p]))
+            row["env_us_per_step_in_training"] = round(env_us, 2)
+            row["agent_own_us_per_step"] = round(float(np.median(own)), 2)
+            # Training's speed against its own simulator steps, both timed in this run.
+            row["ratio_in_run"] = round(env_us / (env_us + row["agent_own_us_per_step"]), 3)
             rows.append(row)
             if not args.json:
                 print(f"{env_id} D={dim} K={args.num_envs} {p}: random {rnd:.0f} steps/s, "
@@ -205,11 +243,24 @@ def measure(envs, dims, args):
                       f"({row['eval_us_per_step']:.0f} us per evaluation step, full episodes) "
                       f"{row['train_steps_per_s_with_eval']:.0f} steps/s, ratio "
                       f"{row['ratio_with_eval']:.3f}")
+                if args.num_envs == 1:
+                    print(f"  the env's step and reset in training "
+                          f"{row['env_us_per_step_in_training']:.1f} us/step (bare, random "
+                          f"actions: {1e6 / rnd:.1f}); the agent's own time "
+                          f"{row['agent_own_us_per_step']:.1f} us/step; training at "
+                          f"{row['ratio_in_run']:.3f}x the speed of its own env steps")
         if len(env_rows) == 2:
-            ratio = env_rows["int16"]["train_steps_per_s"] / env_rows["float32"]["train_steps_per_s"]
-            env_rows["int16"]["int16_over_float32"] = round(ratio, 3)
+            i16, f32 = env_rows["int16"], env_rows["float32"]
+            ratio = i16["train_steps_per_s"] / f32["train_steps_per_s"]
+            i16["int16_over_float32"] = round(ratio, 3)
+            if args.num_envs == 1:
+                i16["agent_own_int16_over_float32"] = round(
+                    i16["agent_own_us_per_step"] / f32["agent_own_us_per_step"], 3)
             if not args.json:
-                print(f"{env_id} D={dim}: int16 training at {ratio:.3f}x float32's steps/s")
+                print(f"{env_id} D={dim}: int16 training at {ratio:.3f}x float32's steps/s"
+                      + (f"; the agent's own time per step int16 / float32 "
+                         f"{i16['agent_own_int16_over_float32']:.3f}"
+                         if args.num_envs == 1 else ""))
     return rows
 
 
