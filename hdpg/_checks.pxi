@@ -114,6 +114,50 @@ cdef int _step_obs(cnp.ndarray raw, Py_ssize_t r, int K, int n, object obs) exce
     return 0
 
 
+cdef class _StepRows:
+    """The rollout buffer's rows as a collection step writes them, checked once: the
+    base of kernels.StepSampler and _q15.Q15StepSampler, which set n, D, m from their
+    model and then call _bind_rows. Step t writes rows r = t*stride + offset ... + K - 1."""
+    cdef cnp.ndarray raw, so, co, sno, muo, vo, acts, noise, low, high, clipped
+    cdef int K, n, D, m, N, stride, offset
+
+    cdef int _bind_rows(self, raw_obs, s, cos, sin, mu, values, actions, noise, low, high,
+                        clipped, int stride, int offset) except -1:
+        cdef int n = self.n, D = self.D, m = self.m
+        self.raw = _check("raw_obs", raw_obs, cnp.NPY_FLOAT64, 2, True)
+        self.N = self.raw.shape[0]
+        cdef int N = self.N
+        _shape("raw_obs", self.raw, N, n)
+        self.so = _out("s", s, cnp.NPY_FLOAT32, N, n)
+        self.co = _out("cos", cos, cnp.NPY_FLOAT32, N, D)
+        self.sno = _out("sin", sin, cnp.NPY_FLOAT32, N, D)
+        self.muo = _out("mu", mu, cnp.NPY_FLOAT32, N, m)
+        self.vo = _out("values", values, cnp.NPY_FLOAT32, N)
+        self.acts = _out("actions", actions, cnp.NPY_FLOAT32, N, m)
+        self.noise = _check("noise", noise, cnp.NPY_FLOAT32, 2)
+        _shape("noise", self.noise, N, m)
+        self.clipped = _check("clipped", clipped, cnp.NPY_FLOAT32, 2, True)
+        self.K = self.clipped.shape[0]
+        _shape("clipped", self.clipped, self.K, m)
+        self.low = _check("low", low, cnp.NPY_FLOAT32, 1)
+        self.high = _check("high", high, cnp.NPY_FLOAT32, 1)
+        _shape("low", self.low, m)
+        _shape("high", self.high, m)
+        if stride < self.K or offset < 0 or offset + self.K > stride:
+            raise ValueError(f"stride={stride}, offset={offset}: rows t*stride + offset .. "
+                             f"+ {self.K} - 1 must not overlap from one step to the next")
+        self.stride, self.offset = stride, offset
+        return 0
+
+    cdef Py_ssize_t _step_rows(self, Py_ssize_t t, object obs) except -1:
+        """Step t's first row r, with obs copied into raw_obs[r .. r + K - 1]."""
+        cdef Py_ssize_t r = t * self.stride + self.offset
+        if t < 0 or r + self.K > self.N:
+            raise ValueError(f"step {t} is outside the buffer")
+        _step_obs(self.raw, r, self.K, self.n, obs)
+        return r
+
+
 cdef inline void _noise_and_clip(float *a, float *clipped, const float *mu, const float *z,
                                  const float *lo, const float *hi, int K, int m) noexcept nogil:
     """a = mu + z (float32, K x m) and clipped = np.minimum(np.maximum(a, lo), hi), NaN

@@ -358,7 +358,7 @@ def act(obs, obs_mean, obs_inv_std, double obs_clip, H, B, C, M_re, M_im,
     _raise_status(st, "act")
 
 
-cdef class StepSampler:
+cdef class StepSampler(_StepRows):
     """The collection step of one model over one rollout buffer, with every array
     checked once, here, instead of at every step (the checks of :func:`act` cost
     about as much as its arithmetic at D = 1500).
@@ -374,9 +374,7 @@ cdef class StepSampler:
     Raises KernelError (status STATUS_NONFINITE) if obs holds NaN or inf.
     """
     cdef cnp.ndarray mean, istd, h, b, ct, mr, mi
-    cdef cnp.ndarray raw, so, co, sno, muo, vo, acts, noise, low, high, clipped
     cdef float clip
-    cdef int K, n, D, m, N, stride, offset
 
     def __init__(self, obs_mean, obs_inv_std, double obs_clip, H, B, C, M_re, M_im,
                  raw_obs, s, cos, sin, mu, values, actions, noise, low, high, clipped,
@@ -401,35 +399,12 @@ cdef class StepSampler:
         if not (obs_clip > 0.0):
             raise ValueError(f"obs_clip must be > 0, got {obs_clip}")
         self.clip = <float>obs_clip
-        self.raw = _check("raw_obs", raw_obs, cnp.NPY_FLOAT64, 2, True)
-        self.N = self.raw.shape[0]
-        _shape("raw_obs", self.raw, self.N, n)
-        cdef int N = self.N, m = self.m
-        self.so = _out32("s", s, N, n)
-        self.co = _out32("cos", cos, N, D)
-        self.sno = _out32("sin", sin, N, D)
-        self.muo = _out32("mu", mu, N, m)
-        self.vo = _out32("values", values, N)
-        self.acts = _out32("actions", actions, N, m)
-        self.noise = _f32("noise", noise, 2)
-        _shape("noise", self.noise, N, m)
-        self.clipped = _check("clipped", clipped, cnp.NPY_FLOAT32, 2, True)
-        self.K = self.clipped.shape[0]
-        _shape("clipped", self.clipped, self.K, m)
-        self.low, self.high = _f32("low", low, 1), _f32("high", high, 1)
-        _shape("low", self.low, m)
-        _shape("high", self.high, m)
-        if stride < self.K or offset < 0 or offset + self.K > stride:
-            raise ValueError(f"stride={stride}, offset={offset}: rows t*stride + offset .. "
-                             f"+ {self.K} - 1 must not overlap from one step to the next")
-        self.stride, self.offset = stride, offset
+        self._bind_rows(raw_obs, s, cos, sin, mu, values, actions, noise, low, high, clipped,
+                        stride, offset)
 
     def __call__(self, Py_ssize_t t, obs):
-        cdef Py_ssize_t r = t * self.stride + self.offset
+        cdef Py_ssize_t r = self._step_rows(t, obs)
         cdef int K = self.K, n = self.n, D = self.D, m = self.m
-        if t < 0 or r + K > self.N:
-            raise ValueError(f"step {t} is outside the buffer")
-        _step_obs(self.raw, r, K, n, obs)
         cdef double *raw = <double *>cnp.PyArray_DATA(self.raw) + r * n
         cdef float *mu = _p(self.muo) + r * m
         cdef float *a = _p(self.acts) + r * m

@@ -412,7 +412,7 @@ cdef class Q15Model:
         return mu, (int(V) if self.has_critic else None)
 
 
-cdef class Q15StepSampler:
+cdef class Q15StepSampler(_StepRows):
     """The int16 collection step of one Q15Model over one rollout buffer, in C: what
     hdpg.forward.ViewSampler computes over the int16 forward pass with NumPy, in the
     same operations (the same bits), with every array checked once, here.
@@ -426,9 +426,7 @@ cdef class Q15StepSampler:
     exact or rounded once), actions = mu + noise and clipped = min(max(actions, low),
     high). KernelError (STATUS_NONFINITE) when obs holds NaN or inf."""
     cdef Q15Model model
-    cdef cnp.ndarray raw, so, co, sno, muo, vo, acts, noise, low, high, clipped
     cdef cnp.ndarray mu_q, V_q, s_q, c_q, sn_q
-    cdef int K, n, D, m, N, stride, offset
     cdef float s_scale
 
     def __init__(self, Q15Model model, raw_obs, s, cos, sin, mu, values, actions,
@@ -439,29 +437,8 @@ cdef class Q15StepSampler:
         self.n, self.D, self.m = model.n, model.D, model.m
         cdef int n = self.n, D = self.D, m = self.m
         self.s_scale = <float>(2.0 ** -model.model.s_frac)
-        self.raw = _check("raw_obs", raw_obs, cnp.NPY_FLOAT64, 2, True)
-        self.N = self.raw.shape[0]
-        cdef int N = self.N
-        _shape("raw_obs", self.raw, N, n)
-        self.so = _out("s", s, cnp.NPY_FLOAT32, N, n)
-        self.co = _out("cos", cos, cnp.NPY_FLOAT32, N, D)
-        self.sno = _out("sin", sin, cnp.NPY_FLOAT32, N, D)
-        self.muo = _out("mu", mu, cnp.NPY_FLOAT32, N, m)
-        self.vo = _out("values", values, cnp.NPY_FLOAT32, N)
-        self.acts = _out("actions", actions, cnp.NPY_FLOAT32, N, m)
-        self.noise = _check("noise", noise, cnp.NPY_FLOAT32, 2)
-        _shape("noise", self.noise, N, m)
-        self.clipped = _check("clipped", clipped, cnp.NPY_FLOAT32, 2, True)
-        self.K = self.clipped.shape[0]
-        _shape("clipped", self.clipped, self.K, m)
-        self.low = _check("low", low, cnp.NPY_FLOAT32, 1)
-        self.high = _check("high", high, cnp.NPY_FLOAT32, 1)
-        _shape("low", self.low, m)
-        _shape("high", self.high, m)
-        if stride < self.K or offset < 0 or offset + self.K > stride:
-            raise ValueError(f"stride={stride}, offset={offset}: rows t*stride + offset .. "
-                             f"+ {self.K} - 1 must not overlap from one step to the next")
-        self.stride, self.offset = stride, offset
+        self._bind_rows(raw_obs, s, cos, sin, mu, values, actions, noise, low, high, clipped,
+                        stride, offset)
         cdef int K = self.K
         self.mu_q = np.empty((K, m), np.int32)
         self.V_q = np.empty(K, np.int32)
@@ -470,11 +447,8 @@ cdef class Q15StepSampler:
         self.sn_q = np.empty((K, D), np.int16)
 
     def __call__(self, Py_ssize_t t, obs):
+        cdef Py_ssize_t r = self._step_rows(t, obs)
         cdef int K = self.K, n = self.n, D = self.D, m = self.m
-        cdef Py_ssize_t r = t * self.stride + self.offset
-        if t < 0 or r + K > self.N:
-            raise ValueError(f"step {t} is outside the buffer")
-        _step_obs(self.raw, r, K, n, obs)
         cdef double *raw = _f64(self.raw) + r * n
         cdef float *so = <float *>cnp.PyArray_DATA(self.so) + r * n
         cdef float *co = <float *>cnp.PyArray_DATA(self.co) + r * D
