@@ -100,6 +100,20 @@ M4_STACK ?= 1536
 M4_DIMS ?= -DOBS_DIM=17 -DACT_DIM=6
 M4 = $(BUILD)/m4
 
+# The linker script of a Cortex-M4 image (flash, RAM, the stack's bytes):
+# $(call m4_ld,FLASH,RAM,STACK) > file.
+m4_ld = printf '%s\n' 'MEMORY {' \
+	  '  FLASH (rx) : ORIGIN = 0x08000000, LENGTH = $(1)' \
+	  '  RAM (rwx) : ORIGIN = 0x20000000, LENGTH = $(2)' '}' \
+	  'ENTRY(Reset_Handler)' 'SECTIONS {' \
+	  '  .text : { KEEP(*(.isr_vector)) *(.text*) *(.rodata*) . = ALIGN(8); } > FLASH' \
+	  '  .ARM.exidx : { *(.ARM.exidx*) } > FLASH' \
+	  '  _sidata = LOADADDR(.data);' \
+	  '  .data : { . = ALIGN(4); _sdata = .; *(.data*) . = ALIGN(4); _edata = .; } > RAM AT > FLASH' \
+	  '  .bss (NOLOAD) : { . = ALIGN(4); _sbss = .; *(.bss*) *(COMMON) . = ALIGN(4); _ebss = .; } > RAM' \
+	  '  .stack (NOLOAD) : { . = ALIGN(8); . = . + $(3); _estack = .; } > RAM' \
+	  '}'
+
 $(M4):
 	mkdir -p $(M4)
 
@@ -110,17 +124,7 @@ $(M4)/libhdpg_m4.a: $(LIB_SRC:%.c=$(M4)/%.o)
 	$(AR) rcs $@ $^
 
 $(M4)/cortex_m4.ld: Makefile | $(M4)
-	printf '%s\n' 'MEMORY {' \
-	  '  FLASH (rx) : ORIGIN = 0x08000000, LENGTH = $(M4_FLASH)' \
-	  '  RAM (rwx) : ORIGIN = 0x20000000, LENGTH = $(M4_RAM)' '}' \
-	  'ENTRY(Reset_Handler)' 'SECTIONS {' \
-	  '  .text : { KEEP(*(.isr_vector)) *(.text*) *(.rodata*) . = ALIGN(8); } > FLASH' \
-	  '  .ARM.exidx : { *(.ARM.exidx*) } > FLASH' \
-	  '  _sidata = LOADADDR(.data);' \
-	  '  .data : { . = ALIGN(4); _sdata = .; *(.data*) . = ALIGN(4); _edata = .; } > RAM AT > FLASH' \
-	  '  .bss (NOLOAD) : { . = ALIGN(4); _sbss = .; *(.bss*) *(COMMON) . = ALIGN(4); _ebss = .; } > RAM' \
-	  '  .stack (NOLOAD) : { . = ALIGN(8); . = . + $(M4_STACK); _estack = .; } > RAM' \
-	  '}' > $@
+	$(call m4_ld,$(M4_FLASH),$(M4_RAM),$(M4_STACK)) > $@
 
 # MODEL_C and OBS are paths as the user gave them: relative to the folder make
 # was started in ($(PWD), which `make -C csrc` leaves unchanged), or absolute.
@@ -206,17 +210,7 @@ $(M4_LEARN)/libhdpg_m4_learn.a: $(LIB_SRC:%.c=$(M4_LEARN)/%.o)
 	$(AR) rcs $@ $^
 
 $(M4_LEARN)/m4_learn.ld: Makefile | $(M4_LEARN)
-	printf '%s\n' 'MEMORY {' \
-	  '  FLASH (rx) : ORIGIN = 0x08000000, LENGTH = $(M4_LEARN_FLASH)' \
-	  '  RAM (rwx) : ORIGIN = 0x20000000, LENGTH = $(M4_LEARN_RAM)' '}' \
-	  'ENTRY(Reset_Handler)' 'SECTIONS {' \
-	  '  .text : { KEEP(*(.isr_vector)) *(.text*) *(.rodata*) . = ALIGN(8); } > FLASH' \
-	  '  .ARM.exidx : { *(.ARM.exidx*) } > FLASH' \
-	  '  _sidata = LOADADDR(.data);' \
-	  '  .data : { . = ALIGN(4); _sdata = .; *(.data*) . = ALIGN(4); _edata = .; } > RAM AT > FLASH' \
-	  '  .bss (NOLOAD) : { . = ALIGN(4); _sbss = .; *(.bss*) *(COMMON) . = ALIGN(4); _ebss = .; } > RAM' \
-	  '  .stack (NOLOAD) : { . = ALIGN(8); . = . + $(M4_LEARN_STACK); _estack = .; } > RAM' \
-	  '}' > $@
+	$(call m4_ld,$(M4_LEARN_FLASH),$(M4_LEARN_RAM),$(M4_LEARN_STACK)) > $@
 
 $(M4_LEARN_ELF): embed/main_m4_learn.c embed/m4_startup.h $(M4_LEARN)/envs/pendulum_learn.o $(M4_LEARN)/envs/pendulum.o $(M4_LEARN)/libhdpg_m4_learn.a $(M4_LEARN)/m4_learn.ld $(HEADERS) $(ENV_HEADERS)
 	$(M4_CC) $(M4_LEARN_CFLAGS) -DSEED=$(SEED) -DSTEPS=$(STEPS) -c embed/main_m4_learn.c \
