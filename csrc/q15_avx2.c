@@ -523,13 +523,7 @@ void hdpg_q15_avx2_critic_update(int32_t *W_re, int32_t *W_im, const int16_t *co
     int64_t B = (int64_t)1 << 31;
     for (int r = 0; r < count; r++) {
         const size_t tn = r + 1 < count ? (rows ? (size_t)rows[r + 1] : (size_t)(r + 1)) : t;
-        if (r + 2 < count) { /* a shuffled order defeats the hardware prefetcher */
-            const size_t t2 = rows ? (size_t)rows[r + 2] : (size_t)(r + 2);
-            for (size_t off = 0; off < Dz; off += 32) {
-                __builtin_prefetch(cos_q + t2 * Dz + off);
-                __builtin_prefetch(sin_q + t2 * Dz + off);
-            }
-        }
+        q15_prefetch_ahead(cos_q, sin_q, rows, r, count, Dz);
         const int64_t g = q15_critic_g(acc, R_q[t], step_q, w_frac);
         const int64_t rmax = (((g < 0 ? -g : g) << 15) >> us) + 1;
         if (B + rmax > INT32_MAX)

@@ -84,6 +84,20 @@ static inline int32_t q15_critic_w(int32_t W, int64_t g, int16_t x, int us)
     return q15_sat32((int64_t)W + q15_rsr64(g * x, us));
 }
 
+/* Ask for visit r + 2's row of cos_q and sin_q (D int16 each) to be brought
+ * into cache: a shuffled order defeats the hardware prefetcher. */
+static inline void q15_prefetch_ahead(const int16_t *cos_q, const int16_t *sin_q,
+                                      const int64_t *rows, int r, int count, size_t D)
+{
+    if (r + 2 >= count)
+        return;
+    const size_t t2 = rows ? (size_t)rows[r + 2] : (size_t)(r + 2);
+    for (size_t off = 0; off < D; off += 32) {
+        __builtin_prefetch(cos_q + t2 * D + off);
+        __builtin_prefetch(sin_q + t2 * D + off);
+    }
+}
+
 /* The shifts us = 45 - w_frac the AVX2 update covers (q15_avx2.c). */
 #define Q15_AVX2_US_MIN 16
 #define Q15_AVX2_US_MAX 32

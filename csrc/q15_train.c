@@ -66,13 +66,7 @@ static void critic_update_portable(int32_t *W_re, int32_t *W_im, const int16_t *
     for (int r = 0; r < count; r++) {
         const size_t t = rows ? (size_t)rows[r] : (size_t)r;
         const int16_t *restrict c = cos_q + t * D, *restrict s = sin_q + t * D;
-        if (r + 2 < count) { /* a shuffled order defeats the hardware prefetcher */
-            const size_t t2 = rows ? (size_t)rows[r + 2] : (size_t)(r + 2);
-            for (size_t off = 0; off < (size_t)D; off += 32) {
-                __builtin_prefetch(cos_q + t2 * D + off);
-                __builtin_prefetch(sin_q + t2 * D + off);
-            }
-        }
+        q15_prefetch_ahead(cos_q, sin_q, rows, r, count, (size_t)D);
         int64_t acc = 0;
         for (int d = 0; d < D; d++)
             acc += (int64_t)c[d] * W_re[d] + (int64_t)s[d] * W_im[d];
