@@ -81,6 +81,45 @@ def config_overrides(kwargs):
     return out
 
 
+def _is_hyperparams_file(item):
+    import os
+    return os.path.isfile(item) or item.endswith(".toml") or ":" not in item
+
+
+hyperparams_option = click.option(
+    "--hyperparams", "hyperparams", multiple=True, metavar="FILE|KEY:VALUE",
+    help="Hyperparameters from a file (TOML tables by env, the format of the per-env "
+         "defaults hdpg ships and of `hdpg tune --out`; the env's table is applied) or as "
+         "rl-zoo3's key:value items (e.g. --hyperparams lr:3e-4); repeat for more. Over "
+         "the preset and the per-env defaults, under explicit options; config.json "
+         "records what was applied.")
+
+
+def resolve_hyperparams(items, env_id):
+    """``(values, record)`` of the --hyperparams given: the env's table of each file, then
+    the key:value items (later ones win); ``record`` says where each came from, for
+    config.json. A file that cannot be read, has no table for the env, or names an
+    unknown hyperparameter is a BadParameter."""
+    from hdpg.config import check_values, read_hyperparams
+    from hdpg.hyperparams import HyperparamsError, lookup, parse_items
+    values, record = {}, []
+    try:
+        for item in items:
+            if _is_hyperparams_file(item):
+                table, got = lookup(read_hyperparams(item), env_id)
+                if table is None:
+                    raise HyperparamsError(f"{item} has no table for {env_id} (a table is "
+                                           f"named after an env id or its family)")
+                record.append({"file": item, "table": table, "values": got})
+            else:
+                got = parse_items([item], check_values)
+                record.append({"item": item, "values": got})
+            values.update(got)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="--hyperparams") from None
+    return values, record
+
+
 def build_config(preset, overrides, env_id=None):
     """HDPGConfig from a preset, the env's defaults and explicit options; a bad value is a
     BadParameter."""

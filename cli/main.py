@@ -19,6 +19,7 @@ COMMANDS = {
     "export": ("export", "export", "A model -> the embeddable C runtime's binary or C array."),
     "bench": ("bench", "bench", "Speed, int16-vs-float32 accuracy and cost of the kernels."),
     "sweep": ("sweep", "sweep", "Train over a grid of envs, D, seeds, hyperparameters; Ray."),
+    "tune": ("tune", "tune", "Search hyperparameters with Optuna: resumable, parallel, Ray."),
 }
 
 

@@ -12,7 +12,8 @@ import click
 from hdpg.callbacks import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_EVERY
 
 from ._options import (SectionedCommand, build_config, config_options, config_overrides,
-                       env_options, make_env_or_fail, seed_option)
+                       env_options, hyperparams_option, make_env_or_fail, resolve_hyperparams,
+                       seed_option)
 
 
 def _write_curve(run, say_why=True):
@@ -58,10 +59,11 @@ def _write_curve(run, say_why=True):
               help="Write each update's figures as TensorBoard scalars (SB3's tags) to "
                    "DIR/HDPG_k; a resumed run continues the last k. Needs a writer: pip "
                    "install 'hdpg[tensorboard]'.")
+@hyperparams_option
 @config_options
 def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
           checkpoint_every, threads, eval_every, eval_episodes, quiet, tensorboard_log, preset,
-          **kwargs):
+          hyperparams, **kwargs):
     """Train HDPG on ENV and write a run folder.
 
     The folder gets model.npz (atomically, every --checkpoint-every updates and at
@@ -78,8 +80,14 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
       hdpg train --env Hopper-v4 --eval-every 50000 --eval-episodes 10
       hdpg train --env HalfCheetah-v4 --eval-every 0     # no evaluation
       hdpg train --env my_envs:Reach-v0 --env-kwargs target:0.5   # an env of yours
+      hdpg train --env Hopper-v4 --hyperparams best.toml    # a file of hdpg tune --out
+      hdpg train --env Hopper-v4 --hyperparams lr:3e-4 --hyperparams epochs:5
     """
-    overrides = config_overrides(kwargs)
+    from_files, hyperparams_record = resolve_hyperparams(hyperparams, env_id)
+    overrides = {**from_files, **config_overrides(kwargs)}
+    for r in hyperparams_record:
+        source = f"{r['file']} [{r['table']}]" if "file" in r else r["item"]
+        click.echo(f"{env_id}: --hyperparams {source}: {_options_text(r['values'])}", err=True)
     cfg = build_config(preset, overrides, env_id)
     dim = cfg.dim_for(env_id)
     name = env_id.rpartition(":")[2]  # without the module of "module:EnvId"
@@ -117,7 +125,8 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
         model.tensorboard_log = tensorboard_log
         run.write_config(model, steps, preset=preset, num_envs=num_envs, command=sys.argv,
                          eval={"every": eval_every, "episodes": eval_episodes, "seed": 0},
-                         env_kwargs=env_kwargs, gym_packages=gym_packages)
+                         env_kwargs=env_kwargs, gym_packages=gym_packages,
+                         hyperparams=_applied(preset, env_id, overrides, hyperparams_record))
         resume_cmd = (f"hdpg train --env {env_id} --steps {steps} --out {out} --resume"
                       + (f" --num-envs {num_envs}" if num_envs > 1 else ""))
         _train(run, model, steps, resume_cmd, checkpoint_every=checkpoint_every,
@@ -191,18 +200,37 @@ def _resume(run, env, env_id, cfg, overrides):
     return model
 
 
+def _per_env(preset, env_id, overrides):
+    """The per-env defaults that apply (those the options given do not override)."""
+    from hdpg.config import env_defaults
+    if preset != "default":
+        return {}
+    return {k: v for k, v in env_defaults(env_id)[1].items() if k not in overrides}
+
+
+def _applied(preset, env_id, overrides, record):
+    """config.json's account of where the hyperparameters that differ from the preset came
+    from: the shipped per-env defaults applied, and each --hyperparams file or item."""
+    from hdpg.config import env_defaults
+    table = env_defaults(env_id)[0] if preset == "default" else None
+    return {"per_env_defaults": {"table": table,
+                                 "values": _per_env(preset, env_id, overrides)},
+            "given": record}
+
+
+def _options_text(values):
+    return ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in values.items())
+
+
 def _start(run, env, env_id, cfg, dim, seed, preset, overrides):
     """A new model in a new run folder, saying which defaults were chosen for the env."""
     from hdpg.agent import HDPG
-    from hdpg.config import ENV_DEFAULTS, env_family
     if cfg.dim is None:
         click.echo(f"{env_id}: D = {dim} (the default for this env; --dim to change)", err=True)
-    per_env = {k: v for k, v in ENV_DEFAULTS.get(env_family(env_id), {}).items()
-               if k not in overrides} if preset == "default" else {}
+    per_env = _per_env(preset, env_id, overrides)
     if per_env:
-        click.echo(f"{env_id}: per-env defaults " + ", ".join(
-            f"--{k.replace('_', '-')} {v}" for k, v in per_env.items())
-            + " (docs/algorithm.md)", err=True)
+        click.echo(f"{env_id}: per-env defaults {_options_text(per_env)} (hdpg/hyperparams.toml; "
+                   f"docs/algorithm.md)", err=True)
     try:
         run.create()
     except OSError as e:  # a parent that is not a folder, a read-only place, /proc...

@@ -25,39 +25,19 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, Optional, Tuple
 
+from . import hyperparams
+from .hyperparams import env_family  # noqa: F401 - the name the package has long used
+
 # Hypervector dimension by environment family when --dim is not given: the
 # paper's D for its two tasks, 1000 otherwise.
 DIM_BY_ENV = {"HalfCheetah": 1000, "Walker2d": 1500, "Pendulum": 500}
 DEFAULT_DIM = 1000
 
-# Per-env differences from the "default" preset, chosen by env family (the part
-# of the id before "-v"); explicit options override them. See docs/algorithm.md
-# for the measurements behind each entry.
-ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {
-    # Walker2d-v4, D = 1500, seeds 0-4 at 1M (docs/algorithm.md, "Five seeds, third
-    # session"): the running return-std reward scaling with σ halving every 450k steps
-    # instead of 300k gave a training IQM of 3713 (worst seed 2610) and a deterministic
-    # IQM of 4227 with 14% of episodes falling, against 3120 (2646) and 3512 with 22% for
-    # the global defaults. On HalfCheetah it cost 4% of IQM (4985 against 5209), so it
-    # is Walker2d's alone. (An earlier entry, {"critic_target": "mc", "epochs": 20},
-    # chosen on three seeds, lost on five: IQM 2067, 82% falls, and was removed.)
-    "Walker2d": {"reward_scale": "return_std", "sigma_half_life": 450_000.0},
-    # Pendulum-v1 (the swing-up), D = 500: at the global defaults the
-    # 100-episode mean is -962 after 150k steps (random play: about -1200); a short
-    # horizon (gamma 0.9: the reward is the pose now), a 30x rate, updates every 1000
-    # steps and bandwidth 1 (3 observation components on [-1, 1] and [-8, 8]) learn the
-    # swing-up in ~60k steps. The rate stays annealed: without it seed 0 peaked at -193
-    # and fell back to -466 by 200k. Five seeds at 200k: docs/results.md, "Pendulum".
-    "Pendulum": {"gamma": 0.9, "lr": 3e-3, "update_every": 1000, "bandwidth": 1.0},
-}
-
-
-def env_family(env_id: Optional[str]) -> Optional[str]:
-    """'Walker2d' for 'Walker2d-v4' (and for 'gymnasium/Walker2d-v5' and
-    'module:Walker2d-v4')."""
-    if not env_id:
-        return None
-    return env_id.rpartition(":")[2].split("/")[-1].split("-v")[0]
+# Per-env differences from the "default" preset: the tables of the hyperparameter
+# file the package ships (hdpg/hyperparams.toml, read at the end of this module),
+# chosen for an env id by hdpg.hyperparams.lookup (its exact id, else its family);
+# explicit options override them. The file says which measurements chose each entry.
+ENV_DEFAULTS: Dict[str, Dict[str, Any]] = {}
 
 
 class Constraint:
@@ -335,7 +315,7 @@ class HDPGConfig:
         ``overrides``."""
         if name not in PRESETS:
             raise ValueError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
-        per_env = ENV_DEFAULTS.get(env_family(env_id), {}) if name == "default" else {}
+        per_env = env_defaults(env_id)[1] if name == "default" else {}
         return cls.from_dict({**PRESETS[name], **per_env, **overrides})
 
 
@@ -370,3 +350,32 @@ PRESETS: Dict[str, Dict[str, Any]] = {
                   lr_anneal=False,
                   lr_sigma_power=0.0, sigma_half_life=30_000.0, critic_shuffle=False),
 }
+
+
+def check_values(values: Dict[str, Any], where: str) -> Dict[str, Any]:
+    """``values`` when every key is an HDPGConfig field and every value is in that field's
+    domain; a ValueError (hdpg.hyperparams.HyperparamsError) naming ``where`` otherwise.
+    The ``check`` of the hyperparameter file readers (hdpg.hyperparams)."""
+    fields = {f.name: f for f in dataclasses.fields(HDPGConfig)}
+    for name, value in values.items():
+        if name not in fields:
+            raise hyperparams.HyperparamsError(f"{where}: unknown hyperparameter {name!r}")
+        try:
+            fields[name].metadata["check"].check(name, value)
+        except ValueError as e:
+            raise hyperparams.HyperparamsError(f"{where}: {e}") from None
+    return values
+
+
+def read_hyperparams(path: str) -> Dict[str, Dict[str, Any]]:
+    """The checked tables of a hyperparameter file (``hdpg train --hyperparams FILE``)."""
+    return hyperparams.read(path, check_values)
+
+
+def env_defaults(env_id: Optional[str]) -> Tuple[Optional[str], Dict[str, Any]]:
+    """``(table, values)``: the per-env defaults that the "default" preset applies to
+    ``env_id`` (:data:`ENV_DEFAULTS`, the exact id's table, else its family's)."""
+    return hyperparams.lookup(ENV_DEFAULTS, env_id)
+
+
+ENV_DEFAULTS.update(read_hyperparams(hyperparams.SHIPPED))

@@ -1,6 +1,7 @@
 """The errors hdpg raises for what a user gave it; every module may import this one
-(it imports nothing of hdpg). Each is a ValueError (or KeyboardInterrupt), so that
-code written against the builtin types keeps working."""
+(it imports nothing of hdpg). Each is a ValueError (or KeyboardInterrupt, or for a
+missing optional dependency a RuntimeError), so that code written against the
+builtin types keeps working."""
 
 
 class EnvError(ValueError):
@@ -18,3 +19,7 @@ class ModelFormatError(ValueError):
 class ForcedStop(KeyboardInterrupt):
     """A second SIGINT during learn(): raised wherever the code was, so the model may be
     part-way through an update; do not checkpoint it."""
+
+
+class MissingExtra(RuntimeError):
+    """An optional dependency is missing; the message says what to install."""

@@ -50,15 +50,22 @@ class ReportError(ValueError):
 
 
 # --------------------------------------------------------------- statistics
+def iqm(values):
+    """The interquartile mean: ``scipy.stats.trim_mean(x, 0.25)`` (NaN for no values)."""
+    from scipy import stats
+    x = np.asarray(values, np.float64)
+    return float(stats.trim_mean(x, 0.25)) if x.size else math.nan
+
+
 def iqm_ci(values, confidence=BOOTSTRAP["confidence"], n_resamples=BOOTSTRAP["n_resamples"],
            random_state=BOOTSTRAP["random_state"]):
     """(IQM, low, high): ``scipy.stats.trim_mean(x, 0.25)`` and its percentile bootstrap
     interval over the values (NaN bounds for fewer than 2 values)."""
     from scipy import stats
     x = np.asarray(values, np.float64)
-    iqm = float(stats.trim_mean(x, 0.25))
+    mid = iqm(x)
     if x.size < 2:
-        return iqm, math.nan, math.nan
+        return mid, math.nan, math.nan
     # scipy >= 1.15 takes rng=, older releases random_state=
     params = inspect.signature(stats.bootstrap).parameters
     rng = ({"rng": np.random.default_rng(random_state)} if "rng" in params
@@ -66,7 +73,7 @@ def iqm_ci(values, confidence=BOOTSTRAP["confidence"], n_resamples=BOOTSTRAP["n_
     res = stats.bootstrap((x,), lambda s, axis=-1: stats.trim_mean(s, 0.25, axis=axis),
                           n_resamples=n_resamples, confidence_level=confidence,
                           method="percentile", vectorized=True, **rng)
-    return iqm, float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return mid, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def over_seeds(seeds, values):

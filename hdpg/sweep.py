@@ -46,6 +46,7 @@ import shutil
 import sys
 import tempfile
 
+from hdpg.errors import MissingExtra  # noqa: F401 - raised here, imported from here too
 from hdpg.fileio import write_json, write_text
 
 # Reward goals of the paper (100-episode mean), by env family.
@@ -55,10 +56,6 @@ SUMMARY_COLUMNS = ["trial", "env", "dim", "seed", "params", "steps", "final_mean
                    "episodes", "wall_s", "steps_per_s", "goal", "goal_steps", "goal_episodes",
                    "goal_wall_s", "actor_s_per_batch", "critic_s_per_batch", "actor_s_total",
                    "critic_s_total"]
-
-
-class MissingExtra(RuntimeError):
-    """An optional dependency is missing; the message says what to install."""
 
 
 class SweepError(ValueError):
@@ -266,7 +263,7 @@ def run_sweep(trials, out, steps, backend="local", workers=None, address=None, t
     if backend not in ("local", "ray"):
         raise SweepError(f"unknown backend {backend!r} (local or ray)")
     if backend == "ray":
-        _import_ray()  # fail before touching the output folder
+        import_ray()  # fail before touching the output folder
     _check_out(out, steps, trials)
     pending = [t for t in trials if not is_done(out, t)]
     done = len(trials) - len(pending)
@@ -322,7 +319,7 @@ def _run_local(pending, out, steps, workers, threads, log):
 
 
 # -------------------------------------------------------------------- Ray
-def _import_ray():
+def import_ray():
     # Tune's default loggers (TensorBoard, CSV, JSON per trial) duplicate our own files.
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
@@ -351,7 +348,7 @@ def _reachable(address, timeout=3.0):
     return None
 
 
-def _init_ray(ray, address, workers):
+def init_ray(ray, address, workers):
     """Join the cluster at ``address``, or start a local instance of ``workers`` CPUs.
 
     A local instance listens on the loopback address only, and Ray's usage statistics
@@ -398,10 +395,10 @@ def _ray_spec_trainable(config):
 
 
 def _run_ray(pending, out, steps, workers, address, threads, log):
-    ray, tune = _import_ray()
+    ray, tune = import_ray()
     started = False
     if not ray.is_initialized():
-        _init_ray(ray, address, workers)
+        init_ray(ray, address, workers)
         started = True
     out_abs = os.path.abspath(out)
     specs = [dict(trial=t, trial_dir=os.path.join(out_abs, t["id"]), steps=steps,

@@ -331,28 +331,28 @@ class FakeRay:
 
 
 def test_a_local_ray_instance_is_on_loopback_with_usage_statistics_off(monkeypatch):
-    from hdpg.sweep import _init_ray
+    from hdpg.sweep import init_ray
     monkeypatch.delenv("RAY_USAGE_STATS_ENABLED", raising=False)
     ray = FakeRay()
-    _init_ray(ray, None, 2)
+    init_ray(ray, None, 2)
     (kw,) = ray.calls
     assert kw["address"] == "local" and kw["_node_ip_address"] == "127.0.0.1"
     assert kw["num_cpus"] == 2 and kw["include_dashboard"] is False
     assert os.environ["RAY_USAGE_STATS_ENABLED"] == "0"
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "1")  # the user's own choice stays
-    _init_ray(FakeRay(), None, 1)
+    init_ray(FakeRay(), None, 1)
     assert os.environ["RAY_USAGE_STATS_ENABLED"] == "1"
 
 
 def test_an_unreachable_ray_address_fails_in_seconds_in_one_line(monkeypatch):
-    from hdpg.sweep import SweepError, _init_ray
+    from hdpg.sweep import SweepError, init_ray
     with socket.socket() as s:  # a port nothing listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     ray = FakeRay()
     t = time.perf_counter()
     with pytest.raises(SweepError, match=f"cannot reach the Ray cluster at 127.0.0.1:{port}"):
-        _init_ray(ray, f"127.0.0.1:{port}", 1)
+        init_ray(ray, f"127.0.0.1:{port}", 1)
     assert time.perf_counter() - t < 5 and ray.calls == []
-    _init_ray(ray, "auto", 1)  # Ray finds "auto" itself
+    init_ray(ray, "auto", 1)  # Ray finds "auto" itself
     assert ray.calls[0]["address"] == "auto"

@@ -1,0 +1,229 @@
+"""hdpg tune: real Optuna studies on SQLite with Pendulum (D = 500, a few thousand steps
+per trial: these test the search, not learning): two jobs, resuming, pruning, the
+written file trained by `hdpg train --hyperparams`, a call killed with SIGKILL in the
+middle of a trial, the search space, bad input, and trials as Ray tasks on a local Ray
+instance (skipped without ray).
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from click.testing import CliRunner
+
+from hdpg.cli.main import main
+from hdpg.tune import DEFAULT_SPACE, TuneError, check_space
+
+optuna = pytest.importorskip("optuna")
+
+ENV = "Pendulum-v1"
+BIN = os.path.dirname(sys.executable)
+TINY = ["--steps", "2000", "--seeds", "2", "--evaluations", "2", "--eval-episodes", "1"]
+
+
+def tune(tmp_path, *args):
+    db = f"sqlite:///{tmp_path / 'study.db'}"
+    return CliRunner().invoke(main, ["tune", "--env", ENV, "--storage", db, "--study", "s",
+                                     "--dir", str(tmp_path / "runs"), *TINY,
+                                     *map(str, args)])
+
+
+def tune_process(tmp_path, *args):
+    """hdpg tune as a command (its jobs' lines reach its own stderr)."""
+    db = f"sqlite:///{tmp_path / 'study.db'}"
+    return subprocess.run([os.path.join(BIN, "hdpg"), "tune", "--env", ENV, "--storage", db,
+                           "--study", "s", "--dir", str(tmp_path / "runs"), *TINY,
+                           *map(str, args)], capture_output=True, text=True, timeout=600)
+
+
+def trials_in(tmp_path, study="s"):
+    s = optuna.load_study(study_name=study, storage=f"sqlite:///{tmp_path / 'study.db'}")
+    return s.get_trials(deepcopy=False)
+
+
+def states(trials):
+    return [t.state.name for t in trials]
+
+
+def test_two_jobs_then_a_second_call_resumes_the_study(tmp_path):
+    r = tune_process(tmp_path, "--trials", 4, "--jobs", 2)
+    assert r.returncode == 0, r.stderr
+    first = trials_in(tmp_path)
+    assert len(first) == 4 and set(states(first)) == {"COMPLETE"}
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("trial ")]
+    assert len(lines) == 4 and all("best" in ln for ln in lines), r.stderr
+    table = r.stdout.splitlines()  # the final table: a header and one row per trial
+    assert table[0].split()[:3] == ["trial", "state", "value"] and len(table) == 5
+    # each trial's seeds are run folders
+    for t in first:
+        for k in range(2):
+            run = tmp_path / "runs" / "s" / f"trial-{t.number:04d}" / f"seed-{k}"
+            assert (run / "progress.csv").is_file() and (run / "config.json").is_file()
+    r = tune(tmp_path, "--trials", 2, "--jobs", 1)
+    assert r.exit_code == 0, r.output
+    again = trials_in(tmp_path)
+    assert len(again) == 6
+    assert [(t.number, t.value, t.params) for t in again[:4]] == \
+        [(t.number, t.value, t.params) for t in first]
+
+
+def test_the_median_pruner_stops_trials_below_the_others(tmp_path):
+    r = tune(tmp_path, "--trials", 8, "--startup-trials", 1)
+    assert r.exit_code == 0, r.output
+    trials = trials_in(tmp_path)
+    pruned = [t for t in trials if t.state.name == "PRUNED"]
+    complete = [t for t in trials if t.state.name == "COMPLETE"]
+    assert pruned and complete, states(trials)
+    full = set(complete[0].intermediate_values)  # 2 evaluations on each of 2 seeds
+    assert len(full) == 4
+    for t in pruned:
+        step = max(t.intermediate_values)
+        assert set(t.intermediate_values) < full  # stopped before its last evaluation
+        so_far = max(v for s, v in t.intermediate_values.items())
+        rivals = [max(v for s, v in o.intermediate_values.items() if s <= step)
+                  for o in complete if o.number < t.number]
+        assert so_far < max(rivals)  # below what the earlier trials had at that step
+    assert sum("pruned (seed" in ln for ln in r.output.splitlines()) == len(pruned)
+
+
+def test_out_file_trains_and_its_values_land_in_config_json(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "best.toml"
+    r = tune(tmp_path, "--trials", 2, "--out", out, "--json")
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.output.strip().splitlines()[-1])
+    best = s["best"]
+    assert best["value"] == max(t["value"] for t in s["trials"] if t["state"] == "complete")
+    r = CliRunner().invoke(main, ["train", "--env", ENV, "--steps", "1000", "--out", "run",
+                                  "--eval-every", "0", "--quiet", "--hyperparams", str(out)])
+    assert r.exit_code == 0, r.output
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    for k, v in best["params"].items():
+        assert config["hyperparameters"][k] == v, k  # exactly: TOML keeps a float's repr
+    given = config["hyperparams"]["given"]
+    assert given == [{"file": str(out), "table": ENV, "values": best["params"]}]
+    # a second tune call may replace the file it wrote, not another file
+    assert tune(tmp_path, "--trials", 1, "--out", out).exit_code == 0
+    other = tmp_path / "mine.toml"
+    other.write_text("[Pendulum]\nlr = 1e-3\n")
+    r = tune(tmp_path, "--trials", 1, "--out", other)
+    assert r.exit_code == 2 and "not written by hdpg tune" in r.output
+    assert other.read_text() == "[Pendulum]\nlr = 1e-3\n"
+
+
+def test_a_killed_call_loses_no_finished_trial_and_the_next_goes_on(tmp_path):
+    db = f"sqlite:///{tmp_path / 'study.db'}"
+    cmd = [os.path.join(BIN, "hdpg"), "tune", "--env", ENV, "--storage", db, "--study", "s",
+           "--dir", str(tmp_path / "runs"), "--trials", "50", "--steps", "20000",
+           "--seeds", "1", "--evaluations", "2", "--eval-episodes", "1", "--pruner", "none"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline:  # until one trial has finished and the next runs
+            time.sleep(0.5)
+            try:
+                now = states(trials_in(tmp_path))
+            except Exception:  # the study is not created yet
+                continue
+            if now.count("COMPLETE") >= 1 and now[-1] == "RUNNING":
+                break
+        else:
+            pytest.fail("no trial finished in time")
+        time.sleep(1.0)  # into the running trial
+        done = [(t.number, t.value) for t in trials_in(tmp_path) if t.state.name == "COMPLETE"]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    after = trials_in(tmp_path)
+    assert [(t.number, t.value) for t in after if t.state.name == "COMPLETE"][:len(done)] == done
+    r = CliRunner().invoke(main, ["tune", "--env", ENV, "--storage", db, "--study", "s",
+                                  "--dir", str(tmp_path / "runs"), "--trials", "1",
+                                  "--steps", "20000", "--seeds", "1", "--evaluations", "2",
+                                  "--eval-episodes", "1", "--pruner", "none"])
+    assert r.exit_code == 0, r.output
+    final = trials_in(tmp_path)
+    assert len(final) == len(after) + 1 and final[-1].state.name == "COMPLETE"
+
+
+def test_the_default_space_lies_in_the_fields_domains():
+    space = check_space(DEFAULT_SPACE)
+    assert space["reward_scale"]["choices"] == ["none", "return_std"]  # the field's own
+    assert set(space) == set(DEFAULT_SPACE)
+
+
+@pytest.mark.parametrize("text,message", [
+    ("[no_such]\nlow = 1\nhigh = 2\n", "unknown hyperparameter 'no_such'"),
+    ("[lr]\nlow = 1e-3\nhigh = 1e-4\n", "lr: empty range"),
+    ("[reward_scale]\nchoices = []\n", "reward_scale: empty range"),
+    ("[gamma]\nlow = 0.5\nhigh = 1.5\n", "gamma=1.5: must be in [0, 1]"),
+    ("[lr]\nlow = 1e-3\n", "lr needs low and high"),
+    ("lr = 3\n", "lr must be a table"),
+])
+def test_a_bad_space_file_is_one_line(tmp_path, text, message):
+    space = tmp_path / "space.toml"
+    space.write_text(text)
+    r = tune(tmp_path, "--trials", 1, "--space", space)
+    assert r.exit_code == 1, r.output
+    last = r.output.strip().splitlines()[-1]
+    assert last.startswith(f"Error: {space}: ") and message in last, r.output
+    assert not (tmp_path / "study.db").exists() or trials_in(tmp_path) == []
+
+
+def test_a_space_file_narrows_the_search(tmp_path):
+    space = tmp_path / "space.toml"
+    space.write_text('[lr]\nlow = 1e-4\nhigh = 2e-4\nlog = true\n[epochs]\nchoices = [2, 3]\n')
+    r = tune(tmp_path, "--trials", 2, "--space", space)
+    assert r.exit_code == 0, r.output
+    for t in trials_in(tmp_path):
+        assert set(t.params) == {"lr", "epochs"}
+        assert 1e-4 <= t.params["lr"] <= 2e-4 and t.params["epochs"] in (2, 3)
+    with pytest.raises(TuneError, match="no hyperparameter"):
+        check_space({})
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--env", "NoSuchEnv-v0"], "unknown env id 'NoSuchEnv-v0'"),
+    (["--trials", "0"], "0 is not in the range x>=1"),
+    (["--storage", "nosuchdb://x"], "cannot open the storage nosuchdb://x"),
+    (["--storage", "sqlite:////proc/no/such.db"], "cannot open the storage"),
+])
+def test_bad_input_is_one_line_and_a_nonzero_exit(tmp_path, args, message):
+    base = {"--env": ENV, "--trials": "1", "--storage": f"sqlite:///{tmp_path / 'x.db'}"}
+    for k, v in zip(args[::2], args[1::2]):
+        base[k] = v
+    r = CliRunner().invoke(main, ["tune", "--dir", str(tmp_path), *TINY,
+                                  *[x for kv in base.items() for x in kv]])
+    assert r.exit_code != 0
+    assert r.exception is None or isinstance(r.exception, SystemExit), r.exception
+    assert message in r.output.strip().splitlines()[-1], r.output
+
+
+def test_a_study_of_another_setting_is_refused(tmp_path):
+    assert tune(tmp_path, "--trials", 1).exit_code == 0
+    r = CliRunner().invoke(main, ["tune", "--env", ENV, "--storage",
+                                  f"sqlite:///{tmp_path / 'study.db'}", "--study", "s",
+                                  "--dir", str(tmp_path / "runs"), "--trials", "1",
+                                  "--steps", "3000", "--seeds", "2"])
+    assert r.exit_code == 1
+    assert "tunes another setting: steps 2000 (not 3000)" in r.output
+
+
+def test_without_optuna_one_line_says_what_to_install(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "optuna", None)  # import optuna -> ImportError
+    r = tune(tmp_path, "--trials", 1)
+    assert r.exit_code == 1
+    assert r.output.strip().splitlines()[-1] == \
+        'Error: hdpg tune needs Optuna: pip install "hdpg[tune]"'
+
+
+def test_trials_as_tasks_on_a_local_ray_instance(tmp_path):
+    pytest.importorskip("ray", reason='the ray extra is not installed (pip install "hdpg[ray]")')
+    r = tune(tmp_path, "--trials", 3, "--jobs", 2, "--address", "local")
+    assert r.exit_code == 0, r.output
+    trials = trials_in(tmp_path)
+    assert len(trials) == 3 and set(states(trials)) == {"COMPLETE"}
