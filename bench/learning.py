@@ -51,6 +51,18 @@ CURVE_COLUMNS = ["env", "seed", "env_steps", "wall_s", "episodes", "mean_return_
                  "eval_return", "eval_std", "eval_falls", "eval_length"]
 
 
+def file_values(path, env_id):
+    """The env's table of a hyperparameter file ({} without a file)."""
+    if not path:
+        return {}
+    from hdpg.config import read_hyperparams
+    from hdpg.hyperparams import lookup
+    table, values = lookup(read_hyperparams(path), env_id)
+    if table is None:
+        sys.exit(f"error: {path} has no table for {env_id}")
+    return values
+
+
 def parse_set(items):
     """--set key=value pairs -> dict with values parsed as JSON where possible."""
     out = {}
@@ -217,6 +229,8 @@ def parse_args(argv=None):
     ap.add_argument("--steps", type=int, default=1_000_000)
     ap.add_argument("--preset", default="default")
     ap.add_argument("--set", nargs="*", help="hyperparameter overrides key=value")
+    ap.add_argument("--hyperparams", metavar="FILE",
+                    help="a hyperparameter file (hdpg tune --out): the env's table, under --set")
     ap.add_argument("--report", type=int, nargs="*", default=[],
                     help="also give each seed's 100-episode mean at these steps (at_STEP)")
     ap.add_argument("--jobs", type=int, default=2, help="seeds trained at once, as processes")
@@ -241,8 +255,9 @@ def main(argv=None):
     if args.summarise:
         print_summary([summarise(out, args.report) for out in args.summarise])
         return 0
+    overrides = {**file_values(args.hyperparams, args.env), **parse_set(args.set)}
     settings = dict(env=args.env, dim=args.dim, steps=args.steps, preset=args.preset,
-                    overrides=parse_set(args.set), eval_episodes=args.eval_episodes,
+                    overrides=overrides, eval_episodes=args.eval_episodes,
                     eval_every=args.eval_every, report=sorted(args.report),
                     command=[sys.argv[0]] + list(sys.argv[1:] if argv is None else argv))
     check_out(args.out, settings)
