@@ -46,7 +46,7 @@ from .errors import MissingExtra
 # (checked by check_space). "log" ranges are sampled on a log scale; "choices"
 # default to the field's own (one_of) choices.
 DEFAULT_SPACE: Dict[str, Dict[str, Any]] = {
-    "lr": {"low": 3e-5, "high": 1e-3, "log": True},
+    "lr": {"low": 3e-5, "high": 3e-3, "log": True},
     "sigma_init": {"low": 0.2, "high": 1.0},
     "sigma_half_life": {"low": 1e5, "high": 1e6, "log": True},
     "bandwidth": {"low": 0.5, "high": 8.0, "log": True},
@@ -296,12 +296,28 @@ def create_study(spec: TuneSpec):
     have = study.user_attrs.get("spec")
     if have is None:
         study.set_user_attr("spec", want)
+        defaults = default_point(spec)
+        if defaults is not None:  # the baseline: the first trial of a new study
+            study.enqueue_trial(defaults, user_attrs={"defaults": True})
     elif have != want:
         diff = ", ".join(f"{k} {have.get(k)!r} (not {want.get(k)!r})" for k in want
                          if have.get(k) != want.get(k))
         raise TuneError(f"study {spec.study!r} in {spec.storage} tunes another setting: "
                         f"{diff}; use another --study")
     return study
+
+
+def default_point(spec: TuneSpec) -> Optional[Dict[str, Any]]:
+    """The env's defaults (what ``hdpg train`` would run) as a point of the space, or None
+    when they lie outside it."""
+    cfg = HDPGConfig.preset("default", env_id=spec.env)
+    point = {name: getattr(cfg, name) for name in spec.space}
+    for name, e in spec.space.items():
+        v = point[name]
+        if ("choices" in e and v not in e["choices"]) or \
+                ("choices" not in e and not e["low"] <= v <= e["high"]):
+            return None
+    return point
 
 
 def _json_round_trip(d):
@@ -315,6 +331,8 @@ def describe(trial) -> str:
     state = trial.state.name.lower()
     if state == "complete":
         head = f"trial {trial.number}: {trial.value:.1f}"
+        if trial.user_attrs.get("defaults"):
+            head += " (the env's defaults)"
     elif state == "pruned":
         k, at = trial.user_attrs.get("pruned_at", ["?", "?"])
         head = f"trial {trial.number}: pruned (seed {k} at {at} steps)"
@@ -413,8 +431,9 @@ def summary(study, spec: TuneSpec) -> Dict[str, Any]:
     for t in study.get_trials(deepcopy=False):
         rows.append(dict(number=t.number, state=t.state.name.lower(), value=t.value,
                          params=dict(t.params), **{k: t.user_attrs[k] for k in
-                                                   ("final_mean_return_100", "eval_return",
-                                                    "pruned_at") if k in t.user_attrs}))
+                                                   ("defaults", "final_mean_return_100",
+                                                    "eval_return", "pruned_at")
+                                                   if k in t.user_attrs}))
     complete = [r for r in rows if r["state"] == "complete"]
     best = max(complete, key=lambda r: r["value"]) if complete else None
     return dict(study=spec.study, storage=spec.storage, setting=spec.identity(), best=best,
@@ -422,11 +441,12 @@ def summary(study, spec: TuneSpec) -> Dict[str, Any]:
 
 
 def format_table(s: Dict[str, Any]) -> str:
-    """The study's trials as a text table, best first, the unfinished last."""
+    """The study's trials as a text table, best first, the unfinished last; the env's
+    defaults (the first trial of a study) marked with a *."""
     rows = sorted(s["trials"], key=lambda r: (r["value"] is None, -(r["value"] or 0)))
     names = sorted({k for r in rows for k in r["params"]})
     head = ["trial", "state", "value"] + names
-    body = [[str(r["number"]), r["state"], "" if r["value"] is None else f"{r['value']:.1f}"]
+    body = [[str(r["number"]) + ("*" if r.get("defaults") else ""), r["state"], "" if r["value"] is None else f"{r['value']:.1f}"]
             + [_short(r["params"][k]) if k in r["params"] else "" for k in names] for r in rows]
     widths = [max(len(x) for x in col) for col in zip(head, *body)]
     return "\n".join("  ".join(x.rjust(w) for x, w in zip(line, widths))

@@ -150,6 +150,18 @@ def test_a_killed_call_loses_no_finished_trial_and_the_next_goes_on(tmp_path):
     assert len(final) == len(after) + 1 and final[-1].state.name == "COMPLETE"
 
 
+def test_a_new_study_starts_from_the_envs_defaults(tmp_path):
+    from hdpg.config import HDPGConfig
+    r = tune(tmp_path, "--trials", 2)
+    assert r.exit_code == 0, r.output
+    first = trials_in(tmp_path)[0]
+    cfg = HDPGConfig.preset("default", env_id=ENV)  # Pendulum's own defaults
+    assert first.user_attrs["defaults"] and first.params == {
+        k: getattr(cfg, k) for k in DEFAULT_SPACE}
+    assert "trial 0: " in r.output and "(the env's defaults)" in r.output
+    assert "0*" in r.output  # marked in the table
+
+
 def test_the_default_space_lies_in_the_fields_domains():
     space = check_space(DEFAULT_SPACE)
     assert space["reward_scale"]["choices"] == ["none", "return_std"]  # the field's own
