@@ -11,8 +11,6 @@ import math
 
 import numpy as np
 
-from . import kernels
-
 LOG_2PI = math.log(2.0 * math.pi)
 
 
@@ -35,12 +33,6 @@ class Actor:
         self.adam_steps = np.zeros(2, np.int64)
 
     # ---- σ ---------------------------------------------------------------
-    def set_sigma(self, sigma):
-        """Set σ (scalar or (m,)), floored at sigma_min."""
-        s = np.maximum(np.broadcast_to(np.asarray(sigma, np.float64), (self.m,)), self.cfg.sigma_min)
-        self.log_sigma[:] = np.log(s)
-        self.sigma32[:] = s
-
     def set_log_sigma(self, log_sigma):
         """Set log σ as it is (a loaded model: no floor applied)."""
         self.log_sigma[:] = log_sigma
@@ -54,12 +46,6 @@ class Actor:
         """log p(μ + σ·ε) for standard-normal noise ε (N x m): no μ needed."""
         return (-0.5 * np.einsum("ij,ij->i", noise, noise)
                 - self.log_sigma.sum() - 0.5 * self.m * LOG_2PI)
-
-    def log_prob(self, X, actions):
-        """log π(actions | X) under the current C and σ, per sample (float64)."""
-        mu = kernels.actor_mean(X, self.C).astype(np.float64)
-        z = (np.asarray(actions, np.float64) - mu) / self.sigma
-        return -0.5 * (z * z).sum(axis=1) - self.log_sigma.sum() - 0.5 * self.m * LOG_2PI
 
     def draw_noise(self, buf, rng):
         """The batch's pre-drawn noise σ·ε and its log-probabilities into ``buf``

@@ -3,8 +3,8 @@
 The statistics are float64 and merged with the parallel form of Welford's
 algorithm (Chan et al.), so merging a batch gives the same mean and variance as
 one pass over all samples; the merge is the learner's (``hdpg_stats_merge``,
-csrc/returns.c), which also runs it after each update, on these same arrays. They are frozen while a batch is collected and while
-the model is updated (docs/algorithm.md), so the act kernel reads a fixed ``mean`` and
+csrc/returns.c), which also runs it after each update, on these same arrays. They
+are frozen while a batch is collected and while the model is updated (docs/algorithm.md), so the act kernel reads a fixed ``mean`` and
 ``inv_std`` (float32 copies kept in step with the float64 state).
 """
 import numpy as np
@@ -43,12 +43,6 @@ class RunningNormalizer:
     def _refresh(self):
         self.mean32[:] = self.mean
         self.inv_std32[:] = 1.0 / np.sqrt(self.var + self.eps)
-
-    def normalize(self, obs):
-        """clip((obs - mean)/std, ±clip) as float32 (what the act kernel computes)."""
-        obs = np.asarray(obs, np.float64)
-        s = (obs.astype(np.float32) - self.mean32) * self.inv_std32 if self.enabled else obs
-        return np.clip(s, -self.clip, self.clip).astype(np.float32)
 
     def state(self):
         return {"obs_mean": self.mean.copy(), "obs_var": self.var.copy(),

@@ -10,10 +10,10 @@ does the same: a shifted reward would change what termination is worth).
 Differences from SB3, both deliberate:
 
 - Statistics are merged once per batch, with the batch's T·K returns, by the
-  parallel (Chan) form of Welford's update (:class:`hdpg.normalizer.RunningNormalizer`
-  with one column), **before** the batch is scaled: the batch is divided by a std
-  that includes its own returns. SB3 merges every step, also before scaling that
-  step's reward, so the two agree up to the granularity of the merge.
+  parallel (Chan) form of Welford's update (``hdpg_stats_merge``, in the learner),
+  **before** the batch is scaled: the batch is divided by a std that includes its
+  own returns. SB3 merges every step, also before scaling that step's reward, so
+  the two agree up to the granularity of the merge.
 - The rewards in the rollout buffer stay raw (the collectors write them and the
   episode returns, hence ``mean_return_100``, are summed from them); the update
   scales a copy for its returns and advantages.
@@ -60,6 +60,3 @@ class RewardScaler:
             self.reset_returns(K)
         return self.returns
 
-    @property
-    def std(self):
-        return float(np.sqrt(self.stats_array[1] + self.eps))

@@ -35,7 +35,9 @@ def test_truncation_bootstrap_is_value_of_final_observation():
     assert len(steps) == len(env.finals) >= 4
     # the critic of this batch (frozen during collection) applied to each final observation
     for t, final in zip(steps, env.finals):
-        s = model.normalizer.normalize(final.reshape(1, -1))
+        norm = model.normalizer  # clip((obs - mean)/std, ±clip) in float32, as the act kernel
+        s = np.clip((final.reshape(1, -1).astype(np.float32) - norm.mean32) * norm.inv_std32,
+                    -norm.clip, norm.clip).astype(np.float32)
         c, si = model.encoder.encode(s)
         v = kernels.critic_value(c, si, model.critic.M_re, model.critic.M_im)
         assert buf.trunc_values[t, 0] == pytest.approx(float(v[0]), rel=1e-5, abs=1e-6)

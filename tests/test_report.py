@@ -134,7 +134,7 @@ def test_report_table_on_stdout(runs):
     assert r.exit_code == 0, r.output
     out = r.output
     assert out.count("| env | seeds × steps |") == 1
-    assert ("| env | seeds × steps | training mean: IQM [95% CI] |")
+    assert "| env | seeds × steps | training mean: IQM [95% CI] |" in out
     assert f"| {ENV}, D = 32 | 2 × 1k | **" in out
     assert "int(0.25 × 2) = 0 trimmed from each end" in out
     assert "2 deterministic episodes of each final model, reset with seeds 7..8" in out
