@@ -429,8 +429,9 @@ def summary(study, spec: TuneSpec) -> Dict[str, Any]:
     """The study as one JSON-able object: its setting, the best trial, every trial."""
     rows = []
     for t in study.get_trials(deepcopy=False):
-        rows.append(dict(number=t.number, state=t.state.name.lower(), value=t.value,
-                         params=dict(t.params), **{k: t.user_attrs[k] for k in
+        complete = t.state.name == "COMPLETE"  # a pruned trial's value is its last report
+        rows.append(dict(number=t.number, state=t.state.name.lower(),
+                         value=t.value if complete else None, params=dict(t.params), **{k: t.user_attrs[k] for k in
                                                    ("defaults", "final_mean_return_100",
                                                     "eval_return", "pruned_at")
                                                    if k in t.user_attrs}))
