@@ -18,7 +18,11 @@ module:
 - hdpg/callbacks.py: progress, logging, checkpoints during learn();
 - hdpg/sb3api.py: SB3's arguments and methods.
 """
+from __future__ import annotations
+
 import collections
+import os
+from typing import Any, Callable, Dict, Optional, Tuple, Union
 
 import numpy as np
 
@@ -35,6 +39,9 @@ from .rewardscale import RewardScaler
 from .sb3api import SB3Methods, learn_callbacks, load_path, parse_args, save_path
 
 __all__ = ["HDPG", "EnvError", "ObservationError", "ForcedStop", "make_env"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+Policy = Callable[[np.ndarray], np.ndarray]
 
 
 def _count(name, value):
@@ -83,9 +90,11 @@ class HDPG(SB3Methods):
         (hdpg.sb3api.SB3_NAMES; SB3's ``HDPG("MlpPolicy", env, ...)`` works too).
     """
 
-    def __init__(self, env, sb3_env=None, dim=None, seed=0, num_envs=1, preset="default",
-                 config=None, vectorization="workers", verbose=0, env_kwargs=None,
-                 **hyperparameters):
+    def __init__(self, env: Any, sb3_env: Any = None, dim: Optional[int] = None, seed: int = 0,
+                 num_envs: int = 1, preset: str = "default",
+                 config: Optional[HDPGConfig] = None, vectorization: str = "workers",
+                 verbose: int = 0, env_kwargs: Optional[Dict[str, Any]] = None,
+                 **hyperparameters: Any) -> None:
         env, dim, num_envs, hyperparameters, tensorboard_log = parse_args(
             env, sb3_env, dim, num_envs, hyperparameters)
         env_id = env if isinstance(env, str) else env_id_of(env)
@@ -108,7 +117,7 @@ class HDPG(SB3Methods):
         self._build(obs_space, act_space, cfg.dim_for(env_id), self.rng)
         self._attach(env, owns)
 
-    def _setup(self, cfg, seed, env_id, verbose=0):
+    def _setup(self, cfg: HDPGConfig, seed: int, env_id: Optional[str], verbose: int = 0) -> None:
         """The state every model has before its arrays exist."""
         self.config = cfg
         self.tensorboard_log = None
@@ -120,10 +129,11 @@ class HDPG(SB3Methods):
         self._owns_env = False
         self.num_envs = 1
         self.num_timesteps = self.num_updates = self.episodes = 0
-        self.recent_returns = collections.deque(maxlen=100)
+        self.recent_returns: collections.deque[float] = collections.deque(maxlen=100)
         # SB3's: {"r", "l"} of the last 100 episodes, the env's own when a Monitor says
-        self.ep_info_buffer = collections.deque(maxlen=100)
-        self.last_stats = {}
+        self.ep_info_buffer: collections.deque[Dict[str, Any]] = collections.deque(maxlen=100)
+        self.last_stats: Dict[str, Any] = {}
+        self.meta: Optional[Dict[str, Any]] = None  # a loaded model's file metadata
 
     def _seed_generators(self, seed):
         """The training generator of ``seed``, and predict's (never training's stream)."""
@@ -169,7 +179,7 @@ class HDPG(SB3Methods):
         self.num_envs = num_envs_of(env)
         self.collector = training.make_collector(self, env)
 
-    def set_env(self, env):
+    def set_env(self, env: Any) -> None:
         """Attach an env (or an env id) to this model; its shapes and bounds must fit."""
         owns = isinstance(env, str)
         if owns:
@@ -180,8 +190,9 @@ class HDPG(SB3Methods):
         self._attach(env, owns)
 
     # --------------------------------------------------------------- learn
-    def learn(self, total_timesteps, callback=None, log_interval=1, tb_log_name="HDPG",
-              reset_num_timesteps=False, progress_bar=False):
+    def learn(self, total_timesteps: Union[int, float], callback: Any = None,
+              log_interval: int = 1, tb_log_name: str = "HDPG",
+              reset_num_timesteps: bool = False, progress_bar: bool = False) -> "HDPG":
         """Train for ``total_timesteps`` more env steps (counted over all envs).
 
         Steps come in batches of ``update_every`` (the last one shorter if needed)
@@ -219,11 +230,12 @@ class HDPG(SB3Methods):
         return bind(norm.mean32, norm.inv_std32, norm.clip, self.actor.C)
 
     @property
-    def mean_return_100(self):
+    def mean_return_100(self) -> float:
         return float(np.mean(self.recent_returns)) if self.recent_returns else float("nan")
 
     # ------------------------------------------------------------- predict
-    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = False) -> Tuple[np.ndarray, Any]:
         """SB3's predict: actions (clipped to the bounds) for one or a batch of observations.
 
         ``observation`` is (n,) or (K, n); returns ``(action, state)`` with action
@@ -238,7 +250,7 @@ class HDPG(SB3Methods):
         action = np.clip(mu, self.act_low, self.act_high).astype(self.action_space.dtype)
         return (action[0] if single else action), state
 
-    def action_mean(self, obs_rows, precision=None):
+    def action_mean(self, obs_rows: Any, precision: Optional[str] = None) -> np.ndarray:
         """μ (K x m, float64) for raw observations (K x n), by the model's backend, or
         with ``precision="float32"`` by the float kernels whatever the backend."""
         try:
@@ -247,7 +259,7 @@ class HDPG(SB3Methods):
         except ValueError as e:
             raise ObservationError(f"observation rejected: {e}") from None
 
-    def policy(self, precision="float32"):
+    def policy(self, precision: str = "float32") -> Policy:
         """A deterministic policy ``f(obs_rows (K x n)) -> actions (K x m)`` at ``precision``:
         "float32" runs the float kernels, "int16" quantises this model (the FPGA
         fixed-point model, docs/fixed-point.md). Actions are clipped to the bounds."""
@@ -261,13 +273,14 @@ class HDPG(SB3Methods):
         raise ValueError(f"unknown precision {precision!r} (float32 or int16)")
 
     # ------------------------------------------------------------ save/load
-    def save(self, path):
+    def save(self, path: PathLike) -> None:
         """Write the model to ``path`` (model.npz format, atomically); a path without a
         suffix gets ".zip", as in SB3."""
         modelio.save_model(save_path(path), *modelio.state_of(self))
 
     @classmethod
-    def load(cls, path, env=None, num_envs=None, **overrides):
+    def load(cls, path: PathLike, env: Any = None, num_envs: Optional[int] = None,
+             **overrides: Any) -> "HDPG":
         """Load a model saved by :meth:`save`; ``overrides`` change hyperparameters.
 
         ``env`` (an env, an id, or None) is attached when given; its shapes must
@@ -298,7 +311,7 @@ class HDPG(SB3Methods):
             self.set_env(env)
         return self
 
-    def close(self):
+    def close(self) -> None:
         """Close the env if this model made it."""
         if self.env is not None and self._owns_env:
             try:

@@ -268,8 +268,9 @@ class HDPGConfig:
         """D for this env: the explicit ``dim``, else the per-env default."""
         if self.dim is not None:
             return self.dim
-        for family, d in DIM_BY_ENV.items():
-            if env_family(env_id) and env_family(env_id).startswith(family):
+        family = env_family(env_id)
+        for prefix, d in DIM_BY_ENV.items():
+            if family and family.startswith(prefix):
                 return d
         return DEFAULT_DIM
 

@@ -15,7 +15,7 @@ Walker2d falling, the pendulum tipping over) rather than the time limit
 counts as a fall: the env said it ended.
 """
 import dataclasses
-from typing import Tuple
+from typing import Any, Callable, Dict, Tuple
 
 import numpy as np
 
@@ -34,35 +34,36 @@ class EvalResult:
     seed: int = 0                 # episode i was reset with seed + i
 
     @property
-    def episodes(self):
+    def episodes(self) -> int:
         return len(self.returns)
 
     @property
-    def falls(self):
+    def falls(self) -> int:
         """Episodes that ended before the time limit (``terminated``)."""
         return int(sum(self.terminated))
 
     @property
-    def mean(self):
+    def mean(self) -> float:
         return float(np.mean(self.returns))
 
     @property
-    def std(self):
+    def std(self) -> float:
         """Population standard deviation of the returns (ddof 0, as ``hdpg eval`` always gave)."""
         return float(np.std(self.returns))
 
     @property
-    def mean_length(self):
+    def mean_length(self) -> float:
         return float(np.mean(self.lengths))
 
-    def to_dict(self):
+    def to_dict(self) -> Dict[str, Any]:
         """Plain numbers and lists, for JSON."""
         return dict(episodes=self.episodes, seed=self.seed, mean_return=self.mean,
                     std_return=self.std, returns=list(self.returns), lengths=list(self.lengths),
                     falls=self.falls, mean_length=self.mean_length)
 
 
-def evaluate(policy, env, episodes, seed=0):
+def evaluate(policy: Callable[[np.ndarray], np.ndarray], env: Any, episodes: int,
+             seed: int = 0) -> EvalResult:
     """Play ``episodes`` episodes of ``policy`` (rows -> actions) on ``env`` (one
     gymnasium env, not a vector env); episode i is reset with ``seed + i``.
 

@@ -19,7 +19,7 @@ master copy is then loaded from ``M_re``/``M_im``.
 import json
 import os
 import zipfile
-from typing import Any, Callable, NamedTuple, Optional, Tuple
+from typing import Any, Callable, Dict, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 
@@ -30,6 +30,10 @@ from .fileio import atomic_write
 FORMAT_NAME = "hdpg-model"
 FORMAT_VERSION = 1
 META_KEY = "__meta__"
+
+Arrays = Dict[str, np.ndarray]
+MetaDict = Dict[str, Any]
+PathLike = Union[str, "os.PathLike[str]"]
 
 
 class Array(NamedTuple):
@@ -96,7 +100,7 @@ def _set_projection_seed(md, v):
         raise ModelFormatError(str(e)) from None
 
 
-def _scaler_stat(i):
+def _scaler_stat(i: int) -> Tuple[Callable, Callable]:
     """Row getter/setter of statistic i (mean, var, count) of the reward scaler."""
     def get(md):
         return np.array(md.reward_scaler.stats()[i], np.float64)
@@ -226,14 +230,14 @@ def _present(spec, config):
     return spec.when is None or spec.when(config)
 
 
-def state_of(model):
+def state_of(model: Any) -> Tuple[Arrays, MetaDict]:
     """(arrays, meta) of ``model``, as :func:`save_model` writes them."""
     config = model.config.to_dict()
     arrays = {a.name: a.get(model) for a in ARRAYS if _present(a, config)}
     return arrays, {k.name: k.get(model) for k in META}
 
 
-def spaces_of(arrays):
+def spaces_of(arrays: Arrays) -> Tuple[Any, Any]:
     """The (observation, action) Box spaces a model's arrays describe."""
     import gymnasium as gym
     obs = gym.spaces.Box(arrays["obs_low"], arrays["obs_high"], dtype=np.float64)
@@ -242,7 +246,7 @@ def spaces_of(arrays):
     return obs, act
 
 
-def restore(model, arrays, meta):
+def restore(model: Any, arrays: Arrays, meta: MetaDict) -> None:
     """Set ``model``'s state from validated ``arrays`` and ``meta``. The model must
     have been built with the file's sizes and config; rows without a setter were
     used to build it (or are derived)."""
@@ -255,15 +259,15 @@ def restore(model, arrays, meta):
             k.set(model, meta[k.name])
 
 
-def save_model(path, arrays, meta):
+def save_model(path: PathLike, arrays: Arrays, meta: MetaDict) -> None:
     """Write ``arrays`` and ``meta`` to ``path`` atomically (hdpg.fileio)."""
-    payload = dict(arrays)
+    payload: Dict[str, Any] = dict(arrays)
     payload[META_KEY] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), np.uint8)
     with atomic_write(path, "wb") as f:
         np.savez(f, **payload)
 
 
-def load_model(path):
+def load_model(path: PathLike) -> Tuple[Arrays, MetaDict]:
     """Read and validate a model file; return ``(arrays, meta)``.
 
     Raises FileNotFoundError when there is no file and ModelFormatError for
@@ -298,7 +302,7 @@ def load_model(path):
     return data, meta
 
 
-def validate(arrays, meta, where="model"):
+def validate(arrays: Arrays, meta: Any, where: str = "model") -> None:
     """Check keys, version, shapes, dtypes and finiteness; raise ModelFormatError."""
     if not isinstance(meta, dict):
         raise ModelFormatError(f"{where}: metadata is not a JSON object")
