@@ -14,7 +14,6 @@ Metadata lives in pyproject.toml; this file only knows how to compile.
 import glob
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 
@@ -29,8 +28,9 @@ CSRC = sorted(os.path.relpath(p, HERE) for p in glob.glob(os.path.join(HERE, "cs
 # -fno-wrapv undoes Python's own -fwrapv, which stops gcc vectorising the
 # kernels' reductions (actor_mean 10x slower, measured); csrc never relies on
 # signed overflow (the int16 kernels wrap in unsigned types).
-BASE_FLAGS = ["-O3", "-std=c99", "-fno-wrapv", "-fno-math-errno", "-fno-trapping-math", "-Wall", "-Wextra",
-              "-Wno-unused-function", "-Werror=implicit-function-declaration"]
+BASE_FLAGS = ["-O3", "-std=c99", "-fno-wrapv", "-fno-math-errno", "-fno-trapping-math",
+              "-Wall", "-Wextra", "-Wno-unused-function",
+              "-Werror=implicit-function-declaration"]
 
 
 def _compiler_accepts(compiler, flags):
@@ -60,7 +60,8 @@ class BuildExt(build_ext):
         if omp:
             print("hdpg: building with OpenMP (-fopenmp)", file=sys.stderr)
         elif want:
-            print("hdpg: compiler does not take -fopenmp; building the serial kernels", file=sys.stderr)
+            print("hdpg: compiler does not take -fopenmp; building the serial kernels",
+                  file=sys.stderr)
         else:
             print("hdpg: HDPG_OPENMP=0; building the serial kernels", file=sys.stderr)
         for ext in self.extensions:

@@ -1,7 +1,7 @@
 """Kernel speed: ns per sample of each float32 kernel beside the same math in NumPy,
 and how far each is from this machine's own limits.
 
-    python bench/bench_kernels.py                    # D=1500 n=17 m=6, batch 250 and 3000, 1 and 2 threads
+    python bench/bench_kernels.py             # D=1500 n=17 m=6, batch 250 and 3000, 1 and 2 threads
     python bench/bench_kernels.py --markdown         # the table of docs/performance.md
     python bench/bench_kernels.py --simd all         # one table per SIMD path this CPU has
 
@@ -239,7 +239,8 @@ def check(p):
     c, s = K.encode(p["S"], p["H"], p["B"])
     nc, ns = np_encode(p)
     assert np.abs(c - nc).max() < 1e-4 and np.abs(s - ns).max() < 1e-4
-    g, loss = K.actor_grad(p["cos_P"], p["actions"], p["logp_old"], p["adv"], p["C"], p["sigma"], 0.2)
+    g, loss = K.actor_grad(p["cos_P"], p["actions"], p["logp_old"], p["adv"], p["C"],
+                           p["sigma"], 0.2)
     ng, nloss = np_actor_grad(p)
     assert np.allclose(g, ng, rtol=1e-3, atol=1e-5 * np.abs(ng).max()) and abs(loss - nloss) < 1e-4
 
@@ -260,7 +261,7 @@ def measure(args, threads):
             if name == "critic_update" and N > 1000:
                 # The NumPy loop is per sample: time it on a slice, per sample.
                 sub = problem(300, args.obs_dim, args.dim, args.act_dim)
-                numpy_ns[name] = best_ns(lambda: np_critic_update(sub), 0.5) / 300
+                numpy_ns[name] = best_ns(lambda sub=sub: np_critic_update(sub), 0.5) / 300
             else:
                 numpy_ns[name] = best_ns(nfn) / per
         for name, (cfn, _, per) in kernels.items():
@@ -312,7 +313,8 @@ def table(args, path, unset):
         env = {k: v for k, v in os.environ.items() if k not in BLAS_ENV}
         env.update(OMP_NUM_THREADS=str(t), OPENBLAS_NUM_THREADS=str(t), MKL_NUM_THREADS=str(t),
                    HDPG_SIMD=path)
-        cmd = [sys.executable, os.path.abspath(__file__), "--worker", str(t), "--dim", str(args.dim),
+        cmd = [sys.executable, os.path.abspath(__file__), "--worker", str(t),
+               "--dim", str(args.dim),
                "--obs-dim", str(args.obs_dim), "--act-dim", str(args.act_dim),
                "--batches", *map(str, args.batches)]
         out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout

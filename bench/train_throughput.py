@@ -17,7 +17,7 @@ DEFAULT_EVAL_EVERY training steps.
     python bench/train_throughput.py --env Walker2d-v4 --dim 1500 --steps 30000
     python bench/train_throughput.py --env HalfCheetah-v4 --dim 1000 --num-envs 2
     python bench/train_throughput.py --env HalfCheetah-v4 --dim 1000 --precision both
-    python bench/train_throughput.py --api-vs-cli [--busy]     # HDPG(...).learn() against hdpg train
+    python bench/train_throughput.py --api-vs-cli [--busy]  # HDPG(...).learn() against hdpg train
 
 ``--precision both`` trains a float32 and an int16 model of the same env in the same
 rounds (each side once per round), and prints int16's steps/s over float32's, and the
@@ -163,7 +163,8 @@ def api_vs_cli(envs, dims, args):
         cli_sps, api_sps = float(np.median(clis)), float(np.median(apis))
         rows.append(dict(env=env_id, dim=dim, steps=args.steps, rounds=args.rounds,
                          busy=args.busy, cli_steps_per_s=round(cli_sps, 1),
-                         api_steps_per_s=round(api_sps, 1), api_over_cli=round(api_sps / cli_sps, 3)))
+                         api_steps_per_s=round(api_sps, 1),
+                         api_over_cli=round(api_sps / cli_sps, 3)))
         if not args.json:
             print(f"{env_id} D={dim}{' (a busy core)' if args.busy else ''}: hdpg train "
                   f"{cli_sps:.0f} steps/s, HDPG(...).learn() {api_sps:.0f} steps/s, "

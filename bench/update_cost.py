@@ -72,7 +72,8 @@ def main():
         assert all(np.all(np.isfinite(v)) for v in st.values() if v.dtype.kind == "f")
         med = {k: statistics.median(r[k] for r in runs)
                for k in ("returns_s", "actor_s", "critic_s", "update_s")}
-        print(f"D={D}: update {med['update_s'] * 1e3:.1f} ms = {med['update_s'] / (T * K) * 1e6:.2f}"
+        per_step_us = med["update_s"] / (T * K) * 1e6
+        print(f"D={D}: update {med['update_s'] * 1e3:.1f} ms = {per_step_us:.2f}"
               f" us per env step (returns {med['returns_s'] * 1e3:.2f} ms, actor "
               f"{cfg.epochs} epochs {med['actor_s'] * 1e3:.1f} ms, critic {cfg.critic_epochs} "
               f"epochs {med['critic_s'] * 1e3:.1f} ms)")

@@ -129,7 +129,7 @@ def sweep(envs, dims, seeds, params, preset, steps, out, backend, workers, addre
     except KeyboardInterrupt:
         click.echo("\ninterrupted; finished trials are kept. Resume with the same command.",
                    err=True)
-        raise SystemExit(130)
+        raise SystemExit(130) from None
     click.echo(f"{len(rows)} trials finished; summary in {out}/summary.csv", err=True)
 
 

@@ -66,6 +66,7 @@ if "OMP_NUM_THREADS" not in os.environ:
 __all__ = [
     "project", "encode", "sincos", "actor_mean", "critic_value", "critic_update",
     "actor_grad", "act", "StepSampler", "has_openmp", "get_num_threads", "set_num_threads",
-    "SIMD_PATHS", "simd_path", "simd_supported", "set_simd_path", "KernelError", "STATUS_OK", "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
+    "SIMD_PATHS", "simd_path", "simd_supported", "set_simd_path", "KernelError", "STATUS_OK",
+    "STATUS_NULL", "STATUS_SIZE", "STATUS_VALUE",
     "STATUS_FORMAT", "STATUS_CHECKSUM", "STATUS_NONFINITE",
 ]

@@ -4,8 +4,9 @@ The statistics are float64 and merged with the parallel form of Welford's
 algorithm (Chan et al.), so merging a batch gives the same mean and variance as
 one pass over all samples; the merge is the learner's (``hdpg_stats_merge``,
 csrc/returns.c), which also runs it after each update, on these same arrays. They
-are frozen while a batch is collected and while the model is updated (docs/algorithm.md), so the act kernel reads a fixed ``mean`` and
-``inv_std`` (float32 copies kept in step with the float64 state).
+are frozen while a batch is collected and while the model is updated
+(docs/algorithm.md), so the act kernel reads a fixed ``mean`` and ``inv_std``
+(float32 copies kept in step with the float64 state).
 """
 import numpy as np
 

@@ -430,11 +430,10 @@ def summary(study, spec: TuneSpec) -> Dict[str, Any]:
     rows = []
     for t in study.get_trials(deepcopy=False):
         complete = t.state.name == "COMPLETE"  # a pruned trial's value is its last report
+        attrs = {k: t.user_attrs[k] for k in ("defaults", "final_mean_return_100",
+                                              "eval_return", "pruned_at") if k in t.user_attrs}
         rows.append(dict(number=t.number, state=t.state.name.lower(),
-                         value=t.value if complete else None, params=dict(t.params), **{k: t.user_attrs[k] for k in
-                                                   ("defaults", "final_mean_return_100",
-                                                    "eval_return", "pruned_at")
-                                                   if k in t.user_attrs}))
+                         value=t.value if complete else None, params=dict(t.params), **attrs))
     complete = [r for r in rows if r["state"] == "complete"]
     best = max(complete, key=lambda r: r["value"]) if complete else None
     return dict(study=spec.study, storage=spec.storage, setting=spec.identity(), best=best,
@@ -447,7 +446,8 @@ def format_table(s: Dict[str, Any]) -> str:
     rows = sorted(s["trials"], key=lambda r: (r["value"] is None, -(r["value"] or 0)))
     names = sorted({k for r in rows for k in r["params"]})
     head = ["trial", "state", "value"] + names
-    body = [[str(r["number"]) + ("*" if r.get("defaults") else ""), r["state"], "" if r["value"] is None else f"{r['value']:.1f}"]
+    body = [[str(r["number"]) + ("*" if r.get("defaults") else ""), r["state"],
+             "" if r["value"] is None else f"{r['value']:.1f}"]
             + [_short(r["params"][k]) if k in r["params"] else "" for k in names] for r in rows]
     widths = [max(len(x) for x in col) for col in zip(head, *body)]
     return "\n".join("  ".join(x.rjust(w) for x, w in zip(line, widths))

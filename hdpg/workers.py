@@ -138,7 +138,8 @@ class WorkerCollector(Collector):
 
     def collect(self, buf, model, stop, merge=None, merge_every=0):
         """One batch: the model into shared memory, every worker's T steps (the batch
-        always completes: SIGINT waits for it); the finished episodes (hdpg.collect.finished_episodes)."""
+        always completes: SIGINT waits for it); the finished episodes
+        (hdpg.collect.finished_episodes)."""
         if merge_every:
             raise ValueError("obs_norm_every > 0 is not supported with worker processes "
                              "(--num-envs K > 1 with vectorization='workers'); use 0")

@@ -114,7 +114,8 @@ def test_obs_norm_every_merges_during_the_batch():
         m = HDPG(toy(max_steps=30), seed=0, obs_norm_every=7, **SMALL)
         seen = []
         orig = m.normalizer.update
-        m.normalizer.update = lambda b: (seen.append(np.array(b)), orig(b))[1]
+        m.normalizer.update = lambda b, seen=seen, orig=orig: (seen.append(np.array(b)),
+                                                               orig(b))[1]
         m.learn(400)
         allobs = np.concatenate(seen)
         # two batches of 200: 28 merges of 7 while each is collected, then the update

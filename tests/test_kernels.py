@@ -150,7 +150,8 @@ def test_actor_grad_matches_reference_and_clips_both_sides():
     assert np.abs(grad - g_ref).max() <= 1e-4 * np.abs(g_ref).max()
     assert np.abs(gls - gls_ref).max() <= 1e-4 * np.abs(gls_ref).max()
     assert abs(loss - ref.policy_loss(X, a, lo, adv, C, sigma, 0.2)) <= 1e-5
-    np.testing.assert_allclose(logp, ref.log_prob(a.astype(np.float64), ref.actor_mean(X, C), sigma),
+    np.testing.assert_allclose(logp,
+                               ref.log_prob(a.astype(np.float64), ref.actor_mean(X, C), sigma),
                                rtol=1e-5, atol=1e-4)
 
 
@@ -173,7 +174,8 @@ def test_actor_grad_against_finite_differences():
     # so a kernel that forgot it would fail the assertion above.
     mu = ref.actor_mean(X, C)
     r = np.exp(ref.log_prob(a.astype(np.float64), mu, sigma.astype(np.float64)) - lo)
-    unmasked = -(X.astype(np.float64).T @ ((adv * r)[:, None] * (a - mu) / sigma.astype(np.float64) ** 2)) / 60
+    sigma64 = sigma.astype(np.float64)
+    unmasked = -(X.astype(np.float64).T @ ((adv * r)[:, None] * (a - mu) / sigma64 ** 2)) / 60
     assert np.abs(unmasked - fd).max() > 0.05 * np.abs(fd).max()
 
 
@@ -182,7 +184,8 @@ def test_grad_log_sigma_against_finite_differences():
     gls = np.empty(2, F32)
     K.actor_grad(X, a, lo, adv, C, sigma, 0.2, grad_log_sigma_out=gls)
     fd = central_difference(
-        lambda ls: ref.policy_loss(X, a, lo, adv, C, np.exp(ls), 0.2), np.log(sigma.astype(np.float64)), 1e-6)
+        lambda ls: ref.policy_loss(X, a, lo, adv, C, np.exp(ls), 0.2),
+        np.log(sigma.astype(np.float64)), 1e-6)
     assert np.abs(gls - fd).max() <= 1e-4 * np.abs(fd).max()
 
 
@@ -195,7 +198,8 @@ def test_act_is_normalise_encode_mean_value():
     outs = [np.empty(shape, F32) for shape in ((3, 17), (3, 1500), (3, 1500), (3, 6), (3,))]
     K.act(obs, mean, inv_std, 10.0, p["H"], p["B"], p["C"], p["M_re"], p["M_im"], *outs)
     s, c, sn, mu, v = outs
-    s_ref, _, _, _, _ = ref.act(obs, mean, inv_std, 10.0, p["H"], p["B"], p["C"], p["M_re"], p["M_im"])
+    s_ref, _, _, _, _ = ref.act(obs, mean, inv_std, 10.0, p["H"], p["B"], p["C"], p["M_re"],
+                                p["M_im"])
     assert np.abs(s - s_ref).max() <= 1e-5 * 10 and np.abs(s).max() == 10
     # Downstream stages, from the kernel's own float32 s: exactly the batch kernels.
     c2, s2 = K.encode(s, p["H"], p["B"])
@@ -353,7 +357,8 @@ def test_wrong_dtype_is_a_type_error():
         K.actor_mean(c, p["C"].astype(np.float64))
     with pytest.raises(TypeError, match="obs must have dtype float64"):
         K.act(p["S"], np.zeros(3, F32), np.ones(3, F32), 10.0, p["H"], p["B"], p["C"],
-              p["M_re"], p["M_im"], *[np.empty(x, F32) for x in ((4, 3), (4, 8), (4, 8), (4, 2), (4,))])
+              p["M_re"], p["M_im"],
+              *[np.empty(x, F32) for x in ((4, 3), (4, 8), (4, 8), (4, 2), (4,))])
     with pytest.raises(TypeError):
         K.critic_update(c, s, p["M_re"].astype(np.float64), p["M_im"], np.zeros(4, F32), 0.1)
 

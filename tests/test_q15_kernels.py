@@ -51,13 +51,15 @@ def test_packed_sincos_table_holds_the_cos_and_sin_pairs():
     t = formats.cos_table().astype(np.int64)
     e = formats.packed_sincos_table()
     assert e.dtype == np.uint64 and e.shape == (512,)
-    u = np.stack([(e >> np.uint64(16 * w)) & np.uint64(0xFFFF) for w in range(4)], 1).astype(np.int64)
+    u = np.stack([(e >> np.uint64(16 * w)) & np.uint64(0xFFFF) for w in range(4)],
+                 1).astype(np.int64)
     words = u - (u >= 32768) * 65536                                  # int16, two's complement
     i = np.arange(512)
     for half, k in ((0, i), (1, (i - 128) % 512)):
         np.testing.assert_array_equal(words[:, 2 * half], t[k])
         np.testing.assert_array_equal(words[:, 2 * half + 1], t[k + 1] - t[k])
-    np.testing.assert_array_equal(e & 0xFFFFFFFF, formats.packed_table().astype(np.int64) & 0xFFFFFFFF)
+    np.testing.assert_array_equal(e & 0xFFFFFFFF,
+                                  formats.packed_table().astype(np.int64) & 0xFFFFFFFF)
 
 
 @pytest.mark.skipif(not os.path.isfile(os.path.join(CSRC, "q15_table.c")),

@@ -169,7 +169,8 @@ def test_cli_runs_and_dry_run_shows_state(tmp_path):
     assert len(read_summary(out)) == 4
     r = run_cli(*common, "--param", "critic_epochs=1,2,3", "--dry-run")
     assert r.exit_code == 0, r.output
-    states = [line.split()[0] for line in r.output.splitlines() if line.startswith(("done", "todo"))]
+    states = [line.split()[0] for line in r.output.splitlines()
+              if line.startswith(("done", "todo"))]
     assert sorted(states) == ["done"] * 4 + ["todo"] * 2
 
 

@@ -77,7 +77,8 @@ class QuantizedPolicy:
             raise ValueError("need 0 <= h_frac and 1 <= s_frac + h_frac <= 32")
         for f in list(self.c_frac) + [self.m_frac]:
             if not WEIGHT_FRAC_MIN <= int(f) <= WEIGHT_FRAC_MAX:
-                raise ValueError(f"weight exponents must be in [{WEIGHT_FRAC_MIN}, {WEIGHT_FRAC_MAX}]")
+                raise ValueError(f"weight exponents must be in "
+                                 f"[{WEIGHT_FRAC_MIN}, {WEIGHT_FRAC_MAX}]")
         if not (math.isfinite(self.obs_clip) and self.obs_clip > 0):
             raise ValueError("obs_clip must be finite and > 0")
         if not (np.all(np.isfinite(self.obs_mean)) and np.all(np.isfinite(self.obs_inv_std))):
