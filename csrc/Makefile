@@ -51,19 +51,33 @@ HEADERS := $(wildcard *.h)
 
 all: $(BUILD)/libhdpg.a
 
+# What a target was built from, beyond its files' dates: make rebuilds when a
+# file is newer than its target, so a variable given on the command line
+# (CFLAGS, SANITIZE=1, M4_FLASH, MODEL_C=b.c) or an input older than the target
+# (b.c written before the image of a.c) would leave the old build in place.
+# A stamp file holds that text -- the variables, the inputs' names and their
+# contents' checksums -- and is rewritten only when the text changes (git's
+# GIT-CFLAGS), so that the targets that depend on it rebuild exactly then.
+# In a recipe: <command writing $@.new>; $(keep_if_same)
+keep_if_same = if cmp -s $@.new $@; then rm -f $@.new; else mv -f $@.new $@; fi
+stamp = printf '%s\n' $(1) > $@.new; $(keep_if_same)
+
 $(BUILD):
 	mkdir -p $(BUILD)
 
-$(BUILD)/%.o: %.c $(HEADERS) | $(BUILD)
+$(BUILD)/flags.stamp: FORCE | $(BUILD)
+	@$(call stamp,'$(CC) $(WARN) $(CFLAGS)' '$(LDFLAGS) $(LDLIBS)' '$(AR)')
+
+$(BUILD)/%.o: %.c $(HEADERS) $(BUILD)/flags.stamp | $(BUILD)
 	$(CC) $(WARN) $(CFLAGS) -c $< -o $@
 
 $(BUILD)/libhdpg.a: $(LIB_OBJ)
 	$(AR) rcs $@ $^
 
-$(BUILD)/test_%: test_%.c $(BUILD)/libhdpg.a $(HEADERS)
+$(BUILD)/test_%: test_%.c $(BUILD)/libhdpg.a $(HEADERS) $(BUILD)/flags.stamp
 	$(CC) $(WARN) $(CFLAGS) $< $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
 
-$(BUILD)/hdpg_run: run_hdpg.c $(BUILD)/libhdpg.a $(HEADERS)
+$(BUILD)/hdpg_run: run_hdpg.c $(BUILD)/libhdpg.a $(HEADERS) $(BUILD)/flags.stamp
 	$(CC) $(WARN) $(CFLAGS) $< $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
 
 run: $(BUILD)/hdpg_run
@@ -76,7 +90,7 @@ STEPS ?= 150000
 
 ENV_LEARN_SRC = envs/pendulum_learn.c envs/pendulum.c
 
-$(BUILD)/pendulum_learn: envs/main_pendulum_learn.c $(ENV_LEARN_SRC) $(BUILD)/libhdpg.a $(HEADERS) $(ENV_HEADERS)
+$(BUILD)/pendulum_learn: envs/main_pendulum_learn.c $(ENV_LEARN_SRC) $(BUILD)/libhdpg.a $(HEADERS) $(ENV_HEADERS) $(BUILD)/flags.stamp
 	$(CC) $(WARN) $(CFLAGS) envs/main_pendulum_learn.c $(ENV_LEARN_SRC) $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
 
 pendulum-learn: $(BUILD)/pendulum_learn
@@ -117,22 +131,31 @@ m4_ld = printf '%s\n' 'MEMORY {' \
 $(M4):
 	mkdir -p $(M4)
 
-$(M4)/%.o: %.c $(HEADERS) | $(M4)
+$(M4)/flags.stamp: FORCE | $(M4)
+	@$(call stamp,'$(M4_CC) $(M4_CFLAGS)' '$(AR)')
+
+$(M4)/%.o: %.c $(HEADERS) $(M4)/flags.stamp | $(M4)
 	$(M4_CC) $(M4_CFLAGS) -c $< -o $@
 
 $(M4)/libhdpg_m4.a: $(LIB_SRC:%.c=$(M4)/%.o)
 	$(AR) rcs $@ $^
 
-$(M4)/cortex_m4.ld: Makefile | $(M4)
-	$(call m4_ld,$(M4_FLASH),$(M4_RAM),$(M4_STACK)) > $@
+$(M4)/cortex_m4.ld: FORCE | $(M4)
+	@$(call m4_ld,$(M4_FLASH),$(M4_RAM),$(M4_STACK)) > $@.new; $(keep_if_same)
 
 # MODEL_C and OBS are paths as the user gave them: relative to the folder make
 # was started in ($(PWD), which `make -C csrc` leaves unchanged), or absolute.
 user_path = $(if $(filter /%,$(1)),$(1),$(abspath $(PWD)/$(1)))
 MODEL_SRC = $(if $(MODEL_C),$(call user_path,$(MODEL_C)))
 OBS_FILE = $(if $(OBS),$(call user_path,$(OBS)))
+# An image's model: its path, its checksum, the model's dimensions. (OBS is read
+# when the image runs, not built in.)
+model_stamp = $(call stamp,'MODEL_C=$(MODEL_SRC)' "$$(if test -f '$(MODEL_SRC)'; then cksum < '$(MODEL_SRC)'; fi)" '$(M4_DIMS)')
 
-$(M4)/hdpg_m4.elf: embed/main_m4.c embed/m4_startup.h $(M4)/libhdpg_m4.a $(M4)/cortex_m4.ld $(MODEL_SRC) $(HEADERS)
+$(M4)/model.stamp: FORCE | $(M4)
+	@$(model_stamp)
+
+$(M4)/hdpg_m4.elf: embed/main_m4.c embed/m4_startup.h $(M4)/libhdpg_m4.a $(M4)/cortex_m4.ld $(MODEL_SRC) $(M4)/model.stamp $(HEADERS)
 	@test -n "$(MODEL_C)" || { echo "make m4: set MODEL_C=<hdpg export --format c output>"; exit 2; }
 	$(M4_CC) $(M4_CFLAGS) $(M4_DIMS) -c embed/main_m4.c -o $(M4)/main_m4.o
 	$(M4_CC) $(M4_CFLAGS) -c $(MODEL_SRC) -o $(M4)/model_data.o
@@ -156,6 +179,9 @@ QEMU_M4 = $(QEMU_ARM) -M netduinoplus2 -nographic -monitor none -serial none \
 $(M4_RUN):
 	mkdir -p $(M4_RUN)
 
+$(M4_RUN)/model.stamp: FORCE | $(M4_RUN)
+	@$(model_stamp)
+
 $(M4_RUN)/m4_run.ld: Makefile | $(M4_RUN)
 	printf '%s\n' 'MEMORY {' \
 	  '  FLASH (rx) : ORIGIN = 0x08000000, LENGTH = 1024K' \
@@ -170,7 +196,7 @@ $(M4_RUN)/m4_run.ld: Makefile | $(M4_RUN)
 	  '  _estack = ORIGIN(RAM) + LENGTH(RAM);' \
 	  '}' > $@
 
-$(M4_RUN)/hdpg_m4_run.elf: embed/main_m4_run.c embed/m4_startup.h $(M4)/libhdpg_m4.a $(M4_RUN)/m4_run.ld $(MODEL_SRC) $(HEADERS)
+$(M4_RUN)/hdpg_m4_run.elf: embed/main_m4_run.c embed/m4_startup.h $(M4)/libhdpg_m4.a $(M4_RUN)/m4_run.ld $(MODEL_SRC) $(M4_RUN)/model.stamp $(HEADERS)
 	@test -n "$(MODEL_C)" || { echo "make m4-run: set MODEL_C=<hdpg export --format c output>"; exit 2; }
 	$(M4_CC) $(M4_CFLAGS) $(M4_DIMS) -c embed/main_m4_run.c -o $(M4_RUN)/main_m4_run.o
 	$(M4_CC) $(M4_CFLAGS) -c $(MODEL_SRC) -o $(M4_RUN)/model_data.o
@@ -209,8 +235,8 @@ $(M4_LEARN)/%.o: %.c $(HEADERS) $(ENV_HEADERS) | $(M4_LEARN) $(M4_LEARN)/envs
 $(M4_LEARN)/libhdpg_m4_learn.a: $(LIB_SRC:%.c=$(M4_LEARN)/%.o)
 	$(AR) rcs $@ $^
 
-$(M4_LEARN)/m4_learn.ld: Makefile | $(M4_LEARN)
-	$(call m4_ld,$(M4_LEARN_FLASH),$(M4_LEARN_RAM),$(M4_LEARN_STACK)) > $@
+$(M4_LEARN)/m4_learn.ld: FORCE | $(M4_LEARN)
+	@$(call m4_ld,$(M4_LEARN_FLASH),$(M4_LEARN_RAM),$(M4_LEARN_STACK)) > $@.new; $(keep_if_same)
 
 $(M4_LEARN_ELF): embed/main_m4_learn.c embed/m4_startup.h $(M4_LEARN)/envs/pendulum_learn.o $(M4_LEARN)/envs/pendulum.o $(M4_LEARN)/libhdpg_m4_learn.a $(M4_LEARN)/m4_learn.ld $(HEADERS) $(ENV_HEADERS)
 	$(M4_CC) $(M4_LEARN_CFLAGS) -DSEED=$(SEED) -DSTEPS=$(STEPS) -c embed/main_m4_learn.c \
@@ -233,4 +259,5 @@ table:
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all run test clean m4 m4-run table pendulum-learn m4-learn m4-learn-elf
+.PHONY: all run test clean m4 m4-run table pendulum-learn m4-learn m4-learn-elf FORCE
+FORCE:

@@ -61,3 +61,64 @@ def test_the_avx512_path_source_on_avx2_gives_the_same_bits(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "test_kernels: all passed (openmp=0, simd path avx512," in r.stdout
     assert "test_learn: all passed" in r.stdout
+
+
+FAKE_CC = """#!/bin/sh
+# A stand-in for arm-none-eabi-gcc: the output (-o) is the inputs' text, so the
+# image shows which model and linker script went into it.
+out=; prev=
+for a in "$@"; do [ "$prev" = -o ] && out=$a; prev=$a; done
+prev=
+for a in "$@"; do
+  [ "$prev" != -o ] && case $a in *.c|*.o|*.a|*.ld) cat "$a";; esac; prev=$a
+done > "$out.tmp" && mv "$out.tmp" "$out"
+"""
+
+
+def test_the_board_image_follows_the_model_named_and_its_content_not_dates(tmp_path):
+    """`make m4 MODEL_C=b.c` after an image of a.c rebuilds, also when b.c is
+    older than the image, and so does a.c rewritten under its old date, or
+    another memory map; the same command twice builds nothing."""
+    cc = tmp_path / "fake-cc"
+    cc.write_text(FAKE_CC)
+    cc.chmod(0o755)
+    build = tmp_path / "build"
+    elf = build / "m4" / "hdpg_m4.elf"
+
+    def m4(model, *args):
+        r = make(build, "m4", f"MODEL_C={model}", f"M4_CC={cc}", "M4_SIZE=true", *args)
+        assert r.returncode == 0, r.stdout + r.stderr
+        return r.stdout
+
+    old = 1_000_000_000  # 2001: older than any image built today
+    a, b = tmp_path / "a.c", tmp_path / "b.c"
+    b.write_text("/* model b */\n")
+    os.utime(b, (old, old))
+    a.write_text("/* model a */\n")
+    m4(a)
+    assert "model a" in elf.read_text()
+    m4(b)
+    assert "model b" in elf.read_text() and "model a" not in elf.read_text()
+    a.write_text("/* model a, trained again */\n")
+    os.utime(a, (old, old))
+    m4(a)
+    assert "trained again" in elf.read_text()
+    assert "LENGTH = 64K" in elf.read_text()
+    m4(a, "M4_FLASH=32K")
+    assert "LENGTH = 32K" in elf.read_text()
+    stamp = elf.stat().st_mtime_ns
+    out = m4(a, "M4_FLASH=32K")
+    assert str(cc) not in out and elf.stat().st_mtime_ns == stamp
+
+
+def test_the_library_follows_the_flags_given(tmp_path):
+    """`make CFLAGS=...` after a build with other flags compiles again: make's
+    dates alone would keep the objects of the first flags."""
+    r = make(tmp_path, "CFLAGS=-O0")
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = make(tmp_path, "CFLAGS=-O0")
+    assert " -c " not in r.stdout, r.stdout
+    r = make(tmp_path, "CFLAGS=-O0 -DHDPG_PROBE_FLAG")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.count("-DHDPG_PROBE_FLAG -c ") == len(
+        [f for f in os.listdir(CSRC) if f.endswith(".c") and not f.startswith(("test_", "run_", "main_"))])
