@@ -111,13 +111,23 @@ def make_env(env_id, num_envs=1, vectorization="workers", env_kwargs=None):
 
 def import_env_module(name):
     """Import a module that registers envs (``--gym-packages``, the "module:" of an id);
-    EnvError when it cannot be imported."""
+    EnvError when it cannot be imported.
+
+    The current folder is importable, first, as under ``python -m`` (rl-zoo3's
+    ``python -m rl_zoo3.train --env my_envs:Reach-v0`` finds ./my_envs.py): the
+    ``hdpg`` script, unlike ``python -m``, does not put it on ``sys.path`` itself. It
+    stays there, so that worker processes unpickle the env's classes from it too."""
     import importlib
+    import os
+    import sys
+    cwd = os.getcwd()
+    if not any(os.path.abspath(p or os.curdir) == cwd for p in sys.path):
+        sys.path.insert(0, cwd)
     try:
         importlib.import_module(name)
     except ImportError as e:
         raise EnvError(f"cannot import {name!r}, the module that should register the env "
-                       f"({e}); is it installed, or on PYTHONPATH?") from None
+                       f"({e}); is it in the current folder, installed, or on PYTHONPATH?") from None
 
 
 def env_spec(env_id):

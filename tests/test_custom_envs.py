@@ -2,8 +2,10 @@
 `--env-kwargs`, eval and resume with the saved arguments, the Python form, and the
 one-line errors of an env id that cannot be found."""
 import json
+import os
 import re
 import shlex
+import sys
 from pathlib import Path
 
 import pytest
@@ -24,9 +26,13 @@ def blocks(kind):
 def reach_module(tmp_path, monkeypatch):
     """The doc's reach_env.py, importable, in a fresh working folder."""
     (tmp_path / "reach_env.py").write_text(blocks("python")[0])
-    monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.chdir(tmp_path)
-    return tmp_path
+    # as the `hdpg` script starts: the current folder is not on sys.path (hdpg puts it
+    # there for `module:EnvId`, as `python -m` does); the test restores sys.path after
+    monkeypatch.setattr(sys, "path", [p for p in sys.path
+                                      if os.path.abspath(p or os.curdir) != str(tmp_path)])
+    yield tmp_path
+    sys.modules.pop("reach_env", None)
 
 
 def shrink(args):
