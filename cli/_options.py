@@ -115,8 +115,9 @@ seed_option = click.option("--seed", type=int, default=0, show_default=True,
                            help="Seed of every random draw.")
 precision_option = click.option(
     "--precision", type=HDPG_FIELDS["precision"].metadata["check"].click_type(),
-    default="float32", show_default=True,
-    help="Arithmetic of the policy (int16: the FPGA fixed-point model).")
+    default=None,
+    help="Arithmetic of the policy (int16: the FPGA fixed-point model) [default: the "
+         "precision the model was trained in, as `hdpg info` shows].")
 json_option = click.option("--json", "as_json", is_flag=True,
                            help="Print one JSON object on stdout instead of text.")
 

@@ -72,6 +72,7 @@ def eval_cmd(model, env_id, env_kwargs, gym_packages, episodes, seed, precision,
             m.set_env(env)
         except EnvError as e:
             raise click.ClickException(f"{model} does not fit --env {env_id}: {e}") from None
+        precision = precision or m.config.precision  # the model's own, as in training
         try:
             policy = m.policy(precision)
         except ValueError as e:

@@ -12,7 +12,8 @@ from ._options import json_option, load_model_or_fail, model_argument
 @model_argument
 @json_option
 def info(model, as_json):
-    """Describe MODEL: env, sizes, D, steps trained, σ, format version; or, for a
+    """Describe MODEL: env, sizes, D, the precision it was trained in, steps trained, σ,
+    format version; or, for a
     blob of `hdpg export --format bin`, its format version, sizes, number formats,
     whether it has the critic, its size and checksum.
 
@@ -32,7 +33,7 @@ def info(model, as_json):
         "model": model, "env": m.env_id, "obs_size": m.n, "action_size": m.m, "dim": m.dim,
         "steps_trained": m.num_timesteps, "updates": m.num_updates, "episodes": m.episodes,
         "mean_return_100": m.mean_return_100, "sigma": [float(s) for s in m.actor.sigma],
-        "seed": m.seed, "format_version": meta["format_version"],
+        "precision": m.config.precision, "seed": m.seed, "format_version": meta["format_version"],
         "hdpg_version": meta["hdpg_version"], "hyperparameters": m.config.to_dict(),
     }
     if as_json:
@@ -43,6 +44,8 @@ def info(model, as_json):
         f"model:          {model}",
         f"env:            {d['env']}",
         f"observation:    {d['obs_size']}    action: {d['action_size']}    D: {d['dim']}",
+        f"precision:      {d['precision']} (trained in; eval and predict play it unless "
+        f"--precision says otherwise)",
         f"trained:        {d['steps_trained']} steps, {d['updates']} updates, "
         f"{d['episodes']} episodes",
         f"mean return:    {d['mean_return_100']:.2f} (last {len(m.recent_returns)} episodes)",

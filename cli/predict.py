@@ -24,6 +24,7 @@ def predict(model, precision):
     """
     import numpy as np
     m = load_model_or_fail(model)
+    precision = precision or m.config.precision  # the model's own, as in training
     try:
         policy = m.policy(precision)
     except ValueError as e:

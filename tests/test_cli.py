@@ -308,6 +308,29 @@ def test_eval_int16(trained):
     assert json.loads(r.output)["precision"] == "int16"
 
 
+def test_eval_and_predict_play_the_precision_the_model_was_trained_in(tmp_path):
+    """An int16-trained run: `hdpg eval` gives the return of the run's own evaluation
+    (5 episodes, seeds 0-4, in int16), `hdpg predict` prints the int16 lines, both
+    unless --precision says otherwise, and `hdpg info` shows the precision."""
+    out = tmp_path / "q"
+    r = run("train", "--env", ENV, "--steps", 1000, "--out", out, "--precision", "int16",
+            "--eval-every", 1000, "--eval-episodes", 5, *FAST)
+    assert r.exit_code == 0, r.output
+    with open(out / "progress.csv", newline="") as f:
+        own = float(list(csv.DictReader(f))[-1]["eval_return"])
+    d = json.loads(run("eval", out, "--episodes", 5, "--json").output)
+    assert d["precision"] == "int16" and d["mean_return"] == pytest.approx(own, abs=1e-9)
+    f32 = json.loads(run("eval", out, "--episodes", 5, "--json", "--precision", "float32").output)
+    assert f32["precision"] == "float32"
+    obs = "\n".join(" ".join(f"{v:.6f}" for v in row)
+                     for row in np.random.default_rng(1).standard_normal((20, 4)) * 0.2) + "\n"
+    lines = run("predict", out / "model.npz", input=obs).output
+    assert lines == run("predict", out / "model.npz", "--precision", "int16", input=obs).output
+    assert lines != run("predict", out / "model.npz", "--precision", "float32", input=obs).output
+    assert "precision:      int16" in run("info", out).output
+    assert json.loads(run("info", out, "--json").output)["precision"] == "int16"
+
+
 def test_sigint_checkpoints_and_resumes(tmp_path):
     out = tmp_path / "sig"
     cmd = [sys.executable, "-m", "hdpg.cli.main", "train", "--env", ENV, "--steps", "10000000",
