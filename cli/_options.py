@@ -146,10 +146,42 @@ def make_env_or_fail(env_id, num_envs=1, env_kwargs=None):
                                  param_hint="--env") from None
     try:
         check_spaces(env)
+        _probe_env(env_id, env_kwargs)
     except EnvError as e:
         env.close()
         raise click.BadParameter(f"{env_id}: {e}", param_hint="--env") from None
+    except click.BadParameter:
+        env.close()
+        raise
     return env
+
+
+def _probe_env(env_id, env_kwargs):
+    """One reset and one step of a separate copy of the env, so that an argument the
+    constructor takes but the env cannot use (forward_reward_weight:abc,
+    reset_noise_scale:-1) is a one-line error before anything is written, not a
+    traceback from inside the first batch."""
+    import gymnasium as gym
+    import numpy as np
+
+    from hdpg.env import env_spec
+    kwargs = dict(env_kwargs or {})
+    kwargs.pop("render_mode", None)
+    env = None
+    try:
+        env = gym.make(env_spec(env_id), **kwargs)
+        env.reset(seed=0)
+        space = env.action_space
+        env.step(np.clip(np.zeros(space.shape, space.dtype), space.low, space.high))
+    except Exception as e:
+        given = " ".join(f"{k}:{v!r}" for k, v in kwargs.items())
+        raise click.BadParameter(
+            f"{env_id} fails on its first reset and step"
+            + (f" with --env-kwargs {given}" if given else "") + f": {type(e).__name__}: {e}",
+            param_hint="--env-kwargs" if given else "--env") from None
+    finally:
+        if env is not None:
+            env.close()
 
 
 def _env_kwargs(ctx, param, items):

@@ -104,6 +104,7 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
 
     from hdpg import kernels
     kernels.set_num_threads(threads)
+    created = False  # a folder this command made: removed if it fails before a checkpoint
     try:
         if resume:
             model = _resume(run, env, env_id, cfg, overrides)
@@ -113,6 +114,7 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
                 return
         else:
             model = _start(run, env, env_id, cfg, dim, seed, preset, overrides)
+            created = True
         model.env_kwargs = env_kwargs  # the env's own: evaluation and resume make the same
         model.tensorboard_log = tensorboard_log
         run.write_config(model, steps, preset=preset, num_envs=num_envs, command=sys.argv,
@@ -127,10 +129,13 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
                    f"episodes) {model.mean_return_100:.1f}; model in {run.model_path}"
                    + _best_text(run), err=True)
     except KeyboardInterrupt:  # before training started: nothing to save
-        click.echo("\ninterrupted before training started; nothing written beyond config",
-                   err=True)
+        click.echo("\ninterrupted before training started; nothing written", err=True)
         sys.exit(130)
     finally:
+        if created and not run.has_checkpoint():
+            # config.json and progress.csv without a model could be neither resumed nor
+            # started again ("exists"): the folder goes, as if never made
+            run.remove()
         try:
             env.close()  # the env this command made (the model does not own it)
         except Exception:  # vector env workers already gone (SIGINT reaches them too)
@@ -186,7 +191,7 @@ def _resume(run, env, env_id, cfg, overrides):
                                  param_hint="--dim")
     try:
         model.set_env(env)
-    except EnvError as e:
+    except (EnvError, ValueError) as e:  # ValueError: e.g. obs_norm_every with workers
         raise click.ClickException(str(e)) from None
     return model
 
@@ -195,6 +200,7 @@ def _start(run, env, env_id, cfg, dim, seed, preset, overrides):
     """A new model in a new run folder, saying which defaults were chosen for the env."""
     from hdpg.agent import HDPG
     from hdpg.config import ENV_DEFAULTS, env_family
+    from hdpg.errors import EnvError
     if cfg.dim is None:
         click.echo(f"{env_id}: D = {dim} (the default for this env; --dim to change)", err=True)
     per_env = {k: v for k, v in ENV_DEFAULTS.get(env_family(env_id), {}).items()
@@ -204,10 +210,13 @@ def _start(run, env, env_id, cfg, dim, seed, preset, overrides):
             f"--{k.replace('_', '-')} {v}" for k, v in per_env.items())
             + " (docs/algorithm.md)", err=True)
     try:
+        model = HDPG(env, config=cfg, seed=seed)  # before the folder: a refusal leaves none
+    except (EnvError, ValueError) as e:  # e.g. obs_norm_every with worker processes
+        raise click.ClickException(str(e)) from None
+    model.env_id = env_id
+    try:
         run.create()
     except OSError as e:  # a parent that is not a folder, a read-only place, /proc...
         raise click.ClickException(f"cannot create the run folder {run.path}: "
                                    f"{e.strerror or e}") from None
-    model = HDPG(env, config=cfg, seed=seed)
-    model.env_id = env_id
     return model

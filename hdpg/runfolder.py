@@ -169,6 +169,12 @@ class RunFolder:
         """Make the folder (FileExistsError if it exists, unless ``exist_ok``)."""
         os.makedirs(self.path, exist_ok=exist_ok)
 
+    def remove(self):
+        """Delete the folder and what is in it (a run that failed before its first
+        checkpoint, in a folder its command made)."""
+        import shutil
+        shutil.rmtree(self.path, ignore_errors=True)
+
     def load(self, env=None, num_envs=None, overrides=None):
         """The checkpoint as an HDPG model, with ``overrides`` of its hyperparameters
         (HDPG.load: FileNotFoundError, ModelFormatError, EnvError for an env that does

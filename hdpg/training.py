@@ -23,6 +23,10 @@ def make_collector(model, env):
     model's backend), a vector env or a single env."""
     n, m, D = model.n, model.m, model.dim
     if isinstance(env, WorkerPool):
+        if model.config.obs_norm_every and model.normalizer.enabled:
+            # refused here, when the env is attached, rather than at the first batch
+            raise ValueError("obs_norm_every > 0 is not supported with worker processes "
+                             "(--num-envs K > 1 with vectorization='workers'); use 0")
         return WorkerCollector(env, n, m, D, model.backend, model.normalizer.clip)
     if is_vector_env(env):
         return VectorEnvCollector(env, env.num_envs, n, m, D, model.act_low, model.act_high,

@@ -15,6 +15,7 @@ fallback (libosmesa6). It must be chosen before MuJoCo is imported.
 """
 import math
 import os
+import tempfile
 
 FORMATS = (".mp4", ".gif")
 
@@ -38,6 +39,15 @@ def check_path(path, force=False):
                          f"{', '.join(FORMATS)}")
     if os.path.exists(path) and not force:
         raise VideoError(f"{path} exists; choose another name (or --force)")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise VideoError(f"{path}: no folder {folder}")
+    try:  # a file can be made there (not /sys, not a read-only place): found before playing
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".hdpg-video-probe")
+        os.close(fd)
+        os.remove(probe)
+    except OSError as e:
+        raise VideoError(f"{path}: cannot write in {folder} ({e.strerror or e})") from None
     try:
         import imageio  # noqa: F401
         if ext == ".mp4":
@@ -101,6 +111,8 @@ def write(path, frames, fps):
         else:
             imageio.mimsave(tmp, frames, fps=fps, macro_block_size=1)
         os.replace(tmp, path)
+    except OSError as e:
+        raise VideoError(f"cannot write {path}: {e.strerror or e}") from None
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)

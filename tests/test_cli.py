@@ -202,6 +202,13 @@ def test_predict_bad_lines(trained):
     (["train", "--env", ENV, "--sigma-mode", "progress"], 2, "--sigma-mode"),  # removed
     (["train", "--env", ENV, "--policy-step", "natural"], 2, "--policy-step"),  # removed
     (["train", "--env", ENV, "--reward-scale", "yes"], 2, "--reward-scale"),
+    # arguments the env's constructor takes but its reset or step cannot use
+    (["train", "--env", "HalfCheetah-v4", "--env-kwargs", "forward_reward_weight:abc"], 2,
+     "fails on its first reset and step with --env-kwargs forward_reward_weight:'abc': TypeError"),
+    (["train", "--env", "HalfCheetah-v4", "--env-kwargs", "reset_noise_scale:-1"], 2,
+     "reset_noise_scale:-1: ValueError"),
+    (["train", "--env", ENV, "--num-envs", "2", "--obs-norm-every", "1"], 1,
+     "obs_norm_every > 0 is not supported with worker processes"),
     (["eval", "/nonexistent/model.npz"], 2, "does not exist"),
     (["info", "/nonexistent/model.npz"], 2, "does not exist"),
     (["predict", "/nonexistent/model.npz"], 2, "does not exist"),
@@ -212,6 +219,47 @@ def test_bad_inputs(tmp_path, args, code, match):
     r = run(*args)
     assert_one_line_error(r, code, match)
     assert not (tmp_path / "x").exists()
+
+
+FAILS_LATER = """
+import gymnasium as gym
+import numpy as np
+
+
+class FailsLater(gym.Env):
+    observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float64)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = getattr(self, "t", 0)
+        return np.zeros(3), {}
+
+    def step(self, action):
+        self.t += 1
+        if self.t > 300:
+            raise RuntimeError("the simulator broke")
+        return np.zeros(3), 0.0, False, self.t % 50 == 0, {}
+
+
+gym.register("FailsLater-v0", entry_point=FailsLater)
+"""
+
+
+def test_a_run_that_fails_before_its_first_checkpoint_leaves_no_folder(tmp_path, monkeypatch):
+    """config.json and progress.csv without a model.npz could be neither resumed ("no
+    checkpoint") nor started again ("exists"): the folder the command made goes."""
+    (tmp_path / "fails_later.py").write_text(FAILS_LATER)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    r = run("train", "--env", "fails_later:FailsLater-v0", "--steps", 1000, "--out", "runs/f",
+            *FAST)
+    assert isinstance(r.exception, RuntimeError), r.output
+    assert not (tmp_path / "runs" / "f").exists()
+    # and the same command then starts afresh (here: fails the same way, no "exists")
+    r = run("train", "--env", "fails_later:FailsLater-v0", "--steps", 1000, "--out", "runs/f",
+            *FAST)
+    assert isinstance(r.exception, RuntimeError) and "exists" not in r.output
 
 
 def test_bad_model_files(tmp_path, trained):

@@ -1,6 +1,7 @@
 """hdpg eval --video: deterministic episodes of a real MuJoCo env rendered headless to a
 GIF and an MP4 (hdpg/video.py), and its one-line errors."""
 import builtins
+import os
 
 import numpy as np
 import pytest
@@ -54,6 +55,13 @@ def test_video_errors_are_one_line(model, tmp_path, monkeypatch):
         if name.startswith("imageio"):
             raise ImportError(name)
         return real(name, *args, **kw)
+    (tmp_path / "a_file").write_text("")
+    r = run("eval", model, "--video", tmp_path / "a_file" / "clip.gif")
+    assert r.exit_code == 2 and "no folder" in r.output and "Traceback" not in r.output
+    if os.path.isdir("/sys/kernel"):  # a folder where no file can be made, even by root
+        r = run("eval", model, "--episodes", 1, "--video", "/sys/clip.gif")
+        assert r.exit_code == 2 and "cannot write in /sys" in r.output, r.output
+        assert "Traceback" not in r.output
     monkeypatch.setattr(builtins, "__import__", no_imageio)
     r = run("eval", model, "--video", tmp_path / "clip.mp4")
     assert r.exit_code == 2 and "pip install 'hdpg[video]'" in r.output
