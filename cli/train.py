@@ -28,8 +28,10 @@ def _write_curve(run, say_why=True):
               "e.g. Walker2d-v4, or module:EnvId for an env a module of yours registers "
               "(docs/custom-envs.md).")
 @env_options
-@click.option("--steps", type=click.IntRange(min=1), default=1_000_000, show_default=True,
-              help="Total env steps to train to (over all envs).")
+@click.option("--steps", "-n", "--n-timesteps", "steps", type=click.IntRange(min=1),
+              default=1_000_000, show_default=True,
+              help="Total env steps to train to (over all envs); -n and --n-timesteps are "
+                   "rl-zoo3's names.")
 @seed_option
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Run folder [default: runs/ENV-dD-sS].")
@@ -54,7 +56,8 @@ def _write_curve(run, say_why=True):
               help="Episodes per evaluation, reset with seeds 0..K-1 (the episodes `hdpg eval "
                    "--episodes K` plays).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-@click.option("--tensorboard-log", type=click.Path(file_okay=False), default=None,
+@click.option("--tensorboard-log", "-tb", "tensorboard_log", type=click.Path(file_okay=False),
+              default=None,
               help="Write each update's figures as TensorBoard scalars (SB3's tags) to "
                    "DIR/HDPG_k; a resumed run continues the last k. Needs a writer: pip "
                    "install 'hdpg[tensorboard]'.")

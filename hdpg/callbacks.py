@@ -229,9 +229,8 @@ class SB3Callback(BaseCallback):
     Works with SB3's ``CheckpointCallback``, ``EvalCallback`` (and its
     ``StopTrainingOnRewardThreshold``), ``CallbackList``, ``EveryNTimesteps`` and a
     user's ``BaseCallback`` subclass; SB3 is not imported unless one is passed.
-    ``self.callback.locals`` holds ``{"total_timesteps", "batch_steps", "step"}``
-    (SB3's rollout locals, the buffers and tensors of its PPO, have no HDPG
-    equivalent).
+    ``self.callback.locals`` holds at each step what SB3's
+    ``OnPolicyAlgorithm.collect_rollouts`` puts there (:func:`rollout_locals`).
     """
 
     def __init__(self, callback):
@@ -252,12 +251,13 @@ class SB3Callback(BaseCallback):
         end = model.num_timesteps
         start = end - batch_steps
         go_on = True
+        buf, finished = model._last_batch
+        steps = rollout_locals(model, buf, finished, self.callback)
         try:
             for t in range(-(-batch_steps // K)):
                 model.num_timesteps = min(start + (t + 1) * K, end)
-                self.callback.update_locals(
-                    {"total_timesteps": self.total_timesteps, "batch_steps": batch_steps,
-                     "step": t})
+                self.callback.update_locals(dict(next(steps), total_timesteps=self.total_timesteps,
+                                                 batch_steps=batch_steps, step=t))
                 if not self.callback.on_step():
                     go_on = False
                     break
@@ -268,6 +268,46 @@ class SB3Callback(BaseCallback):
 
     def _on_training_end(self):
         self.callback.on_training_end()
+
+
+def rollout_locals(model, buf, finished, callback):
+    """Step by step, the locals SB3's ``OnPolicyAlgorithm.collect_rollouts`` hands its
+    callback at that step of the batch ``buf`` (K envs), as a VecEnv gives them:
+    ``new_obs`` (K x n, raw: after an episode's end the reset observation),
+    ``rewards`` (K, float32), ``dones`` (K, bool: terminated or truncated), ``infos``
+    (K dicts; at an episode's end ``"episode": {"r", "l"}`` as a Monitor's, and
+    ``"TimeLimit.truncated"``), ``actions`` (the sampled actions), ``clipped_actions``
+    (those sent to the env), ``values``, ``log_probs``, ``n_steps`` (steps so far in the
+    batch), ``n_rollout_steps``, ``env``, ``callback`` and ``self`` (the model).
+
+    Two of SB3's cannot be given: ``infos`` have no ``"terminal_observation"`` (the
+    collectors keep the final observation only to bootstrap a truncation), and
+    ``new_obs`` of the batch's last step is None with worker processes (the workers
+    hold it). ``obs_tensor`` and ``rollout_buffer`` are SB3's own types: not given."""
+    import numpy as np
+    T, K = buf.T, buf.K
+    dones = buf.terminated | buf.truncated
+    episodes = iter(finished)  # in step order, env order within a step
+    last = model.collector.obs
+    last = np.asarray(last, np.float64).reshape(K, -1) if isinstance(last, np.ndarray) else None
+    env = model.get_env()
+    for t in range(T):
+        rows = slice(t * K, (t + 1) * K)
+        infos = [{} for _ in range(K)]
+        for k in np.flatnonzero(dones[t]):
+            infos[k]["episode"] = dict(next(episodes))
+            infos[k]["TimeLimit.truncated"] = bool(buf.truncated[t, k])
+        actions = buf.actions[rows].copy()
+        yield {
+            "self": model, "env": env, "callback": callback, "n_rollout_steps": T,
+            "n_steps": t + 1,
+            "new_obs": buf.raw_obs[(t + 1) * K:(t + 2) * K].copy() if t + 1 < T else last,
+            "rewards": buf.rewards[t].astype(np.float32), "dones": dones[t].copy(),
+            "infos": infos, "actions": actions,
+            "clipped_actions": np.clip(actions, model.act_low, model.act_high).astype(
+                actions.dtype),
+            "values": buf.values[rows].copy(), "log_probs": buf.logp[rows].copy(),
+        }
 
 
 def make_callback(callback=None, progress_bar=False):

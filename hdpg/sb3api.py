@@ -2,8 +2,9 @@
 script with ``PPO`` replaced by ``HDPG`` keeps working (issue 12).
 
 - ``HDPG("MlpPolicy", env, ...)``: SB3 passes the policy first (:func:`parse_args`). HDPG has one
-  policy (the linear actor over the encoding), so a policy name ending in
-  "Policy" is accepted and the env is taken from the next argument.
+  policy (the linear actor over the encoding), SB3's "MlpPolicy" counterpart: that name
+  is accepted and the env is taken from the next argument; "CnnPolicy" and
+  "MultiInputPolicy" (images, dict observations) are refused.
 - SB3's hyperparameter names are translated (:data:`SB3_NAMES`); ``n_steps``
   is per env in SB3 and ``update_every`` counts all envs, so it is multiplied
   by ``num_envs``. ``device`` may only be "cpu" or "auto" (HDPG has no GPU
@@ -15,10 +16,12 @@ script with ``PPO`` replaced by ``HDPG`` keeps working (issue 12).
 """
 import os
 import re
+import sys
 
 import numpy as np
 
 from .callbacks import BaseCallback
+from .env import is_vector_env
 
 # SB3 PPO's name -> HDPGConfig's field.
 SB3_NAMES = {
@@ -47,6 +50,11 @@ def parse_args(env, sb3_env, dim, num_envs, hyperparameters):
     or ``HDPG(env, D)``. Returns (env, dim, num_envs, hyperparameters in HDPG's names,
     tensorboard_log)."""
     if is_policy_name(env):  # SB3's PPO("MlpPolicy", env, ...): HDPG has one policy
+        if env != "MlpPolicy":
+            raise ValueError(f"HDPG({env!r}, env): HDPG has one policy, SB3's 'MlpPolicy' "
+                             f"counterpart (linear over an encoding of a 1-D Box "
+                             f"observation); images (CnnPolicy) and dict observations "
+                             f"(MultiInputPolicy) have none")
         if sb3_env is None:
             raise ValueError(f"HDPG({env!r}, env): pass the env after the policy name")
         env = sb3_env
@@ -146,10 +154,22 @@ class SB3Methods:
         return self.num_envs
 
     def get_env(self):
-        """The env the model trains on (an SB3 VecEnv as it was given; None when there
-        is none)."""
+        """The env the model trains on as SB3's ``get_env`` gives it, a VecEnv: an SB3
+        VecEnv as it was given; with SB3 installed, a single gymnasium env in a
+        ``DummyVecEnv`` over that same env (made once; SB3's EvalCallback expects the
+        training env to be a VecEnv, like its eval env); otherwise the env as it is.
+        None when there is none."""
         from .sb3env import SB3VecEnv
-        return self.env.venv if isinstance(self.env, SB3VecEnv) else self.env
+        if isinstance(self.env, SB3VecEnv):
+            return self.env.venv
+        if self.env is None or is_vector_env(self.env) or "stable_baselines3" not in sys.modules:
+            return self.env
+        cached = getattr(self, "_vec_view", None)
+        if cached is None or cached[0] is not self.env:
+            from stable_baselines3.common.vec_env import DummyVecEnv
+            env = self.env
+            cached = self._vec_view = (env, DummyVecEnv([lambda: env]))
+        return cached[1]
 
     def get_vec_normalize_env(self):
         """The VecNormalize the training env is or wraps, when it is an SB3 VecEnv;

@@ -100,6 +100,7 @@ def collect_rollouts(model, learner, buf, stop):
         if norm_state is not None:
             norm.set_state(*norm_state.values())
         return False
+    model._last_batch = (buf, finished)  # SB3Callback replays its steps (rollout_locals)
     model.ep_info_buffer.extend(finished)
     model.recent_returns.extend(ep["r"] for ep in finished)
     model.episodes += len(finished)

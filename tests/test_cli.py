@@ -552,3 +552,11 @@ def test_tensorboard_log_without_a_writer_is_a_one_line_error(tmp_path, monkeypa
     monkeypatch.setattr(builtins, "__import__", no_writer)
     r = run("train", "--env", ENV, "--out", tmp_path / "x", "--tensorboard-log", tmp_path / "tb")
     assert_one_line_error(r, 2, "hdpg[tensorboard]")
+
+
+@pytest.mark.parametrize("spelling", ["-n", "--n-timesteps"])
+def test_rl_zoo3s_spellings_of_the_step_count(tmp_path, spelling):
+    from hdpg import HDPG
+    r = run("train", "--env", ENV, spelling, 500, "--out", tmp_path / "z", *FAST)
+    assert r.exit_code == 0, r.output
+    assert HDPG.load(tmp_path / "z" / "model.npz").num_timesteps == 500

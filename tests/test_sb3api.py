@@ -279,3 +279,111 @@ def test_under_vecnormalize_the_logged_returns_are_the_monitors():
     assert m.mean_return_100 == pytest.approx(np.mean(monitor))
     assert m.mean_return_100 < -500  # Pendulum's own scale, not VecNormalize's
     venv.close()
+
+
+# ------------------------------------------- SB3's habits, without SB3 installed
+class StepLog(gym.Wrapper):
+    """What the env gave, step by step: (action, obs after any reset, reward, done)."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.steps, self.pending = [], None
+
+    def reset(self, **kw):
+        obs, info = self.env.reset(**kw)
+        if self.pending is not None:  # the collector resets right after an episode's end
+            self.steps[-1] = self.steps[-1][:1] + (obs,) + self.steps[-1][2:]
+            self.pending = None
+        return obs, info
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        self.steps.append((np.array(action), obs, r, term or trunc, term))
+        self.pending = (term or trunc) or None
+        return obs, r, term, trunc, info
+
+
+class LocalsRecorder:
+    """The calls SB3 makes on a callback, duck-typed, recording ``locals`` at each
+    on_step (SB3Callback drives it as it drives an SB3 callback)."""
+
+    def __init__(self):
+        self.seen = []
+
+    def init_callback(self, model):
+        self.model = model
+
+    def on_training_start(self, locals_, globals_):
+        pass
+
+    def on_rollout_start(self):
+        pass
+
+    def update_locals(self, locals_):
+        self.locals = locals_
+
+    def on_step(self):
+        self.seen.append(dict(self.locals))
+        return True
+
+    def on_rollout_end(self):
+        pass
+
+    def on_training_end(self):
+        pass
+
+
+def test_an_sb3_callbacks_locals_hold_what_sb3s_collect_rollouts_puts_there():
+    """rewards, dones, infos (a Monitor's "episode" at each end), new_obs (the reset
+    observation after an end), the actions sent: step by step, what the env gave."""
+    from hdpg.callbacks import SB3Callback
+    env = StepLog(gym.make(ENV))
+    model = HDPG(env, dim=32, seed=0, update_every=250, minibatch_size=50, epochs=1,
+                 critic_epochs=1)
+    rec = LocalsRecorder()
+    model.learn(1000, callback=SB3Callback(rec))
+    assert len(rec.seen) == len(env.steps) == 1000
+    episode_return, episode_length, ends = 0.0, 0, 0
+    for loc, (action, obs, r, done, term) in zip(rec.seen, env.steps):
+        assert {"rewards", "dones", "infos", "new_obs", "actions", "clipped_actions", "values",
+                "log_probs", "n_steps", "n_rollout_steps", "self", "env"} <= set(loc)
+        assert loc["self"] is model and loc["n_rollout_steps"] == 250
+        assert loc["rewards"].dtype == np.float32 and loc["rewards"].tolist() == [np.float32(r)]
+        assert loc["dones"].tolist() == [done]
+        np.testing.assert_array_equal(loc["clipped_actions"][0], action)
+        np.testing.assert_array_equal(loc["new_obs"][0], obs)
+        episode_return += r
+        episode_length += 1
+        if done:
+            ends += 1
+            ep = loc["infos"][0]["episode"]
+            assert ep["l"] == episode_length and ep["r"] == pytest.approx(episode_return)
+            assert loc["infos"][0]["TimeLimit.truncated"] == (not term)
+            episode_return, episode_length = 0.0, 0
+        else:
+            assert loc["infos"] == [{}]
+    assert ends > 5  # InvertedPendulum falls often while it learns
+    assert [loc["n_steps"] for loc in rec.seen[:3]] == [1, 2, 3]
+    model.close()
+
+
+@pytest.mark.parametrize("policy", ["CnnPolicy", "MultiInputPolicy"])
+def test_a_policy_hdpg_does_not_have_is_refused(policy):
+    with pytest.raises(ValueError, match=f"{policy}.*one policy"):
+        HDPG(policy, ENV, **SMALL)
+
+
+@needs_sb3
+def test_get_env_is_a_vec_env_and_sb3s_eval_callback_does_not_warn():
+    import warnings
+
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import VecEnv
+    model = HDPG("MlpPolicy", gym.make(ENV), **KW)
+    assert isinstance(model.get_env(), VecEnv) and model.get_env() is model.get_env()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        model.learn(1000, callback=EvalCallback(Monitor(gym.make(ENV)), eval_freq=500,
+                                                n_eval_episodes=1))
+    model.close()
