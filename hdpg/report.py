@@ -166,14 +166,23 @@ def _r(x):
     return f"{x:.0f}" if abs(x) >= 100 else f"{x:.1f}"
 
 
+def _ratio(x):
+    """final / best for the table: n/a where it is undefined (a best that is not
+    positive: a ratio of negative returns says nothing; see :func:`notes`)."""
+    return "n/a" if math.isnan(x) else f"{x:.2f}"
+
+
 def markdown_row(s):
     """The table row for one task."""
     def ci(d):
+        if math.isnan(d["ci"][0]):  # one seed: no interval (see notes)
+            return f"**{_r(d['iqm'])}** (one seed)"
         return f"**{_r(d['iqm'])}** [{_r(d['ci'][0])}, {_r(d['ci'][1])}]"
     fob = s["final_over_best"]
+    worst = "n/a" if math.isnan(fob["min"]) else f"{fob['min']:.2f} (s{fob['min_seed']})"
     return (f"| {s['env']}, D = {s['dim']} | {s['n_seeds']} × {_steps_text(s['steps'])} | "
             f"{ci(s['train'])} | {_r(s['train']['min'])} (s{s['train']['min_seed']}) | "
-            f"{fob['min']:.2f} (s{fob['min_seed']}) | {ci(s['eval'])} | "
+            f"{worst} | {ci(s['eval'])} | "
             f"{_r(s['eval']['min'])} (s{s['eval']['min_seed']}) | "
             f"{s['falls']}/{s['eval_episodes']} ({100 * s['fall_rate']:.0f}%) |")
 
@@ -195,9 +204,13 @@ def notes(s):
     return (f"IQM = scipy.stats.trim_mean(x, 0.25) over {s['n_seeds']} seeds: "
             f"int(0.25 × {s['n_seeds']}) = {s['iqm_trimmed_per_side']} trimmed from each end; "
             f"{100 * b['confidence']:.0f}% {b['method']} bootstrap over seeds "
-            f"({b['n_resamples']} resamples, random_state {b['random_state']}). Training mean: "
+            f"({b['n_resamples']} resamples, random_state {b['random_state']})"
+            + ("; one seed has no interval: a bootstrap over seeds needs two or more"
+               if s["n_seeds"] < 2 else "")
+            + f". Training mean: "
             f"the last 100 episodes at {steps} steps; final / best: against the best "
-            f"100-episode mean of the run. Eval: {_eval_text(s['eval'])}; falls: "
+            f"100-episode mean of the run (n/a where that best is not positive: a ratio of "
+            f"negative returns says nothing). Eval: {_eval_text(s['eval'])}; falls: "
             f"episodes the env ended before its time limit.")
 
 
@@ -206,7 +219,7 @@ def seed_line(r):
     best_step = "-" if r["best_step"] is None else r["best_step"]
     return (f"  seed {r['seed']}: final {r['final_mean_100']:.1f}, best "
             f"{r['best_mean_100']:.1f} at {best_step} (final/best "
-            f"{r['final_over_best']:.2f}); eval {r['eval_mean']:.1f} ± {r['eval_std']:.1f}, "
+            f"{_ratio(r['final_over_best'])}); eval {r['eval_mean']:.1f} ± {r['eval_std']:.1f}, "
             f"{r['eval_falls']}/{r['eval_episodes']} fell, mean length "
             f"{r['eval_mean_length']:.0f}; training {r['wall_s']:.1f} s")
 

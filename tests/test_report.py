@@ -291,3 +291,20 @@ def test_runs_of_different_lengths_in_one_row():
     s = report.task_summary(dict(env="Toy-v0", steps=1000, eval_protocols=[
         dict(episodes=10, seed=100, seeds=[0]), dict(episodes=5, seed=0, seeds=[1])]), rows)
     assert "10 reset with seeds 100..109 (s0); 5 reset with seeds 0..4 (s1)" in report.notes(s)
+
+
+def test_one_seed_and_negative_returns_print_no_nan(runs, tmp_path):
+    """One seed has no bootstrap interval and a ratio of negative returns means nothing:
+    the table says so in words (and the notes say why), never [nan, nan] or nan."""
+    r = run("report", runs["b0"], "--episodes", "1")
+    assert r.exit_code == 0, r.output
+    assert "nan" not in r.output.lower(), r.output
+    assert "(one seed)" in r.output and "a bootstrap over seeds needs two or more" in r.output
+    pend = tmp_path / "pend"
+    r = run("train", "--env", "Pendulum-v1", "--dim", "16", "--out", pend, "--steps", "1000",
+            "--update-every", "500", "--eval-every", "0", "--quiet")
+    assert r.exit_code == 0, r.output
+    r = run("report", pend, "--episodes", "1")
+    assert r.exit_code == 0, r.output
+    assert "nan" not in r.output.lower(), r.output
+    assert "(final/best n/a)" in r.output and "a ratio of negative returns says nothing" in r.output
