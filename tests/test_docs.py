@@ -16,6 +16,8 @@ import inspect
 import math
 import os
 import re
+import shutil
+import subprocess
 
 import pytest
 
@@ -329,3 +331,140 @@ def test_readme_starts_with_the_two_setup_commands():
         "hdpg train --env Walker2d-v4 --dim 1500\n",
         'python3 -m venv .venv && . .venv/bin/activate && pip install ".[test]" && pytest\n',
     ]
+
+
+# ------------------------------------- the shell blocks, run in order as written
+# README.md and these pages: every ```sh block, line by line, in one fresh folder per
+# page that holds what a clone has and the commands use (csrc/, bench/), through bash.
+# Small budgets: `hdpg train` runs through a wrapper that cuts the step counts (below)
+# and `make ... STEPS=N` runs 1500 steps; nothing else is changed. Skipped: the set-up
+# parts (venv, pip install, pytest: what these tests are run by), commands whose tools
+# are not installed (the arm toolchain, QEMU), bench/bench_embedded.py (minutes; its
+# own tests), and --video (rendering; tests/test_video.py renders).
+SHELL_DOCS = ["README.md", "docs/getting-started.md", "docs/custom-envs.md", "docs/embedding.md"]
+
+TRAIN_BUDGET = '''#!{python}
+"""hdpg, with `hdpg train`'s steps cut: N >= 100000 -> N // 500, 10000 < N < 100000
+-> N // 10 (custom-envs.md's 30000 -> 3000), the default 1M -> 2000; a cut run
+collects 1000 steps per update unless the command says otherwise."""
+import sys
+
+from hdpg.cli.main import main
+
+args = sys.argv[1:]
+if args[:1] == ["train"]:
+    names = ("--steps", "-n", "--n-timesteps")
+    at = [i for i, a in enumerate(args) if a in names]
+    cut = True
+    if at:
+        n = int(args[at[-1] + 1])
+        new = n // 500 if n >= 100_000 else n // 10 if n > 10_000 else n
+        cut = new != n
+        args[at[-1] + 1] = str(new)
+    else:
+        args += ["--steps", "2000"]
+    if cut and "--update-every" not in args:
+        args += ["--update-every", "1000"]
+sys.exit(main(args))
+'''
+
+
+def _shell_lines(path):
+    """The commands of a page's ```sh blocks, in order (continuation lines joined)."""
+    with open(os.path.join(ROOT, path), encoding="utf-8") as f:
+        text = f.read()
+    lines = []
+    for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S):
+        lines += [l for l in block.replace("\\\n", " ").splitlines() if l.strip()]
+    return lines
+
+
+SETUP = re.compile(r"^\s*(python3 -m venv|\. \.venv/bin/activate|pip install|pytest)\b")
+
+
+def _runnable(line):
+    """The line as run (set-up parts of an && chain dropped), or (None, why)."""
+    parts = [p for p in line.split("&&") if not SETUP.match(p)]
+    if not parts:
+        return None, "set-up"
+    if "bench/bench_embedded.py" in line:
+        return None, "bench_embedded (minutes)"
+    if "--video" in line:
+        return None, "rendering"
+    tools = {"m4": "arm-none-eabi-gcc", "qemu-aarch64": "qemu-aarch64",
+             "aarch64-linux-gnu": "aarch64-linux-gnu-gcc", "m4-run": "qemu-system-arm",
+             "m4-learn": "qemu-system-arm"}
+    for word, tool in tools.items():
+        if re.search(rf"(?<![\w-]){re.escape(word)}(?![\w-])", line) and shutil.which(tool) is None:
+            return None, f"needs {tool}"
+    line = "&&".join(parts).strip()
+    return re.sub(r"\bSTEPS=\d+", "STEPS=1500", line), None
+
+
+@pytest.fixture(scope="module")
+def clone(tmp_path_factory):
+    """A fresh folder per page with what a clone holds that the commands use."""
+    import sys
+
+    def make(name):
+        root = tmp_path_factory.mktemp(name)
+        for folder in ("csrc", "bench"):
+            shutil.copytree(os.path.join(ROOT, folder), root / folder,
+                            ignore=shutil.ignore_patterns("build*", "__pycache__"))
+        bin_dir = root / ".bin"
+        bin_dir.mkdir()
+        (bin_dir / "hdpg").write_text(TRAIN_BUDGET.format(python=sys.executable))
+        (bin_dir / "hdpg").chmod(0o755)
+        path = os.pathsep.join([str(bin_dir), os.path.dirname(sys.executable),
+                                os.environ["PATH"]])  # `python`: this interpreter's
+        env = dict(os.environ, PATH=path, MAKEFLAGS="-j2")
+        return root, env
+    return make
+
+
+def _run_page(path, clone):
+    root, env = clone(os.path.basename(path).replace(".", "_"))
+    outputs = []
+    for line in _shell_lines(path):
+        cmd, why = _runnable(line)
+        if cmd is None:
+            continue
+        r = subprocess.run(["bash", "-c", f"set -e -o pipefail\n{cmd}"], cwd=root, env=env,
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, f"{path}: `{line}` failed:\n{r.stdout}\n{r.stderr}"
+        assert "Traceback" not in r.stderr, f"{path}: `{line}`:\n{r.stderr}"
+        outputs.append((line, r.stdout, r.stderr))
+    return outputs
+
+
+@pytest.mark.parametrize("path", SHELL_DOCS)
+def test_the_shell_blocks_run_in_order_as_written(path, clone):
+    outputs = _run_page(path, clone)
+    assert outputs, f"{path}: no command ran"
+    if path == "docs/getting-started.md":
+        _check_getting_started_samples(outputs)
+
+
+def _sample_blocks(path):
+    with open(os.path.join(ROOT, path), encoding="utf-8") as f:
+        return re.findall(r"```\n(.*?)```", f.read(), flags=re.S)
+
+
+def _as_pattern(sample):
+    """A sample line as a pattern: its timings (elapsed, ETA, steps/s) are the machine's."""
+    p = re.escape(sample.strip())
+    p = re.sub(r"elapsed\\ \S+?,\\ ETA\\ \S+?\\ \\ \d+\\ steps/s",
+               r"elapsed\\ \\S+,\\ ETA\\ \\S+\\ \\ \\d+\\ steps/s", p)
+    return re.compile(p)
+
+
+def _check_getting_started_samples(outputs):
+    """Every sample output of getting-started.md is what its command printed: the
+    progress line and the final line of the first run, and `hdpg eval`'s line."""
+    samples = _sample_blocks("docs/getting-started.md")
+    first_run = next(o + e for line, o, e in outputs if "--out runs/hc" in line)
+    evaluated = next(o for line, o, _ in outputs if line.startswith("hdpg eval runs/hc"))
+    progress, final, eval_line = samples
+    assert _as_pattern(progress).search(first_run), (progress, first_run)
+    assert final.strip() in first_run.splitlines(), (final, first_run)
+    assert eval_line.strip() == evaluated.strip(), (eval_line, evaluated)
