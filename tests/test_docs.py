@@ -391,11 +391,12 @@ def _runnable(line):
         return None, "bench_embedded (minutes)"
     if "--video" in line:
         return None, "rendering"
-    tools = {"m4": "arm-none-eabi-gcc", "qemu-aarch64": "qemu-aarch64",
-             "aarch64-linux-gnu": "aarch64-linux-gnu-gcc", "m4-run": "qemu-system-arm",
-             "m4-learn": "qemu-system-arm"}
-    for word, tool in tools.items():
-        if re.search(rf"(?<![\w-]){re.escape(word)}(?![\w-])", line) and shutil.which(tool) is None:
+    tools = [(r"\bm4(-run|-learn)?\b(?!-)", "arm-none-eabi-gcc"),
+             (r"\bm4-(run|learn)\b", "qemu-system-arm"), (r"qemu-aarch64", "qemu-aarch64"),
+             (r"qemu-aarch64", "aarch64-linux-gnu-gcc"),  # runs what the cross build made
+             (r"aarch64-linux-gnu-gcc", "aarch64-linux-gnu-gcc")]
+    for pattern, tool in tools:
+        if re.search(pattern, line) and shutil.which(tool) is None:
             return None, f"needs {tool}"
     line = "&&".join(parts).strip()
     return re.sub(r"\bSTEPS=\d+", "STEPS=1500", line), None
@@ -424,6 +425,10 @@ def clone(tmp_path_factory):
 
 def _run_page(path, clone):
     root, env = clone(os.path.basename(path).replace(".", "_"))
+    if path == "docs/custom-envs.md":  # "Save this as reach_env.py": the page's first step
+        with open(os.path.join(ROOT, path), encoding="utf-8") as f:
+            code = re.findall(r"```python\n(.*?)```", f.read(), flags=re.S)[0]
+        (root / "reach_env.py").write_text(code)
     outputs = []
     for line in _shell_lines(path):
         cmd, why = _runnable(line)
@@ -446,8 +451,21 @@ def test_the_shell_blocks_run_in_order_as_written(path, clone):
 
 
 def _sample_blocks(path):
+    """The fenced blocks without a language (sample outputs), in order."""
     with open(os.path.join(ROOT, path), encoding="utf-8") as f:
-        return re.findall(r"```\n(.*?)```", f.read(), flags=re.S)
+        lines = f.read().splitlines()
+    blocks, lang, body = [], None, []
+    for line in lines:
+        if line.startswith("```"):
+            if lang is None:
+                lang, body = line[3:].strip(), []
+            else:
+                if lang == "":
+                    blocks.append("\n".join(body))
+                lang = None
+        elif lang is not None:
+            body.append(line)
+    return blocks
 
 
 def _as_pattern(sample):
@@ -468,3 +486,6 @@ def _check_getting_started_samples(outputs):
     assert _as_pattern(progress).search(first_run), (progress, first_run)
     assert final.strip() in first_run.splitlines(), (final, first_run)
     assert eval_line.strip() == evaluated.strip(), (eval_line, evaluated)
+    resumed = next(o + e for line, o, e in outputs if "--out runs/hc --resume" in line)
+    assert "; best deterministic eval return -1.1 at 6000 steps, in runs/hc/best_model.npz" \
+        in resumed, resumed
