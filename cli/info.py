@@ -44,8 +44,8 @@ def info(model, as_json):
         f"model:          {model}",
         f"env:            {d['env']}",
         f"observation:    {d['obs_size']}    action: {d['action_size']}    D: {d['dim']}",
-        f"precision:      {d['precision']} (trained in; eval and predict play it unless "
-        f"--precision says otherwise)",
+        (f"precision:      {d['precision']} (trained in; eval and predict play it unless "
+         f"--precision says otherwise)"),
         f"trained:        {d['steps_trained']} steps, {d['updates']} updates, "
         f"{d['episodes']} episodes",
         f"mean return:    {d['mean_return_100']:.2f} (last {len(m.recent_returns)} episodes)",

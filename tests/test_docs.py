@@ -431,7 +431,7 @@ def _run_page(path, clone):
         (root / "reach_env.py").write_text(code)
     outputs = []
     for line in _shell_lines(path):
-        cmd, why = _runnable(line)
+        cmd, _why = _runnable(line)
         if cmd is None:
             continue
         r = subprocess.run(["bash", "-c", f"set -e -o pipefail\n{cmd}"], cwd=root, env=env,
