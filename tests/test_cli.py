@@ -527,7 +527,7 @@ def test_train_help_is_in_sections():
                      "Precision options:"]
     algorithm = out.split("Algorithm options:")[1].split("Precision options:")[0]
     assert "--gamma" in algorithm and "--preset" in algorithm
-    assert "--steps INTEGER" not in algorithm and "--steps INTEGER" in out
+    assert "--steps" not in algorithm and "-n, --steps, --n-timesteps INTEGER" in out
     assert "--tensorboard-log" in out.split("Evaluation options:")[0]
 
 
