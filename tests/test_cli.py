@@ -527,7 +527,8 @@ def test_train_help_is_in_sections():
                      "Precision options:"]
     algorithm = out.split("Algorithm options:")[1].split("Precision options:")[0]
     assert "--gamma" in algorithm and "--preset" in algorithm
-    assert "--steps" not in algorithm and "-n, --steps, --n-timesteps INTEGER" in out
+    assert "--n-timesteps" not in algorithm
+    assert "-n, --steps, --n-timesteps INTEGER" in out.split("Evaluation options:")[0]
     assert "--tensorboard-log" in out.split("Evaluation options:")[0]
 
 
