@@ -29,8 +29,10 @@ def _write_curve(run, say_why=True):
               "e.g. Walker2d-v4, or module:EnvId for an env a module of yours registers "
               "(docs/custom-envs.md).")
 @env_options
-@click.option("--steps", type=click.IntRange(min=1), default=1_000_000, show_default=True,
-              help="Total env steps to train to (over all envs).")
+@click.option("--steps", "-n", "--n-timesteps", "steps", type=click.IntRange(min=1),
+              default=1_000_000, show_default=True,
+              help="Total env steps to train to (over all envs); -n and --n-timesteps are "
+                   "rl-zoo3's names.")
 @seed_option
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Run folder [default: runs/ENV-dD-sS].")
@@ -55,7 +57,8 @@ def _write_curve(run, say_why=True):
               help="Episodes per evaluation, reset with seeds 0..K-1 (the episodes `hdpg eval "
                    "--episodes K` plays).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-@click.option("--tensorboard-log", type=click.Path(file_okay=False), default=None,
+@click.option("--tensorboard-log", "-tb", "tensorboard_log", type=click.Path(file_okay=False),
+              default=None,
               help="Write each update's figures as TensorBoard scalars (SB3's tags) to "
                    "DIR/HDPG_k; a resumed run continues the last k. Needs a writer: pip "
                    "install 'hdpg[tensorboard]'.")
@@ -112,6 +115,7 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
 
     from hdpg import kernels
     kernels.set_num_threads(threads)
+    created = False  # a folder this command made: removed if it fails before a checkpoint
     try:
         if resume:
             model = _resume(run, env, env_id, cfg, overrides)
@@ -121,6 +125,7 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
                 return
         else:
             model = _start(run, env, env_id, cfg, dim, seed, preset, overrides)
+            created = True
         model.env_kwargs = env_kwargs  # the env's own: evaluation and resume make the same
         model.tensorboard_log = tensorboard_log
         run.write_config(model, steps, preset=preset, num_envs=num_envs, command=sys.argv,
@@ -136,10 +141,13 @@ def train(env_id, env_kwargs, gym_packages, steps, seed, out, num_envs, resume,
                    f"episodes) {model.mean_return_100:.1f}; model in {run.model_path}"
                    + _best_text(run), err=True)
     except KeyboardInterrupt:  # before training started: nothing to save
-        click.echo("\ninterrupted before training started; nothing written beyond config",
-                   err=True)
+        click.echo("\ninterrupted before training started; nothing written", err=True)
         sys.exit(130)
     finally:
+        if created and not run.has_checkpoint():
+            # config.json and progress.csv without a model could be neither resumed nor
+            # started again ("exists"): the folder goes, as if never made
+            run.remove()
         try:
             env.close()  # the env this command made (the model does not own it)
         except Exception:  # vector env workers already gone (SIGINT reaches them too)
@@ -195,7 +203,7 @@ def _resume(run, env, env_id, cfg, overrides):
                                  param_hint="--dim")
     try:
         model.set_env(env)
-    except EnvError as e:
+    except (EnvError, ValueError) as e:  # ValueError: e.g. obs_norm_every with workers
         raise click.ClickException(str(e)) from None
     return model
 
@@ -225,6 +233,7 @@ def _options_text(values):
 def _start(run, env, env_id, cfg, dim, seed, preset, overrides):
     """A new model in a new run folder, saying which defaults were chosen for the env."""
     from hdpg.agent import HDPG
+    from hdpg.errors import EnvError
     if cfg.dim is None:
         click.echo(f"{env_id}: D = {dim} (the default for this env; --dim to change)", err=True)
     per_env = _per_env(preset, env_id, overrides)
@@ -232,10 +241,13 @@ def _start(run, env, env_id, cfg, dim, seed, preset, overrides):
         click.echo(f"{env_id}: per-env defaults {_options_text(per_env)} (hdpg/hyperparams.toml; "
                    f"docs/algorithm.md)", err=True)
     try:
+        model = HDPG(env, config=cfg, seed=seed)  # before the folder: a refusal leaves none
+    except (EnvError, ValueError) as e:  # e.g. obs_norm_every with worker processes
+        raise click.ClickException(str(e)) from None
+    model.env_id = env_id
+    try:
         run.create()
     except OSError as e:  # a parent that is not a folder, a read-only place, /proc...
         raise click.ClickException(f"cannot create the run folder {run.path}: "
                                    f"{e.strerror or e}") from None
-    model = HDPG(env, config=cfg, seed=seed)
-    model.env_id = env_id
     return model

@@ -23,6 +23,10 @@ def make_collector(model, env):
     model's backend), a vector env or a single env."""
     n, m, D = model.n, model.m, model.dim
     if isinstance(env, WorkerPool):
+        if model.config.obs_norm_every and model.normalizer.enabled:
+            # refused here, when the env is attached, rather than at the first batch
+            raise ValueError("obs_norm_every > 0 is not supported with worker processes "
+                             "(--num-envs K > 1 with vectorization='workers'); use 0")
         return WorkerCollector(env, n, m, D, model.backend, model.normalizer.clip)
     if is_vector_env(env):
         return VectorEnvCollector(env, env.num_envs, n, m, D, model.act_low, model.act_high,
@@ -96,6 +100,7 @@ def collect_rollouts(model, learner, buf, stop):
         if norm_state is not None:
             norm.set_state(*norm_state.values())
         return False
+    model._last_batch = (buf, finished)  # SB3Callback replays its steps (rollout_locals)
     model.ep_info_buffer.extend(finished)
     model.recent_returns.extend(ep["r"] for ep in finished)
     model.episodes += len(finished)

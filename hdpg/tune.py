@@ -23,7 +23,9 @@ index k), so the median pruner compares a trial with the others on the same seed
 at the same env step, and stops it there when it falls below their median.
 
 ``jobs`` trials run at once, in that many processes on this machine, or as Ray
-tasks on a cluster (``address``) that share the study through the storage.
+tasks on a cluster (``address``) that share the study through the storage. The
+local processes are spawned, so a script that calls :func:`run_study` with
+``jobs > 1`` needs the ``if __name__ == "__main__":`` guard of multiprocessing.
 Optuna is the extra ``hdpg[tune]``; a missing one raises :class:`MissingExtra`
 whose message says what to install.
 """

@@ -202,6 +202,13 @@ def test_predict_bad_lines(trained):
     (["train", "--env", ENV, "--sigma-mode", "progress"], 2, "--sigma-mode"),  # removed
     (["train", "--env", ENV, "--policy-step", "natural"], 2, "--policy-step"),  # removed
     (["train", "--env", ENV, "--reward-scale", "yes"], 2, "--reward-scale"),
+    # arguments the env's constructor takes but its reset or step cannot use
+    (["train", "--env", "HalfCheetah-v4", "--env-kwargs", "forward_reward_weight:abc"], 2,
+     "fails on its first reset and step with --env-kwargs forward_reward_weight:'abc': TypeError"),
+    (["train", "--env", "HalfCheetah-v4", "--env-kwargs", "reset_noise_scale:-1"], 2,
+     "reset_noise_scale:-1: ValueError"),
+    (["train", "--env", ENV, "--num-envs", "2", "--obs-norm-every", "1"], 1,
+     "obs_norm_every > 0 is not supported with worker processes"),
     (["eval", "/nonexistent/model.npz"], 2, "does not exist"),
     (["info", "/nonexistent/model.npz"], 2, "does not exist"),
     (["predict", "/nonexistent/model.npz"], 2, "does not exist"),
@@ -212,6 +219,47 @@ def test_bad_inputs(tmp_path, args, code, match):
     r = run(*args)
     assert_one_line_error(r, code, match)
     assert not (tmp_path / "x").exists()
+
+
+FAILS_LATER = """
+import gymnasium as gym
+import numpy as np
+
+
+class FailsLater(gym.Env):
+    observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float64)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = getattr(self, "t", 0)
+        return np.zeros(3), {}
+
+    def step(self, action):
+        self.t += 1
+        if self.t > 300:
+            raise RuntimeError("the simulator broke")
+        return np.zeros(3), 0.0, False, self.t % 50 == 0, {}
+
+
+gym.register("FailsLater-v0", entry_point=FailsLater)
+"""
+
+
+def test_a_run_that_fails_before_its_first_checkpoint_leaves_no_folder(tmp_path, monkeypatch):
+    """config.json and progress.csv without a model.npz could be neither resumed ("no
+    checkpoint") nor started again ("exists"): the folder the command made goes."""
+    (tmp_path / "fails_later.py").write_text(FAILS_LATER)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    r = run("train", "--env", "fails_later:FailsLater-v0", "--steps", 1000, "--out", "runs/f",
+            *FAST)
+    assert isinstance(r.exception, RuntimeError), r.output
+    assert not (tmp_path / "runs" / "f").exists()
+    # and the same command then starts afresh (here: fails the same way, no "exists")
+    r = run("train", "--env", "fails_later:FailsLater-v0", "--steps", 1000, "--out", "runs/f",
+            *FAST)
+    assert isinstance(r.exception, RuntimeError) and "exists" not in r.output
 
 
 def test_bad_model_files(tmp_path, trained):
@@ -306,6 +354,29 @@ def test_eval_int16(trained):
     r = run("eval", trained / "model.npz", "--episodes", 1, "--precision", "int16", "--json")
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["precision"] == "int16"
+
+
+def test_eval_and_predict_play_the_precision_the_model_was_trained_in(tmp_path):
+    """An int16-trained run: `hdpg eval` gives the return of the run's own evaluation
+    (5 episodes, seeds 0-4, in int16), `hdpg predict` prints the int16 lines, both
+    unless --precision says otherwise, and `hdpg info` shows the precision."""
+    out = tmp_path / "q"
+    r = run("train", "--env", ENV, "--steps", 1000, "--out", out, "--precision", "int16",
+            "--eval-every", 1000, "--eval-episodes", 5, *FAST)
+    assert r.exit_code == 0, r.output
+    with open(out / "progress.csv", newline="") as f:
+        own = float(list(csv.DictReader(f))[-1]["eval_return"])
+    d = json.loads(run("eval", out, "--episodes", 5, "--json").output)
+    assert d["precision"] == "int16" and d["mean_return"] == pytest.approx(own, abs=1e-9)
+    f32 = json.loads(run("eval", out, "--episodes", 5, "--json", "--precision", "float32").output)
+    assert f32["precision"] == "float32"
+    obs = "\n".join(" ".join(f"{v:.6f}" for v in row)
+                     for row in np.random.default_rng(1).standard_normal((20, 4)) * 0.2) + "\n"
+    lines = run("predict", out / "model.npz", input=obs).output
+    assert lines == run("predict", out / "model.npz", "--precision", "int16", input=obs).output
+    assert lines != run("predict", out / "model.npz", "--precision", "float32", input=obs).output
+    assert "precision:      int16" in run("info", out).output
+    assert json.loads(run("info", out, "--json").output)["precision"] == "int16"
 
 
 def test_sigint_checkpoints_and_resumes(tmp_path):
@@ -456,7 +527,8 @@ def test_train_help_is_in_sections():
                      "Precision options:"]
     algorithm = out.split("Algorithm options:")[1].split("Precision options:")[0]
     assert "--gamma" in algorithm and "--preset" in algorithm
-    assert "--steps INTEGER" not in algorithm and "--steps INTEGER" in out
+    assert "--n-timesteps" not in algorithm
+    assert "-n, --steps, --n-timesteps INTEGER" in out.split("Evaluation options:")[0]
     assert "--tensorboard-log" in out.split("Evaluation options:")[0]
 
 
@@ -481,3 +553,11 @@ def test_tensorboard_log_without_a_writer_is_a_one_line_error(tmp_path, monkeypa
     monkeypatch.setattr(builtins, "__import__", no_writer)
     r = run("train", "--env", ENV, "--out", tmp_path / "x", "--tensorboard-log", tmp_path / "tb")
     assert_one_line_error(r, 2, "hdpg[tensorboard]")
+
+
+@pytest.mark.parametrize("spelling", ["-n", "--n-timesteps"])
+def test_rl_zoo3s_spellings_of_the_step_count(tmp_path, spelling):
+    from hdpg import HDPG
+    r = run("train", "--env", ENV, spelling, 500, "--out", tmp_path / "z", *FAST)
+    assert r.exit_code == 0, r.output
+    assert HDPG.load(tmp_path / "z" / "model.npz").num_timesteps == 500
