@@ -73,6 +73,7 @@ run: $(BUILD)/hdpg_run
 ENV_HEADERS := $(wildcard envs/*.h)
 SEED ?= 0
 STEPS ?= 150000
+PRECISION ?= float32
 
 ENV_LEARN_SRC = envs/pendulum_learn.c envs/pendulum.c
 
@@ -80,7 +81,7 @@ $(BUILD)/pendulum_learn: envs/main_pendulum_learn.c $(ENV_LEARN_SRC) $(BUILD)/li
 	$(CC) $(WARN) $(CFLAGS) envs/main_pendulum_learn.c $(ENV_LEARN_SRC) $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
 
 pendulum-learn: $(BUILD)/pendulum_learn
-	@$< $(SEED) $(STEPS)
+	@$< $(SEED) $(STEPS) $(PRECISION)
 
 test: $(TEST_BIN)
 	@set -e; for t in $(TEST_BIN); do echo "== $$t"; $$t; done
@@ -193,11 +194,25 @@ m4-run: $(M4_RUN)/hdpg_m4_run.elf
 # STEPS=150000` prints pendulum-learn's lines and nothing else. The library is
 # compiled -O2 here (training is time-bound; the act images are -Os, size-bound).
 # The sizes go to $(M4_LEARN)/size.txt (arm-none-eabi-size -A), not to stdout.
+#
+# PRECISION=int16: the int16 learner (D = 300) in its own folder, m4-learn-int16,
+# in the issue's budget for it: 128 KB of flash, 64 KB of RAM with M4_LEARN_STACK
+# of it the stack's. Its batch is re-encoded one row at a time, so the mean pass
+# takes one sample per block and m <= 8 (the same sums, a smaller stack).
+ifeq ($(PRECISION),int16)
+M4_LEARN = $(BUILD)/m4-learn-int16
+M4_LEARN_CFLAGS = $(filter-out -Os,$(M4_CFLAGS)) -O2 -DHDPG_MEAN_ROWS=1 -DHDPG_MEAN_CHUNK=64 \
+  -DHDPG_MAX_ACT=8 -DHDPG_LEARN_INT16
+M4_LEARN_FLASH ?= 128K
+M4_LEARN_RAM ?= 64K
+M4_LEARN_STACK ?= 6144
+else
 M4_LEARN = $(BUILD)/m4-learn
 M4_LEARN_CFLAGS = $(filter-out -Os,$(M4_CFLAGS)) -O2 -DHDPG_MEAN_ROWS=8 -DHDPG_MEAN_CHUNK=128
 M4_LEARN_FLASH ?= 256K
 M4_LEARN_RAM ?= 128K
 M4_LEARN_STACK ?= 12288
+endif
 M4_LEARN_ELF = $(M4_LEARN)/hdpg_m4_learn_s$(SEED)_n$(STEPS).elf
 
 $(M4_LEARN) $(M4_LEARN)/envs:

@@ -173,23 +173,24 @@ hdpg_status hdpg_actor_grad_f32(float *gradT, double *loss, float *logp_new,
 {
     HDPG_CHECK(X, HDPG_ERR_NULL);
     return hdpg_actor_grad_ex(gradT, loss, logp_new, grad_log_sigma, scratch, NULL, X, NULL,
-                              NULL, NULL, actions, logp_old, adv, Ct, sigma, rows, count,
-                              clip_eps, exp, log, N, 1, D, m);
+                              actions, logp_old, adv, Ct, sigma, rows, count, clip_eps, exp,
+                              log, N, D, m);
 }
 
 hdpg_status hdpg_actor_grad_ex(float *gradT, double *loss, float *logp_new,
                                float *grad_log_sigma, float *scratch, float *enc,
-                               const float *X, const float *S, const float *H,
-                               const float *B, const float *actions,
+                               const float *X, const hdpg_row_encoder *enc_rows,
+                               const float *actions,
                                const float *logp_old, const float *adv,
                                const float *Ct, const float *sigma,
                                const int64_t *rows, int count, float clip_eps,
                                hdpg_fn1 exp_fn, hdpg_fn1 log_fn,
-                               int N, int n, int D, int m)
+                               int N, int D, int m)
 {
     HDPG_CHECK(gradT && loss && scratch && actions && logp_old && adv && Ct && sigma &&
-               exp_fn && log_fn && (X || (S && H && B && enc)), HDPG_ERR_NULL);
-    HDPG_CHECK(N > 0 && n > 0 && D > 0 && m > 0 && m <= HDPG_MAX_ACT, HDPG_ERR_SIZE);
+               exp_fn && log_fn && (X || (enc_rows && enc)), HDPG_ERR_NULL);
+    HDPG_CHECK(N > 0 && D > 0 && m > 0 && m <= HDPG_MAX_ACT, HDPG_ERR_SIZE);
+    HDPG_CHECK(X || enc_rows->D == D, HDPG_ERR_SIZE);
     HDPG_CHECK(clip_eps >= 0.0f && isfinite(clip_eps), HDPG_ERR_VALUE);
     const int T = rows ? count : N;  /* samples in the sums */
     HDPG_CHECK(T > 0, HDPG_ERR_SIZE);
@@ -215,13 +216,14 @@ hdpg_status hdpg_actor_grad_ex(float *gradT, double *loss, float *logp_new,
 #endif
     if (!X) {
         /* Re-encoded: the one-thread path below with blocks of one sample, its
-         * row of X encoded into enc just before it is read (twice: its mean,
+         * row of X encoded into enc (float32: its cos and sin, 2 D floats;
+         * int16: its cos, D floats) just before it is read (twice: its mean,
          * then its part of the gradient). */
         const int zero = 0;
         memset(gradT, 0, sizeof(float) * (size_t)m * D);
         for (int t = 0; t < T; t++) {
             const size_t r = row_of(rows, t);
-            hdpg_encode_row(enc, enc + D, S + r * n, H, B, n, D);
+            hdpg_row_encode(enc_rows, enc, enc_rows->S_q ? NULL : enc + D, r);
             HDPG_RUN(mean_rows, (G + (size_t)t * m, enc, NULL, Ct, 0, 1, D, m));
             const int Ta0 = Ta;
             sample_terms(G, active_row, &Ta, &total, gls, logp_new, actions, logp_old, adv,

@@ -17,6 +17,7 @@
 #include <math.h>
 #include <string.h>
 #include "hdpg_internal.h"
+#include "hdpg_q15.h"
 
 #define HDPG_INV_2PI 0.15915494309189535f
 #define HDPG_2PI_HI 6.28125f
@@ -101,6 +102,24 @@ void hdpg_encode_row(float *restrict cos_P, float *restrict sin_P,
                      const float *restrict B, int n, int D)
 {
     HDPG_RUN(encode_rows, (cos_P, sin_P, NULL, s, H, B, n, D, 0, 1));
+}
+
+void hdpg_row_encode(const hdpg_row_encoder *e, float *cos_P, float *sin_P, size_t r)
+{
+    const int n = e->n, D = e->D;
+    if (!e->S_q) {
+        hdpg_encode_row(cos_P, sin_P, e->S + r * n, e->H, e->B, n, D);
+        return;
+    }
+    /* arguments valid by construction (the learner checked them) */
+    hdpg_encode_q15(e->cos_q, e->sin_q, e->S_q + r * n, e->H_q, e->B_q, e->phase_shift, 1, n,
+                    D);
+    const float scale = 0x1p-15f; /* cos_q 2^-15: exact in float32 */
+    for (int d = 0; d < D; d++)
+        cos_P[d] = (float)e->cos_q[d] * scale;
+    if (sin_P)
+        for (int d = 0; d < D; d++)
+            sin_P[d] = (float)e->sin_q[d] * scale;
 }
 
 /* Rows of P (cos_P NULL) or of cos P, sin P, HDPG_EROWS samples per task. */

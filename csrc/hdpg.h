@@ -35,7 +35,9 @@ extern "C" {
 #define HDPG_VERSION_MINOR 1
 
 /* Largest action size m a kernel accepts (actor_grad keeps m sums on the stack). */
+#ifndef HDPG_MAX_ACT /* a board's build may set it smaller (its stack holds m-sized arrays) */
 #define HDPG_MAX_ACT 256
+#endif
 
 typedef enum {
     HDPG_OK = 0,

@@ -10,6 +10,7 @@
 #define HDPG_INTERNAL_H
 
 #include <stddef.h>
+#include <stdint.h>
 #include "hdpg.h"
 
 #ifdef _OPENMP
@@ -204,19 +205,36 @@ void hdpg_encode_row(float *restrict cos_P, float *restrict sin_P,
                      const float *restrict s, const float *restrict H,
                      const float *restrict B, int n, int D);
 
+/* A batch kept as observations, each row encoded where it is read (the
+ * learner's cfg.reencode): float32, X[r] = cos of hdpg_encode_row(S[r], H, B);
+ * int16 (S_q non-NULL), X[r] = cos_q 2^-15 of hdpg_encode_q15(S_q[r], H_q, B_q,
+ * phase_shift), through the int16 row cos_q, sin_q (D each, the caller's) -- the
+ * encodings the int16 trainer stores, exactly. */
+typedef struct {
+    int n, D;
+    const float *S, *H, *B;              /* float32: N x n, n x D, D */
+    const int16_t *S_q, *H_q;            /* int16: N x n, n x D */
+    const uint16_t *B_q;                 /* int16: D */
+    int phase_shift;                     /* int16: 32 - F_s - F_h */
+    int16_t *cos_q, *sin_q;              /* int16: one row each (D), scratch */
+} hdpg_row_encoder;
+
+/* Row r's cos (D floats) and, with sin_P non-NULL, sin into cos_P, sin_P. */
+void hdpg_row_encode(const hdpg_row_encoder *e, float *cos_P, float *sin_P, size_t r);
+
 /* hdpg_actor_grad_f32 with the exp and log it calls named (libm's, or
- * hdpg_math.h's), and X either given (S NULL) or re-encoded row by row:
- * X[r] = cos of hdpg_encode_row(S[r], H, B) into enc (2 D floats), the same
- * sums in the same order as the one-thread path on the encoded batch. */
+ * hdpg_math.h's), and X either given (enc_rows NULL) or re-encoded row by
+ * row: X[r] = hdpg_row_encode(enc_rows, r) into enc (D floats), the same sums
+ * in the same order as the one-thread path on the encoded batch. */
 typedef double (*hdpg_fn1)(double);
 hdpg_status hdpg_actor_grad_ex(float *gradT, double *loss, float *logp_new,
                                float *grad_log_sigma, float *scratch, float *enc,
-                               const float *X, const float *S, const float *H,
-                               const float *B, const float *actions,
+                               const float *X, const hdpg_row_encoder *enc_rows,
+                               const float *actions,
                                const float *logp_old, const float *adv,
                                const float *Ct, const float *sigma,
                                const int64_t *rows, int count, float clip_eps,
                                hdpg_fn1 exp_fn, hdpg_fn1 log_fn,
-                               int N, int n, int D, int m);
+                               int N, int D, int m);
 
 #endif /* HDPG_INTERNAL_H */

@@ -75,6 +75,11 @@ double hdpg_rng_normal(hdpg_rng *rng);
  * reads. nb = 0 changes nothing. */
 hdpg_status hdpg_stats_merge(double *mean, double *var, double *count, float *mean32,
                              float *inv_std32, const double *rows, double eps, int nb, int n);
+/* The same of float32 rows, each widened to float64: the same bits as the
+ * float64 rows of the same values. */
+hdpg_status hdpg_stats_merge_f32rows(double *mean, double *var, double *count, float *mean32,
+                                     float *inv_std32, const float *rows, double eps, int nb,
+                                     int n);
 
 /* ---- the returns ----------------------------------------------------------
  * GAE(lam) over a batch of T steps of K envs (row t*K + k), float64:
@@ -121,8 +126,11 @@ typedef struct {
                                       and the projection H, B, and the update re-encodes
                                       each row where it reads it (as an FPGA would): the
                                       same bits when the act path encoded those rows with
-                                      the same kernel (hdpg_act_f32), scratch O(N + D)
-                                      instead of O(N D), float32 only */
+                                      the same kernel (hdpg_act_f32; in int16, hdpg_act_q15
+                                      and hdpg_encode_q15 of S_q), scratch O(N + D)
+                                      instead of O(N D). In int16 the critic's fit
+                                      (explained_variance_fit, a diagnostic) is not
+                                      computed: NaN */
     int math;                      /* HDPG_MATH_LIBM: the platform's exp, log and pow (the
                                       host trainer); HDPG_MATH_PORTABLE: hdpg_math.h's,
                                       the same bits on every machine (a board's loop) */
@@ -161,10 +169,18 @@ typedef struct {
     const double *last_values;     /* K, V(obs after the last step) */
     const double *raw_obs;         /* N x n, the observations as the env gave them */
     int merged_rows;               /* rows of raw_obs already merged (obs_norm_every) */
+    const float *raw_obs32;        /* with raw_obs NULL: the observations, float32 values
+                                      (as gymnasium's Box(float32) gives them), N x n */
     /* cfg.reencode = 1 (cos_P and sin_P are then not read and may be NULL): */
     const float *S;                /* N x n, each row's normalised observation as encoded */
     const float *H, *B;            /* n x D and D, the projection: row r's encoding is
                                       hdpg_encode_f32 of S[r] */
+    /* cfg.reencode = 1 with precision Q15 (S, H, B are then not read): */
+    const int16_t *S_q;            /* N x n, each row's quantised observation (Q(F_s)) */
+    const int16_t *H_q;            /* n x D, the int16 projection (hdpg_q15.h) ... */
+    const uint16_t *B_q;           /* D */
+    int phase_shift;               /* 32 - F_s - F_h: row r's encoding is
+                                      hdpg_encode_q15 of S_q[r], what the act path used */
 } hdpg_batch;
 
 typedef struct {

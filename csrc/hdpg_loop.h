@@ -30,11 +30,24 @@
  * the loop and the learner is hdpg_math.h's, and the noise's (hdpg_rng_normal)
  * always is: a seed gives the same bits on every machine.
  *
+ * With learn.precision = HDPG_LEARN_Q15 the loop trains as the host's int16
+ * trainer does (`--precision int16`, hdpg/q15/backend.py): every forward pass
+ * is hdpg_act_q15 of the model quantised as hdpg/q15/quantize.py quantises it
+ * (H and B once at init: F_s from obs_clip, F_h from max |H| / (2 pi), B_q =
+ * rint(B / (2 pi) 2^16) mod 2^16; after init and after every update C with
+ * per-column exponents, the critic's int32 master W as weights_to_q15 rounds
+ * it, the normaliser's float32 statistics widened to float64); mu = (float)
+ * (mu_q 2^-16), V = (float)(V_q 2^-16); the batch keeps s_q (int16, T x n)
+ * and, without reencode, cos_q 2^-15 and sin_q 2^-15; the update is
+ * hdpg_learn_update in Q15 (the float32 actor on X = cos_q 2^-15, the int16
+ * critic). The drawn H and B are drawn twice (the projection's stream is
+ * counter-based): once for max |H|, once to quantise, and never kept in float.
+ *
  * Conventions are hdpg.h's: the caller owns every byte -- hdpg_loop_bytes(&cfg)
  * first, then hdpg_loop_init carves from that one block (any alignment) the
  * learner's state (hdpg_learn_state_layout), its scratch, the batch and, when
- * drawn, H and B. Nothing allocates, prints or exits; every call returns an
- * hdpg_status and writes nothing when it refuses. float32 training only.
+ * drawn, H and B (float32) or H_q and B_q (int16). Nothing allocates, prints or
+ * exits; every call returns an hdpg_status and writes nothing when it refuses.
  */
 #ifndef HDPG_LOOP_H
 #define HDPG_LOOP_H
@@ -44,20 +57,25 @@
 
 #include "hdpg.h"
 #include "hdpg_learn.h"
+#include "hdpg_q15.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
 typedef struct {
-    hdpg_learn_config learn;  /* sizes and hyperparameters: K = 1, precision F32;
-                                 T_max is the batch (hdpg/config.py's update_every) */
+    hdpg_learn_config learn;  /* sizes and hyperparameters: K = 1, precision F32 or
+                                 Q15; T_max is the batch (hdpg/config.py's update_every) */
     double obs_clip;          /* clip of the normalised observation (> 0) */
     double bandwidth;         /* H ~ N(0, 1 / bandwidth^2) when drawn (> 0) */
     int draw_projection;      /* 1: H and B drawn from the seed into the block;
                                  0: the caller's H and B, read in place */
     double total_steps;       /* lr_anneal's horizon: progress = steps / total_steps
                                  before each batch; 0: progress stays 0 */
+    int obs_float32;          /* 1: every observation is a float32 value (gymnasium's
+                                 Box(float32); act refuses one that is not,
+                                 HDPG_ERR_VALUE) and the batch keeps them as float,
+                                 exactly: half the bytes, the same bits */
 } hdpg_loop_config;
 
 /* The loop: a small struct the caller keeps (static, or on the stack). Fields
@@ -71,14 +89,27 @@ typedef struct {
     const float *H, *B;                  /* n x D, D */
     float *act_low, *act_high;           /* m each */
     /* the batch, T_max rows each (hdpg_batch's fields) */
-    double *raw_obs;                     /* T x n */
-    float *s, *cos_P, *sin_P, *mu;       /* T x n, T x D (1 x D when re-encoding), same, T x m */
+    double *raw_obs;                     /* T x n (NULL with obs_float32) */
+    float *raw_obs32;                    /* T x n with obs_float32, else NULL */
+    float *s, *cos_P, *sin_P, *mu;       /* T x n, T x D (1 x D when re-encoding), same, m
+                                            (the act's mean) */
     float *actions, *logp, *values;      /* T x m, T, T */
     double *rewards, *trunc_values;      /* T each */
     uint8_t *terminated, *truncated;     /* T each */
     double last_value;
     /* one-row forward pass of next_obs (its V) */
     float *s1, *cos1, *sin1, *mu1;
+    /* int16 (precision Q15; NULL in float32): the forward pass's model, quantised
+     * as the host trainer's int16 backend binds it, and its arrays */
+    hdpg_q15_model qm;
+    int16_t *H_q, *Ct_q, *M_re_q, *M_im_q;  /* n x D, m x D, D, D */
+    uint16_t *B_q;                       /* D */
+    int8_t *c_frac;                      /* m */
+    double *obs_mean64, *obs_inv_std64;  /* n each: the float32 statistics, widened */
+    int64_t *acc;                        /* m + 1, the forward pass's */
+    int32_t *mu_q;                       /* m + 1: mu_q, then V_q */
+    int16_t *s_q, *s1_q;                 /* T x n (the batch), n */
+    int16_t *cos_q1, *sin_q1;            /* D each, a row's encodings (reencode 0) */
     int t;                               /* steps stored in this batch */
     int pending;                         /* act ran, its observe has not */
     int64_t steps, updates;

@@ -52,7 +52,9 @@ typedef struct {
     float *M_re, *M_im;             /* D each: the int16 critic's float values */
     int16_t *cos_q, *sin_q;         /* N x D each (int16 training) */
     int32_t *R_q;                   /* N */
-    float *enc_actor, *enc_critic;  /* reencode: 2 D each, a row's cos P and sin P */
+    float *enc_actor, *enc_critic;  /* reencode: 2 D each, a row's cos P and sin P
+                                       (int16: enc_actor D, a row's X; no enc_critic) */
+    int16_t *row_actor, *row_critic; /* reencode, int16: 2 D each, a row's cos_q and sin_q */
     uint64_t *plan_counter;         /* reencode: the generator's counter at the critic's orders */
 } scratch_t;
 
@@ -79,17 +81,32 @@ static size_t layout(scratch_t *s, const hdpg_learn_config *c, void *base)
         off += round_up((count) * sizeof(type));                       \
     } while (0)
     if (c->reencode) {
-        /* float32 only (hdpg_learn_check); what is not read is not kept */
+        /* what is not read is not kept: in int16 neither the critic's float rows
+         * nor V (its fit is not computed), and the targets are quantised as read */
         const size_t mb = max_minibatch(N, c->minibatch_size);
         const size_t tmp = c->reward_scale || c->critic_target == HDPG_TARGET_MC ? N : 1;
-        TAKE(ret, double, N); TAKE(adv, double, N);
+        if (q15) {
+            /* the returns and advantages live in prepare only (no fit to compute
+             * in finish): over the orders, which prepare does not write */
+            const size_t plan = c->critic_shuffle ? N : 1;
+            TAKE(plan, int64_t, plan); TAKE(perm, int64_t, N);
+            s->ret = base ? (double *)(void *)s->plan : NULL;
+            s->adv = base ? s->ret + N : NULL;
+            if ((plan + N) * sizeof(int64_t) < 2 * N * sizeof(double))
+                off += round_up(N * sizeof(double));  /* plan is 1: adv past perm */
+        } else {
+            TAKE(ret, double, N); TAKE(adv, double, N);
+        }
         TAKE(rew, double, c->reward_scale ? N : 1); TAKE(tmp, double, tmp);
         TAKE(adv32, float, N); TAKE(targets, float, N); TAKE(logp_new, float, mb);
-        TAKE(V, float, N);
-        TAKE(plan, int64_t, c->critic_shuffle ? N : 1); TAKE(perm, int64_t, N);
+        TAKE(V, float, q15 ? 0 : N);
+        if (!q15) {
+            TAKE(plan, int64_t, c->critic_shuffle ? N : 1); TAKE(perm, int64_t, N);
+        }
         TAKE(grad, float, m * D); TAKE(gls, float, m);
         TAKE(grad_scratch, float, (size_t)hdpg_actor_grad_scratch_f32((int)mb, (int)m));
-        TAKE(enc_actor, float, 2 * D); TAKE(enc_critic, float, 2 * D);
+        TAKE(enc_actor, float, q15 ? D : 2 * D); TAKE(enc_critic, float, q15 ? 1 : 2 * D);
+        TAKE(row_actor, int16_t, q15 ? 2 * D : 0); TAKE(row_critic, int16_t, q15 ? 2 * D : 0);
         TAKE(plan_counter, uint64_t, 1);
         s->M_re = s->M_im = NULL;
         s->cos_q = s->sin_q = NULL;
@@ -97,6 +114,7 @@ static size_t layout(scratch_t *s, const hdpg_learn_config *c, void *base)
         return off;
     }
     s->enc_actor = s->enc_critic = NULL;
+    s->row_actor = s->row_critic = NULL;
     s->plan_counter = NULL;
     TAKE(ret, double, N); TAKE(adv, double, N); TAKE(rew, double, N); TAKE(tmp, double, N);
     TAKE(adv32, float, N); TAKE(targets, float, N); TAKE(logp_new, float, N); TAKE(V, float, N);
@@ -136,8 +154,7 @@ hdpg_status hdpg_learn_check(const hdpg_learn_config *c)
           c->sigma_min <= c->sigma_init && c->sigma_half_life >= 0 && c->log_sigma_lr > 0,
           HDPG_ERR_VALUE);
     CHECK(c->critic_beta > 0 && c->critic_beta <= 1, HDPG_ERR_VALUE);
-    CHECK(c->reencode == 0 || (c->reencode == 1 && c->precision == HDPG_LEARN_F32),
-          HDPG_ERR_VALUE);
+    CHECK(c->reencode == 0 || c->reencode == 1, HDPG_ERR_VALUE);
     CHECK(c->math == HDPG_MATH_LIBM || c->math == HDPG_MATH_PORTABLE, HDPG_ERR_VALUE);
     return HDPG_OK;
 }
@@ -272,20 +289,42 @@ static hdpg_status open_phase(scratch_t *sp, const hdpg_learn_state *st,
         return s;
     CHECK(b->T >= 1 && b->T <= c->T_max, HDPG_ERR_SIZE);
     CHECK(b->merged_rows >= 0 && b->merged_rows <= b->T * c->K, HDPG_ERR_SIZE);
-    CHECK((c->reencode ? b->S && b->H && b->B : b->cos_P && b->sin_P) && b->actions &&
+    const int q15 = c->precision == HDPG_LEARN_Q15;
+    CHECK((!c->reencode ? b->cos_P && b->sin_P
+           : q15 ? b->S_q && b->H_q && b->B_q : b->S && b->H && b->B) && b->actions &&
           b->logp && b->values && b->rewards &&
           b->terminated && b->truncated && b->trunc_values && b->last_values &&
-          (b->raw_obs || !c->normalize_obs), HDPG_ERR_NULL);
+          (b->raw_obs || b->raw_obs32 || !c->normalize_obs), HDPG_ERR_NULL);
     CHECK(st->Ct && st->adam_m && st->adam_v && st->log_sigma && st->sigma && st->sigma_m &&
           st->sigma_v && st->steps && st->obs_mean && st->obs_var && st->obs_count &&
           st->obs_mean32 && st->obs_inv_std32 && st->ret_running && st->ret_stats && st->rng,
           HDPG_ERR_NULL);
-    if (c->precision == HDPG_LEARN_Q15)
+    if (q15)
         CHECK(st->W_re && st->W_im, HDPG_ERR_NULL);
     else
         CHECK(st->M_re && st->M_im, HDPG_ERR_NULL);
+    if (q15 && c->reencode)
+        CHECK(b->phase_shift >= 0 && b->phase_shift <= 31, HDPG_ERR_VALUE);
     layout(sp, c, scratch);
     return HDPG_OK;
+}
+
+/* The re-encoder of the batch's rows (cfg.reencode); row: the int16 row's
+ * scratch (2 D), used in int16 only. */
+static hdpg_row_encoder row_encoder(const hdpg_learn_config *c, const hdpg_batch *b,
+                                    int16_t *row)
+{
+    hdpg_row_encoder e;
+    memset(&e, 0, sizeof e);
+    e.n = c->n;
+    e.D = c->D;
+    if (c->precision == HDPG_LEARN_Q15) {
+        e.S_q = b->S_q; e.H_q = b->H_q; e.B_q = b->B_q; e.phase_shift = b->phase_shift;
+        e.cos_q = row; e.sin_q = row + c->D;
+    } else {
+        e.S = b->S; e.H = b->H; e.B = b->B;
+    }
+    return e;
 }
 
 /* ---- phase 1: rewards, returns, advantages, the critic's orders ---------------- */
@@ -412,6 +451,7 @@ hdpg_status hdpg_learn_actor(hdpg_learn_state *st, const hdpg_learn_config *c,
     const hdpg_fn1 exp_fn = c->math == HDPG_MATH_PORTABLE ? hdpg_exp : exp;
     const hdpg_fn1 log_fn = c->math == HDPG_MATH_PORTABLE ? hdpg_log : log;
     const size_t mb_max = max_minibatch((size_t)c->T_max * c->K, c->minibatch_size);
+    const hdpg_row_encoder enc_rows = row_encoder(c, b, s.row_actor);
     double loss = 0.0, kl_epoch = 0.0, clip_epoch = 0.0;
     int epochs_run = 0;
     for (int e = 0; e < c->epochs; e++) {
@@ -428,9 +468,10 @@ hdpg_status hdpg_learn_actor(hdpg_learn_state *st, const hdpg_learn_config *c,
                 return HDPG_ERR_SIZE; /* cannot be: max_minibatch bounds every chunk */
             status = hdpg_actor_grad_ex(s.grad, &loss, s.logp_new, learned ? s.gls : NULL,
                                         s.grad_scratch, s.enc_actor,
-                                        c->reencode ? NULL : b->cos_P, b->S, b->H, b->B,
+                                        c->reencode ? NULL : b->cos_P,
+                                        c->reencode ? &enc_rows : NULL,
                                         b->actions, b->logp, s.adv32, st->Ct, st->sigma, idx,
-                                        k, (float)c->clip_eps, exp_fn, log_fn, N, c->n, D, m);
+                                        k, (float)c->clip_eps, exp_fn, log_fn, N, D, m);
             if (status != HDPG_OK)
                 return status;
             double kl = 0.0, clipped = 0.0;
@@ -490,6 +531,33 @@ hdpg_status hdpg_learn_critic(hdpg_learn_state *st, const hdpg_learn_config *c,
     if (status != HDPG_OK)
         return status;
     const int N = b->T * c->K, D = c->D;
+    const double step = rint(c->critic_beta / D * (double)(1 << STEP_FRAC));
+    if (c->precision == HDPG_LEARN_Q15)
+        CHECK(step >= 0 && step <= 2147483647.0, HDPG_ERR_VALUE);
+    if (c->reencode && c->precision == HDPG_LEARN_Q15) {
+        /* int16, re-encoded: each visited row encoded as the act path encoded it
+         * (hdpg_encode_q15 of S_q), its target quantised as below, then that one
+         * row's update: the rows, their order and their sums of the batch kernel
+         * below, so the same bits. */
+        const hdpg_row_encoder e = row_encoder(c, b, s.row_critic);
+        for (int ep = 0; ep < c->critic_epochs && status == HDPG_OK; ep++) {
+            if (c->critic_shuffle) {
+                hdpg_rng again = {st->rng->key,
+                                  *s.plan_counter + (uint64_t)ep * (uint64_t)(N - 1)};
+                hdpg_rng_permutation(s.plan, &again, N);
+            }
+            for (int i = 0; i < N && status == HDPG_OK; i++) {
+                const size_t r = c->critic_shuffle ? (size_t)s.plan[i] : (size_t)i;
+                const int32_t R_q = sat32(rint((double)s.targets[r] * (double)(1 << R_FRAC)));
+                status = hdpg_encode_q15(e.cos_q, e.sin_q, b->S_q + r * c->n, b->H_q, b->B_q,
+                                         b->phase_shift, 1, c->n, D);
+                if (status == HDPG_OK)
+                    status = hdpg_critic_update_q15(st->W_re, st->W_im, e.cos_q, e.sin_q, &R_q,
+                                                    NULL, (int32_t)step, W_FRAC, 1, D, 1);
+            }
+        }
+        return status;
+    }
     if (c->reencode) {
         for (int e = 0; e < c->critic_epochs && status == HDPG_OK; e++) {
             if (c->critic_shuffle) {
@@ -519,8 +587,6 @@ hdpg_status hdpg_learn_critic(hdpg_learn_state *st, const hdpg_learn_config *c,
     }
     for (int i = 0; i < N; i++)
         s.R_q[i] = sat32(rint((double)s.targets[i] * (double)(1 << R_FRAC)));
-    const double step = rint(c->critic_beta / D * (double)(1 << STEP_FRAC));
-    CHECK(step >= 0 && step <= 2147483647.0, HDPG_ERR_VALUE);
     for (int e = 0; e < c->critic_epochs && status == HDPG_OK; e++)
         status = hdpg_critic_update_q15(st->W_re, st->W_im, s.cos_q, s.sin_q, s.R_q,
                                         c->critic_shuffle ? s.plan + (size_t)e * N : NULL,
@@ -539,12 +605,21 @@ hdpg_status hdpg_learn_finish(hdpg_learn_state *st, const hdpg_learn_config *c,
     CHECK(out, HDPG_ERR_NULL);
     const int N = b->T * c->K, D = c->D;
     if (c->normalize_obs) {
-        status = hdpg_stats_merge(st->obs_mean, st->obs_var, st->obs_count, st->obs_mean32,
-                                  st->obs_inv_std32,
-                                  b->raw_obs + (size_t)b->merged_rows * c->n, STD_EPS,
-                                  N - b->merged_rows, c->n);
+        const size_t first = (size_t)b->merged_rows * c->n;
+        status = b->raw_obs
+               ? hdpg_stats_merge(st->obs_mean, st->obs_var, st->obs_count, st->obs_mean32,
+                                  st->obs_inv_std32, b->raw_obs + first, STD_EPS,
+                                  N - b->merged_rows, c->n)
+               : hdpg_stats_merge_f32rows(st->obs_mean, st->obs_var, st->obs_count,
+                                          st->obs_mean32, st->obs_inv_std32,
+                                          b->raw_obs32 + first, STD_EPS, N - b->merged_rows,
+                                          c->n);
         if (status != HDPG_OK)
             return status;
+    }
+    if (c->reencode && c->precision == HDPG_LEARN_Q15) {
+        out->explained_variance_fit = NAN; /* not computed (hdpg_learn_config.reencode) */
+        return HDPG_OK;
     }
     const float *M_re = st->M_re, *M_im = st->M_im;
     if (c->precision == HDPG_LEARN_Q15) {

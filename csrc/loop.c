@@ -51,10 +51,10 @@ hdpg_status hdpg_loop_check(const hdpg_loop_config *c)
     if (s != HDPG_OK)
         return s;
     CHECK(c->learn.K == 1, HDPG_ERR_SIZE);
-    CHECK(c->learn.precision == HDPG_LEARN_F32, HDPG_ERR_VALUE);
     CHECK(c->obs_clip > 0 && c->obs_clip <= 3.4e38 && c->bandwidth > 0 &&
           c->bandwidth <= 3.4e38, HDPG_ERR_VALUE);
     CHECK(c->draw_projection == 0 || c->draw_projection == 1, HDPG_ERR_VALUE);
+    CHECK(c->obs_float32 == 0 || c->obs_float32 == 1, HDPG_ERR_VALUE);
     CHECK(c->total_steps >= 0 && c->total_steps <= 1e300, HDPG_ERR_VALUE);
     return HDPG_OK;
 }
@@ -76,7 +76,9 @@ static size_t layout(hdpg_loop *lp, carved *k, const hdpg_loop_config *c, char *
     const hdpg_learn_config *l = &c->learn;
     const size_t T = (size_t)l->T_max, n = (size_t)l->n, m = (size_t)l->m, D = (size_t)l->D;
     const int drawn = c->draw_projection;
-    const size_t rows = l->reencode ? 1 : T; /* rows of encodings kept */
+    const int q15 = l->precision == HDPG_LEARN_Q15;
+    const size_t rows = l->reencode ? (q15 ? 0 : 1) : T; /* rows of float encodings kept */
+    const size_t f32 = q15 ? 0 : 1, iq = q15 ? 1 : 0;
     size_t off = 0;
 #define TAKE(ptr, type, count)                                      \
     do {                                                            \
@@ -85,21 +87,49 @@ static size_t layout(hdpg_loop *lp, carved *k, const hdpg_loop_config *c, char *
     } while (0)
     TAKE(k->state, char, hdpg_learn_state_bytes(l));
     TAKE(lp->scratch, char, hdpg_learn_scratch_bytes(l));
-    TAKE(k->H, float, drawn ? n * D : 0); TAKE(k->B, float, drawn ? D : 0);
+    TAKE(k->H, float, drawn ? f32 * n * D : 0); TAKE(k->B, float, drawn ? f32 * D : 0);
     TAKE(lp->act_low, float, m); TAKE(lp->act_high, float, m);
-    TAKE(lp->raw_obs, double, T * n); TAKE(lp->s, float, T * n);
+    TAKE(lp->raw_obs, double, c->obs_float32 ? 0 : T * n);
+    TAKE(lp->raw_obs32, float, c->obs_float32 ? T * n : 0); TAKE(lp->s, float, f32 * T * n);
     TAKE(lp->cos_P, float, rows * D); TAKE(lp->sin_P, float, rows * D);
-    TAKE(lp->mu, float, T * m); TAKE(lp->actions, float, T * m);
+    TAKE(lp->mu, float, m); TAKE(lp->actions, float, T * m);   /* mu: the act's row */
     TAKE(lp->logp, float, T); TAKE(lp->values, float, T);
     TAKE(lp->rewards, double, T); TAKE(lp->trunc_values, double, T);
     TAKE(lp->terminated, uint8_t, T); TAKE(lp->truncated, uint8_t, T);
-    TAKE(lp->s1, float, n); TAKE(lp->mu1, float, m);
+    TAKE(lp->s1, float, f32 * n); TAKE(lp->mu1, float, m);
     /* re-encoding: next_obs's forward pass uses the act's row (read by nobody
-     * after the act) */
-    TAKE(lp->cos1, float, l->reencode ? 0 : D); TAKE(lp->sin1, float, l->reencode ? 0 : D);
+     * after the act); int16 needs no float row for it */
+    TAKE(lp->cos1, float, l->reencode || q15 ? 0 : D);
+    TAKE(lp->sin1, float, l->reencode || q15 ? 0 : D);
     if (base && l->reencode) {
         lp->cos1 = lp->cos_P;
         lp->sin1 = lp->sin_P;
+    }
+    /* int16 */
+    TAKE(lp->H_q, int16_t, iq * n * D); TAKE(lp->B_q, uint16_t, iq * D);
+    TAKE(lp->Ct_q, int16_t, iq * m * D);
+    TAKE(lp->M_re_q, int16_t, iq * D); TAKE(lp->M_im_q, int16_t, iq * D);
+    TAKE(lp->c_frac, int8_t, iq * m);
+    TAKE(lp->obs_mean64, double, iq * n); TAKE(lp->obs_inv_std64, double, iq * n);
+    TAKE(lp->acc, int64_t, iq * (m + 1)); TAKE(lp->mu_q, int32_t, iq * (m + 1));
+    TAKE(lp->s_q, int16_t, iq * T * n); TAKE(lp->s1_q, int16_t, iq * n);
+    TAKE(lp->cos_q1, int16_t, q15 && !l->reencode ? D : 0);
+    TAKE(lp->sin_q1, int16_t, q15 && !l->reencode ? D : 0);
+    if (base) {
+        if (c->obs_float32)
+            lp->raw_obs = NULL;
+        else
+            lp->raw_obs32 = NULL;
+    }
+    if (base && q15 && l->reencode)
+        lp->cos_P = lp->sin_P = NULL;  /* no float rows: the act need not encode */
+    if (base && !q15) {
+        lp->H_q = lp->Ct_q = lp->M_re_q = lp->M_im_q = lp->s_q = lp->s1_q = NULL;
+        lp->B_q = NULL;
+        lp->c_frac = NULL;
+        lp->obs_mean64 = lp->obs_inv_std64 = NULL;
+        lp->acc = NULL;
+        lp->mu_q = NULL;
     }
 #undef TAKE
     return off;
@@ -114,6 +144,114 @@ size_t hdpg_loop_bytes(const hdpg_loop_config *c)
 }
 
 static double uniform53(hdpg_rng *rng) { return (double)(hdpg_rng_next(rng) >> 11) * 0x1p-53; }
+
+/* ---- int16: the model quantised as hdpg/q15/quantize.py quantises it ------------- */
+#define Q15_W_FRAC 20 /* the critic's master copy W = M / D in Q20 (learn.c, formats.py) */
+
+/* frac_bits_for: the largest F in [lo, hi] with maxabs 2^F <= 32767 (hi for 0);
+ * -1 when not even lo fits. ldexp is exact: the same F as the Python's. */
+static int frac_bits(double maxabs, int lo, int hi)
+{
+    int f = hi;
+    while (f > lo && ldexp(maxabs, f) > 32767.0)
+        f--;
+    return ldexp(maxabs, f) > 32767.0 ? -1 : f;
+}
+
+static int16_t sat16(double x) /* x an integer value */
+{
+    return (int16_t)(x < -32767.0 ? -32767 : x > 32767.0 ? 32767 : x);
+}
+
+/* H_q (n x D) and B_q (D) of the float H and B (H drawn when proj is non-NULL:
+ * two passes over the same stream), F_s and F_h into the model. */
+static hdpg_status quantize_projection(hdpg_loop *lp, const hdpg_loop_config *c,
+                                       uint64_t proj_key, const float *H, const float *B)
+{
+    const int n = c->learn.n, D = c->learn.D;
+    const size_t nD = (size_t)n * D;
+    hdpg_q15_model *q = &lp->qm;
+    q->s_frac = frac_bits(c->obs_clip, 0, 15);
+    if (q->s_frac < 0)
+        return HDPG_ERR_VALUE;
+    hdpg_rng proj = {proj_key, 0};
+    double big = 0.0;
+    for (size_t i = 0; i < nD; i++) {
+        const float h = H ? H[i] : (float)(hdpg_rng_normal(&proj) / c->bandwidth);
+        const double t = fabs((double)h / TWO_PI);
+        big = t > big ? t : big;
+    }
+    q->h_frac = frac_bits(big, 0, 32 - q->s_frac);
+    if (q->h_frac < 0 || q->s_frac + q->h_frac < 1)
+        return HDPG_ERR_VALUE;
+    const double scale = ldexp(1.0, q->h_frac);
+    proj.counter = 0;
+    for (size_t i = 0; i < nD; i++) {
+        const float h = H ? H[i] : (float)(hdpg_rng_normal(&proj) / c->bandwidth);
+        lp->H_q[i] = sat16(rint((double)h / TWO_PI * scale));
+    }
+    for (int d = 0; d < D; d++) {
+        const float b = B ? B[d] : (float)(TWO_PI * uniform53(&proj));
+        const double t = rint((double)b / TWO_PI * 65536.0); /* in [0, 2^16]: b >= 0 */
+        lp->B_q[d] = (uint16_t)((int64_t)t & 0xFFFF);
+    }
+    return HDPG_OK;
+}
+
+/* C, the critic and the normaliser into the int16 model (the host's bind). */
+static hdpg_status quantize_policy(hdpg_loop *lp)
+{
+    const hdpg_learn_config *l = &lp->cfg.learn;
+    const int n = l->n, m = l->m, D = l->D;
+    for (int j = 0; j < m; j++) {
+        const float *C = lp->st.Ct + (size_t)j * D;
+        double big = 0.0;
+        for (int d = 0; d < D; d++) {
+            const double v = fabs((double)C[d]);
+            big = v > big ? v : big;
+        }
+        const int f = frac_bits(big, HDPG_Q15_WFRAC_MIN, HDPG_Q15_WFRAC_MAX);
+        if (f < 0)
+            return HDPG_ERR_VALUE;
+        lp->c_frac[j] = (int8_t)f;
+        const double scale = ldexp(1.0, f);
+        for (int d = 0; d < D; d++)
+            lp->Ct_q[(size_t)j * D + d] = sat16(rint((double)C[d] * scale));
+    }
+    /* weights_to_q15: F_m from max |W| 2^-20, then a rounding shift (round half
+     * up) or an exact left shift, saturated */
+    int64_t big = 0;
+    for (int d = 0; d < D; d++) {
+        const int64_t a = lp->st.W_re[d] < 0 ? -(int64_t)lp->st.W_re[d] : lp->st.W_re[d];
+        const int64_t b = lp->st.W_im[d] < 0 ? -(int64_t)lp->st.W_im[d] : lp->st.W_im[d];
+        big = a > big ? a : big;
+        big = b > big ? b : big;
+    }
+    const int f = frac_bits(ldexp((double)big, -Q15_W_FRAC), HDPG_Q15_WFRAC_MIN,
+                            HDPG_Q15_WFRAC_MAX);
+    if (f < 0)
+        return HDPG_ERR_VALUE;
+    for (int d = 0; d < D; d++) {
+        for (int part = 0; part < 2; part++) {
+            const int64_t w = part ? lp->st.W_im[d] : lp->st.W_re[d];
+            int64_t x;
+            if (f <= Q15_W_FRAC) {
+                const int s = Q15_W_FRAC - f;
+                const int64_t y = s ? w + ((int64_t)1 << (s - 1)) : w;
+                x = s ? (y >= 0 ? y >> s : ~(~y >> s)) : w; /* floor(y / 2^s), portably */
+            } else {
+                x = w * ((int64_t)1 << (f - Q15_W_FRAC));
+            }
+            (part ? lp->M_im_q : lp->M_re_q)[d] = sat16((double)x);
+        }
+    }
+    lp->qm.m_frac = f;
+    for (int k = 0; k < n; k++) {
+        lp->obs_mean64[k] = (double)lp->st.obs_mean32[k];
+        lp->obs_inv_std64[k] = (double)lp->st.obs_inv_std32[k];
+    }
+    return hdpg_q15_model_check(&lp->qm);
+}
 
 hdpg_status hdpg_loop_init(hdpg_loop *lp, const hdpg_loop_config *c, void *mem,
                            size_t mem_bytes, uint64_t seed, const float *act_low,
@@ -146,7 +284,21 @@ hdpg_status hdpg_loop_init(hdpg_loop *lp, const hdpg_loop_config *c, void *mem,
     s = hdpg_learn_state_layout(&lp->st, &lp->cfg.learn, k.state, learn_key);
     if (s != HDPG_OK)
         return s;
-    if (c->draw_projection) {
+    if (c->learn.precision == HDPG_LEARN_Q15) {
+        hdpg_q15_model *q = &lp->qm;
+        q->n = n; q->D = D; q->m = m;
+        q->c_frac = lp->c_frac; q->obs_clip = c->obs_clip;
+        q->obs_mean = lp->obs_mean64; q->obs_inv_std = lp->obs_inv_std64;
+        q->H = lp->H_q; q->B = lp->B_q; q->Ct = lp->Ct_q;
+        q->M_re = lp->M_re_q; q->M_im = lp->M_im_q;
+        q->gen_seed = 0; q->gen_mult = 0;
+        s = quantize_projection(lp, c, proj.key, c->draw_projection ? NULL : H,
+                                c->draw_projection ? NULL : B);
+        if (s == HDPG_OK)
+            s = quantize_policy(lp);
+        if (s != HDPG_OK)
+            return s;
+    } else if (c->draw_projection) {
         for (size_t i = 0; i < (size_t)n * D; i++)
             k.H[i] = (float)(hdpg_rng_normal(&proj) / c->bandwidth);
         for (int d = 0; d < D; d++)
@@ -163,33 +315,65 @@ hdpg_status hdpg_loop_init(hdpg_loop *lp, const hdpg_loop_config *c, void *mem,
 }
 
 /* ---- one step ------------------------------------------------------------------ */
-/* hdpg_act_f32 of one observation under the current model. */
-static hdpg_status forward(hdpg_loop *lp, float *mu, float *V, float *s, float *cos_P,
+/* hdpg_act_f32 of one observation under the current model; in int16 hdpg_act_q15
+ * (s: s_q, int16) or, with cos_P non-NULL, hdpg_act_encode_q15 and its rows as
+ * cos_q 2^-15, sin_q 2^-15 (the host's int16 sampler). */
+static hdpg_status forward(hdpg_loop *lp, float *mu, float *V, void *s, float *cos_P,
                            float *sin_P, const double *obs)
 {
     const hdpg_learn_config *l = &lp->cfg.learn;
-    return hdpg_act_f32(mu, V, s, cos_P, sin_P, obs, lp->st.obs_mean32, lp->st.obs_inv_std32,
-                        (float)lp->cfg.obs_clip, lp->H, lp->B, lp->st.Ct, lp->st.M_re,
-                        lp->st.M_im, 1, l->n, l->D, l->m);
+    if (l->precision != HDPG_LEARN_Q15)
+        return hdpg_act_f32(mu, V, (float *)s, cos_P, sin_P, obs, lp->st.obs_mean32,
+                            lp->st.obs_inv_std32, (float)lp->cfg.obs_clip, lp->H, lp->B,
+                            lp->st.Ct, lp->st.M_re, lp->st.M_im, 1, l->n, l->D, l->m);
+    int32_t *mu_q = lp->mu_q, *V_q = lp->mu_q + l->m;
+    hdpg_status st;
+    if (cos_P) {
+        st = hdpg_act_encode_q15(mu_q, V_q, (int16_t *)s, lp->cos_q1, lp->sin_q1, lp->acc,
+                                 &lp->qm, obs, 1);
+        for (int d = 0; st == HDPG_OK && d < l->D; d++) {
+            cos_P[d] = (float)lp->cos_q1[d] * 0x1p-15f;
+            sin_P[d] = (float)lp->sin_q1[d] * 0x1p-15f;
+        }
+    } else {
+        st = hdpg_act_q15(mu_q, V_q, (int16_t *)s, lp->acc, &lp->qm, obs, 1);
+    }
+    if (st != HDPG_OK)
+        return st;
+    for (int j = 0; j < l->m; j++)
+        mu[j] = (float)(mu_q[j] * 0x1p-16);
+    *V = (float)(*V_q * 0x1p-16);
+    return HDPG_OK;
 }
 
 hdpg_status hdpg_loop_act(hdpg_loop *lp, float *action, const double *obs)
 {
     CHECK(lp && action && obs, HDPG_ERR_NULL);
     CHECK(!lp->pending, HDPG_ERR_VALUE);
+    if (lp->raw_obs32)
+        for (int k = 0; k < lp->cfg.learn.n; k++)
+            CHECK(isnan(obs[k]) || (double)(float)obs[k] == obs[k], HDPG_ERR_VALUE);
     const int n = lp->cfg.learn.n, m = lp->cfg.learn.m, D = lp->cfg.learn.D;
+    const int q15 = lp->cfg.learn.precision == HDPG_LEARN_Q15;
     const size_t t = (size_t)lp->t, row = lp->cfg.learn.reencode ? 0 : t;
-    hdpg_status s = forward(lp, lp->mu + t * m, lp->values + t, lp->s + t * n,
-                            lp->cos_P + row * D, lp->sin_P + row * D, obs);
+    float *cos_P = lp->cos_P ? lp->cos_P + row * D : NULL;
+    float *sin_P = lp->sin_P ? lp->sin_P + row * D : NULL;
+    hdpg_status s = forward(lp, lp->mu, lp->values + t,
+                            q15 ? (void *)(lp->s_q + t * n) : (void *)(lp->s + t * n),
+                            cos_P, sin_P, obs);
     if (s != HDPG_OK)
         return s;
-    memcpy(lp->raw_obs + t * n, obs, (size_t)n * sizeof(double));
+    if (lp->raw_obs32)
+        for (int k = 0; k < n; k++)
+            lp->raw_obs32[t * n + k] = (float)obs[k];
+    else
+        memcpy(lp->raw_obs + t * n, obs, (size_t)n * sizeof(double));
     double sq = 0.0, log_sigma = 0.0;
     for (int j = 0; j < m; j++) {
         const double eps = hdpg_rng_normal(&lp->noise_rng);
         const double sigma = lp->cfg.learn.math == HDPG_MATH_PORTABLE
                            ? hdpg_exp(lp->st.log_sigma[j]) : exp(lp->st.log_sigma[j]);
-        const float a = lp->mu[t * m + j] + (float)(eps * sigma);
+        const float a = lp->mu[j] + (float)(eps * sigma);
         lp->actions[t * m + j] = a;
         action[j] = a < lp->act_low[j] ? lp->act_low[j] : a > lp->act_high[j] ? lp->act_high[j] : a;
         sq += eps * eps;
@@ -204,7 +388,9 @@ hdpg_status hdpg_loop_act(hdpg_loop *lp, float *action, const double *obs)
 static hdpg_status value_of(hdpg_loop *lp, double *V, const double *obs)
 {
     float v;
-    hdpg_status s = forward(lp, lp->mu1, &v, lp->s1, lp->cos1, lp->sin1, obs);
+    const int q15 = lp->cfg.learn.precision == HDPG_LEARN_Q15;
+    hdpg_status s = forward(lp, lp->mu1, &v, q15 ? (void *)lp->s1_q : (void *)lp->s1,
+                            q15 ? NULL : lp->cos1, q15 ? NULL : lp->sin1, obs);
     *V = (double)v;
     return s;
 }
@@ -216,7 +402,10 @@ static hdpg_status update(hdpg_loop *lp)
     hdpg_batch b;
     memset(&b, 0, sizeof b);
     b.T = T;
-    if (l->reencode) {
+    if (l->reencode && l->precision == HDPG_LEARN_Q15) {
+        b.S_q = lp->s_q; b.H_q = lp->H_q; b.B_q = lp->B_q;
+        b.phase_shift = 32 - lp->qm.s_frac - lp->qm.h_frac;
+    } else if (l->reencode) {
         b.S = lp->s; b.H = lp->H; b.B = lp->B;
     } else {
         b.cos_P = lp->cos_P; b.sin_P = lp->sin_P;
@@ -226,11 +415,14 @@ static hdpg_status update(hdpg_loop *lp)
     b.terminated = lp->terminated; b.truncated = lp->truncated;
     b.trunc_values = lp->trunc_values; b.last_values = &lp->last_value;
     b.raw_obs = lp->raw_obs;
+    b.raw_obs32 = lp->raw_obs32;
     b.merged_rows = 0;
     const double before = (double)(lp->steps - T);
     double progress = lp->cfg.total_steps > 0 ? before / lp->cfg.total_steps : 0.0;
     progress = progress > 1.0 ? 1.0 : progress;
     hdpg_status s = hdpg_learn_update(&lp->st, l, &b, lp->scratch, progress, &lp->stats);
+    if (s == HDPG_OK && l->precision == HDPG_LEARN_Q15)
+        s = quantize_policy(lp);
     if (s != HDPG_OK)
         return s;
     lp->updates++;

@@ -41,10 +41,14 @@ hdpg_status hdpg_gae(double *returns, double *adv, const double *rewards, const 
     return HDPG_OK;
 }
 
-hdpg_status hdpg_stats_merge(double *mean, double *var, double *count, float *mean32,
-                             float *inv_std32, const double *rows, double eps, int nb, int n)
+/* Row i's column j, of float64 rows or (rows NULL) of float32 rows widened. */
+#define ROW(i, j) (rows ? rows[(size_t)(i) * n + (j)] : (double)rows32[(size_t)(i) * n + (j)])
+
+static hdpg_status stats_merge(double *mean, double *var, double *count, float *mean32,
+                               float *inv_std32, const double *rows, const float *rows32,
+                               double eps, int nb, int n)
 {
-    if (!mean || !var || !count || (nb > 0 && !rows))
+    if (!mean || !var || !count || (nb > 0 && !rows && !rows32))
         return HDPG_ERR_NULL;
     if (n < 1 || nb < 0)
         return HDPG_ERR_SIZE;
@@ -52,11 +56,11 @@ hdpg_status hdpg_stats_merge(double *mean, double *var, double *count, float *me
         /* The batch's mean, then its variance about that mean (two passes). */
         double s = 0.0;
         for (int i = 0; i < nb; i++)
-            s += rows[(size_t)i * n + j];
+            s += ROW(i, j);
         const double b_mean = s / nb;
         double q = 0.0;
         for (int i = 0; i < nb; i++) {
-            const double d = rows[(size_t)i * n + j] - b_mean;
+            const double d = ROW(i, j) - b_mean;
             q += d * d;
         }
         const double b_var = q / nb;
@@ -79,4 +83,18 @@ hdpg_status hdpg_stats_merge(double *mean, double *var, double *count, float *me
             inv_std32[j] = (float)(1.0 / sqrt(var[j] + eps));
         }
     return HDPG_OK;
+}
+#undef ROW
+
+hdpg_status hdpg_stats_merge(double *mean, double *var, double *count, float *mean32,
+                             float *inv_std32, const double *rows, double eps, int nb, int n)
+{
+    return stats_merge(mean, var, count, mean32, inv_std32, rows, NULL, eps, nb, n);
+}
+
+hdpg_status hdpg_stats_merge_f32rows(double *mean, double *var, double *count, float *mean32,
+                                     float *inv_std32, const float *rows, double eps, int nb,
+                                     int n)
+{
+    return stats_merge(mean, var, count, mean32, inv_std32, NULL, rows, eps, nb, n);
 }

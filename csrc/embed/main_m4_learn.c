@@ -33,7 +33,13 @@
 #define ADP_STOPPED_APPLICATION_EXIT 0x20026
 #define ADP_STOPPED_RUN_TIME_ERROR 0x20023
 
+#ifdef HDPG_LEARN_INT16 /* make m4-learn PRECISION=int16 */
+#define PRECISION HDPG_LEARN_Q15
+static uint64_t block[HDPG_PENDULUM_LEARN_BYTES_INT16 / 8];
+#else
+#define PRECISION HDPG_LEARN_F32
 static uint64_t block[HDPG_PENDULUM_LEARN_BYTES / 8];
+#endif
 
 static int semihost(int op, const void *arg)
 {
@@ -72,7 +78,7 @@ __attribute__((noinline)) int hdpg_m4_learn_emit(void *ctx, const char *line, si
 int main(void)
 {
     int out = open_tt(4);
-    const hdpg_status s = hdpg_pendulum_learn(block, sizeof block, SEED, STEPS,
+    const hdpg_status s = hdpg_pendulum_learn(block, sizeof block, SEED, STEPS, PRECISION,
                                               hdpg_m4_learn_emit, &out);
     if (s != HDPG_OK) {
         const char *msg = hdpg_status_str(s);

@@ -8,12 +8,17 @@
 #include "pendulum_learn.h"
 #include "pendulum.h"
 
-hdpg_loop_config hdpg_pendulum_learn_config(void)
+hdpg_loop_config hdpg_pendulum_learn_config(int precision)
 {
-    hdpg_loop_config c = hdpg_loop_defaults(HDPG_PENDULUM_OBS, HDPG_PENDULUM_ACT, 500);
+    /* int16: D = 300, so that the image fits 64 KB of RAM (at D = 500 the block
+     * alone is 73 KB); it learns as well (pendulum_learn.h) */
+    const int D = precision == HDPG_LEARN_Q15 ? 300 : 500;
+    hdpg_loop_config c = hdpg_loop_defaults(HDPG_PENDULUM_OBS, HDPG_PENDULUM_ACT, D);
+    c.learn.precision = precision;
     c.learn.gamma = 0.9;
     c.learn.lr = 3e-3;
     c.learn.T_max = 500;
+    c.obs_float32 = precision == HDPG_LEARN_Q15; /* gymnasium's float32 observations */
     c.learn.lr_anneal = 0;
     c.learn.reencode = 1;
     c.learn.math = HDPG_MATH_PORTABLE;
@@ -92,11 +97,11 @@ size_t hdpg_pendulum_learn_line(char *buf, int64_t steps, double mean)
 
 /* ---- the run --------------------------------------------------------------------- */
 hdpg_status hdpg_pendulum_learn(void *mem, size_t mem_bytes, uint64_t seed, int64_t steps,
-                                hdpg_line_fn emit, void *ctx)
+                                int precision, hdpg_line_fn emit, void *ctx)
 {
     if (!mem || !emit)
         return HDPG_ERR_NULL;
-    const hdpg_loop_config cfg = hdpg_pendulum_learn_config();
+    const hdpg_loop_config cfg = hdpg_pendulum_learn_config(precision);
     const float low[1] = {-HDPG_PENDULUM_MAX_TORQUE}, high[1] = {HDPG_PENDULUM_MAX_TORQUE};
     hdpg_loop lp;
     hdpg_status s = hdpg_loop_init(&lp, &cfg, mem, mem_bytes, seed, low, high, NULL, NULL);

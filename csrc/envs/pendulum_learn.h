@@ -34,8 +34,11 @@ extern "C" {
 /* The block both programs give the loop, static: hdpg_loop_bytes of the config
  * is 95 295 bytes (hdpg_loop_init refuses a smaller block: HDPG_ERR_SIZE). */
 #define HDPG_PENDULUM_LEARN_BYTES (96 * 1024)
+/* The int16 config's block. */
+#define HDPG_PENDULUM_LEARN_BYTES_INT16 57600
 
-hdpg_loop_config hdpg_pendulum_learn_config(void);
+/* The config in float32 (HDPG_LEARN_F32) or int16 (HDPG_LEARN_Q15). */
+hdpg_loop_config hdpg_pendulum_learn_config(int precision);
 
 /* Writes one line (len bytes, no NUL); nonzero stops the run. */
 typedef int (*hdpg_line_fn)(void *ctx, const char *line, size_t len);
@@ -45,7 +48,7 @@ typedef int (*hdpg_line_fn)(void *ctx, const char *line, size_t len);
  * draw from their own generator keyed by the seed. HDPG_ERR_VALUE when emit
  * stops the run. */
 hdpg_status hdpg_pendulum_learn(void *mem, size_t mem_bytes, uint64_t seed, int64_t steps,
-                                hdpg_line_fn emit, void *ctx);
+                                int precision, hdpg_line_fn emit, void *ctx);
 
 /* "<steps> <mean>\n" into buf (HDPG_PENDULUM_LEARN_LINE bytes) as glibc's
  * printf("%lld %.3f\n") writes it: the mean's exact binary value rounded to
