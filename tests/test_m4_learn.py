@@ -48,6 +48,52 @@ def board(tmp_path_factory):
     return build, r
 
 
+@pytest.fixture(scope="module")
+def host16(host):
+    """The host's int16 run (the library of the float32 run's build)."""
+    return make(host[0], "pendulum-learn", f"SEED={SEED}", f"STEPS={STEPS}", "CFLAGS=-O1",
+                "PRECISION=int16")
+
+
+@pytest.fixture(scope="module")
+def board16(tmp_path_factory):
+    build = tmp_path_factory.mktemp("m4-learn-int16")
+    return build, make(build, "m4-learn", f"SEED={SEED}", f"STEPS={STEPS}", "PRECISION=int16")
+
+
+def image_sizes(folder):
+    """{section: bytes} of arm-none-eabi-size -A, RAM and flash as the budget counts them."""
+    sizes = {m.group(1): int(m.group(2)) for m in
+             re.finditer(r"^(\.[\w.]+)\s+(\d+)\s+\d+", (folder / "size.txt").read_text(), re.M)}
+    ram = sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"]
+    flash = sizes[".text"] + sizes.get(".ARM.exidx", 0) + sizes.get(".data", 0)
+    return sizes, ram, flash
+
+
+@needs_arm
+def test_the_int16_board_prints_the_hosts_lines(board16, host16, host):
+    build, r = board16
+    assert r.stderr == ""
+    assert r.stdout == host16.stdout                    # bit for bit, line for line
+    assert r.stdout != host[1].stdout                   # another learner than float32's
+    steps = [int(line.split()[0]) for line in r.stdout.splitlines()]
+    assert steps == [500, 1000, 1500]
+
+
+@needs_arm
+def test_the_int16_image_fits_its_budget(board16):
+    """RAM <= 64 KB (data + bss + stack, no heap), flash <= 128 KB."""
+    build, _ = board16
+    sizes, ram, flash = image_sizes(build / "m4-learn-int16")
+    assert ram <= 64 * 1024 and flash <= 128 * 1024, sizes
+    elf = next((build / "m4-learn-int16").glob("hdpg_m4_learn_*.elf"))
+    symbols = set(subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True,
+                                 text=True, check=True).stdout.split())
+    assert not symbols & {"malloc", "_malloc_r", "_sbrk", "_sbrk_r", "free"}
+    chain, path = deepest_stack(build / "m4-learn-int16")
+    assert "hdpg_learn_update" in path and chain + 1024 <= sizes[".stack"], (chain, path)
+
+
 @needs_arm
 def test_the_board_prints_the_hosts_lines(board, host):
     build, r = board
