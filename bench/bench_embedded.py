@@ -6,7 +6,8 @@ reserve; the stack reserve is checked against the deepest call chain of
 GCC's -fcallgraph-info=su), and the cost of one act on the Cortex-M4.
 
     python bench/bench_embedded.py [--dims 1000 1500] [--latency-dim 1500] [--json]
-    python bench/bench_embedded.py --learn [--json]     # learning on the M4 (minutes)
+    python bench/bench_embedded.py --learn [--precision float32|int16] [--json]
+                                                        # learning on the M4 (minutes)
 
 The cost on the M4 is counted, not timed: the image of `make -C csrc m4-run`
 runs under qemu-system-arm (netduinoplus2, a Cortex-M4F) with one guest
@@ -24,18 +25,20 @@ straight-line code, not on every branch): so a lower bound near the truth
 for this loop-heavy code, not a measurement. Time = cycles / 168 MHz.
 
 --learn: the cost of learning on the M4 instead (m4_learn_cost): the image of
-`make -C csrc m4-learn` (HDPG learns the C Pendulum, D = 500, float32, batch 500,
-re-encoded), instructions per training step counted from the same kind of trace
-over one batch and its update, cycles estimated as above, the seconds 150,000
-steps would take at 168 MHz, RAM and flash.
+`make -C csrc m4-learn PRECISION=...` (HDPG learns the C Pendulum, batch 500,
+re-encoded; float32 at D = 500, int16 at D = 300), instructions per training step
+counted from the same kind of trace over one batch and its update, cycles
+estimated as above, the seconds 150,000 steps would take at 168 MHz, RAM and
+flash. --json prints one line per run with instructions_per_step,
+cycles_per_step, ram_bytes, flash_bytes and seconds_150k_at_168mhz.
 
 Models are synthetic (hdpg.q15.synthetic.random_model magnitudes), n = 17, m = 6
 (HalfCheetah / Walker2d sizes): the footprint and the latency depend on the
 sizes only. Each is measured with H and B stored in the blob and generated on
 the board (``hdpg export --projection generated``, a model with
-``projection='hash'``). Goals: int16 act <= 5 us at D = 1500 on the host
-(issue 5); D = 1000 (issue 5) and D = 1500 with the critic (issue 13) int16
-in <= 64 KB flash and <= 4 KB RAM on Cortex-M4.
+``projection='hash'``). Goals: int16 act <= 5 us at D = 1500 on the host; D = 1000 and D = 1500 with
+the critic int16 in <= 64 KB flash and <= 4 KB RAM on Cortex-M4. Learning
+(--learn): int16 cycles per training step <= 1/5 of float32's.
 """
 import argparse
 import json
@@ -193,10 +196,14 @@ def m4_act_cost(tmp, D, critic=True, projection="stored", observations=3):
             "us_at_168mhz": float(np.median(cycles)) / M4_MHZ}
 
 
-LEARN_STEPS = 150_000     # the learning run's length (issue 21: within 150k steps)
+LEARN_STEPS = 150_000     # the learning run's length (within 150k steps)
+LEARN_D = {"float32": 500, "int16": 300}      # csrc/envs/pendulum_learn.c's configs
+# Wall time of one measurement on this machine's emulator (three batches traced),
+# said before it starts.
+LEARN_MINUTES = {"float32": "15-25", "int16": "3-6"}
 
 
-def m4_learn_cost(tmp, seed=0):
+def m4_learn_cost(tmp, seed=0, precision="float32"):
     """Instructions (exact) and estimated cycles per training step of the Cortex-M4
     learning image (`make m4-learn`: HDPG learns the C Pendulum, D = 500, batch 500):
     one batch of env steps and its update, counted between the second and the third
@@ -211,15 +218,16 @@ def m4_learn_cost(tmp, seed=0):
     when qemu-system-arm or the arm toolchain is missing."""
     if not (shutil.which("qemu-system-arm") and shutil.which("arm-none-eabi-gcc")):
         return None
-    build = os.path.join(tmp, "m4learn")
+    build = os.path.join(tmp, f"m4learn-{precision}")
+    folder = os.path.join(build, "m4-learn-int16" if precision == "int16" else "m4-learn")
     steps = 3 * 500
     sh(["make", "-s", "-C", CSRC, f"BUILD={build}", "m4-learn-elf", f"SEED={seed}",
-        f"STEPS={steps}"])
-    elf = os.path.join(build, "m4-learn", f"hdpg_m4_learn_s{seed}_n{steps}.elf")
+        f"STEPS={steps}", f"PRECISION={precision}"])
+    elf = os.path.join(folder, f"hdpg_m4_learn_s{seed}_n{steps}.elf")
     emit = next(int(line.split()[0], 16) for line in sh(["arm-none-eabi-nm", elf]).splitlines()
                 if line.split()[-1] == "hdpg_m4_learn_emit")
     sizes = {m.group(1): int(m.group(2)) for m in re.finditer(
-        r"^(\.[\w.]+)\s+(\d+)\s+\d+", open(os.path.join(build, "m4-learn", "size.txt")).read(),
+        r"^(\.[\w.]+)\s+(\d+)\s+\d+", open(os.path.join(folder, "size.txt")).read(),
         re.M)}
     cmd = ["qemu-system-arm", "-M", "netduinoplus2", "-nographic", "-monitor", "none",
            "-serial", "none", "-semihosting-config", "enable=on,target=native",
@@ -258,13 +266,14 @@ def m4_learn_cost(tmp, seed=0):
         raise SystemExit(f"the M4 learning image under qemu: {emits} lines, exit {proc.returncode}")
     per_step = insns / 500
     cyc_step = cycles / 500
-    return {"D": 500, "batch": 500, "instructions_per_step": per_step,
-            "cycles_per_step_estimate": cyc_step,
+    return {"precision": precision, "D": LEARN_D[precision], "batch": 500,
+            "instructions_per_step": per_step,
+            "cycles_per_step": cyc_step,
             "us_per_step_at_168mhz": cyc_step / M4_MHZ,
-            "seconds_for_learn_steps": cyc_step * LEARN_STEPS / (M4_MHZ * 1e6),
+            "seconds_150k_at_168mhz": cyc_step * LEARN_STEPS / (M4_MHZ * 1e6),
             "learn_steps": LEARN_STEPS,
-            "ram": sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"],
-            "flash": sizes[".text"] + sizes.get(".ARM.exidx", 0) + sizes.get(".data", 0),
+            "ram_bytes": sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"],
+            "flash_bytes": sizes[".text"] + sizes.get(".ARM.exidx", 0) + sizes.get(".data", 0),
             "bss": sizes.get(".bss", 0), "stack_reserve": sizes[".stack"],
             "profile": sorted(((k, v / insns) for k, v in profile.items()),
                               key=lambda kv: -kv[1])[:10]}
@@ -286,19 +295,27 @@ def main():
     ap.add_argument("--learn", action="store_true",
                     help="only the cost of learning on the M4 (make m4-learn): instructions "
                          "per training step, counted over one batch; minutes of emulation")
+    ap.add_argument("--precision", nargs="+", choices=("float32", "int16"),
+                    default=["float32"], help="with --learn: the learners to measure")
     args = ap.parse_args()
     if args.learn:
-        tmp = tempfile.mkdtemp(prefix="hdpg-bench-embedded-")
-        try:
-            r = m4_learn_cost(tmp)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-        if args.json:
-            print(json.dumps(r))
-        elif r is None:
-            print("Cortex-M4 learning cost: skipped (needs qemu-system-arm and arm-none-eabi-gcc)")
-        else:
-            print_learn(r)
+        print(f"measuring {', '.join(args.precision)} learning on the emulated Cortex-M4: "
+              f"about {' + '.join(LEARN_MINUTES[p] for p in args.precision)} minutes",
+              file=sys.stderr, flush=True)
+        for precision in args.precision:
+            tmp = tempfile.mkdtemp(prefix="hdpg-bench-embedded-")
+            try:
+                r = m4_learn_cost(tmp, precision=precision)
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+            if args.json:
+                print(json.dumps(r), flush=True)
+            elif r is None:
+                print("Cortex-M4 learning cost: skipped (needs qemu-system-arm and "
+                      "arm-none-eabi-gcc)")
+                return
+            else:
+                print_learn(r)
         return
     tmp = tempfile.mkdtemp(prefix="hdpg-bench-embedded-")
     try:
@@ -332,7 +349,7 @@ def main():
               f"{r['blob']:>10} {r['flash']:>8} {r['ram']:>6} {r['bss']:>6} + "
               f"{r['stack_reserve']:<5} {r['stack_chain']:>13}")
     print("  bytes; flash = .text + .data (code, cos table, model), RAM = .data + .bss + "
-          "stack reserve; goal: flash <= 65536, RAM <= 4096 (issue 13: D=1500 with critic)")
+          "stack reserve; goal: flash <= 65536, RAM <= 4096 (D=1500 with critic)")
     if not result["m4_act"]:
         print("\nCortex-M4 act cost: skipped (needs qemu-system-arm and arm-none-eabi-gcc)")
         return
@@ -346,17 +363,17 @@ def main():
 
 
 def print_learn(r):
-    print(f"Learning Pendulum-v1 on the Cortex-M4 (make m4-learn: D = {r['D']}, float32, batch "
-          f"{r['batch']}, re-encoded; qemu-system-arm netduinoplus2, instructions counted from "
-          "its trace, cycles estimated as for an act):")
+    print(f"Learning Pendulum-v1 on the Cortex-M4 (make m4-learn PRECISION={r['precision']}: "
+          f"D = {r['D']}, batch {r['batch']}, re-encoded; qemu-system-arm netduinoplus2, "
+          "instructions counted from its trace, cycles estimated as for an act):")
     print(f"  instructions per training step  {r['instructions_per_step']:>12,.0f}   "
           "(env step + act + observe + 1/500 of an update)")
-    print(f"  est. cycles per training step   {r['cycles_per_step_estimate']:>12,.0f}   "
+    print(f"  est. cycles per training step   {r['cycles_per_step']:>12,.0f}   "
           f"= {r['us_per_step_at_168mhz']:,.0f} us at {M4_MHZ} MHz")
-    print(f"  est. time for {r['learn_steps']:,} steps      {r['seconds_for_learn_steps']:>12,.0f} s"
-          f"   ({r['seconds_for_learn_steps'] / 60:.1f} min)")
-    print(f"  RAM {r['ram']:,} bytes (bss {r['bss']:,} + stack reserve {r['stack_reserve']:,}), "
-          f"flash {r['flash']:,} bytes; no heap")
+    print(f"  est. time for {r['learn_steps']:,} steps      {r['seconds_150k_at_168mhz']:>12,.0f} s"
+          f"   ({r['seconds_150k_at_168mhz'] / 60:.1f} min)")
+    print(f"  RAM {r['ram_bytes']:,} bytes (bss {r['bss']:,} + stack reserve "
+          f"{r['stack_reserve']:,}), flash {r['flash_bytes']:,} bytes; no heap")
     print("  where the instructions go: " + ", ".join(f"{k} {v:.0%}" for k, v in r["profile"]))
 
 
