@@ -9,7 +9,7 @@
  * kept as observations and re-encoded by the update (learn.reencode), the
  * portable exp / log / pow (learn.math); otherwise hdpg/config.py's defaults but
  * for issue 21's Pendulum hint (gamma 0.9, lr 3e-3, bandwidth 1, no rate
- * annealing). Its block is 95 295 bytes (hdpg_loop_bytes; 2.1 MB with the
+ * annealing). Its block is 93 311 bytes (hdpg_loop_bytes; 2.1 MB with the
  * encodings kept).
  *
  * One line per update: the env steps so far, a space, the mean return of the
@@ -32,7 +32,8 @@ extern "C" {
 #define HDPG_PENDULUM_LEARN_WINDOW 20 /* episodes in the printed mean */
 #define HDPG_PENDULUM_LEARN_LINE 48   /* bytes a line needs, its NUL included */
 /* The block both programs give the loop, static: hdpg_loop_bytes of the config
- * is 95 295 bytes (hdpg_loop_init refuses a smaller block: HDPG_ERR_SIZE). */
+ * is 93 311 bytes (hdpg_loop_init refuses a smaller block: HDPG_ERR_SIZE). The int16
+ * config (precision Q15, D = 300, float32 observations kept) needs 57 535. */
 #define HDPG_PENDULUM_LEARN_BYTES (96 * 1024)
 /* The int16 config's block. */
 #define HDPG_PENDULUM_LEARN_BYTES_INT16 57600
