@@ -79,7 +79,11 @@ static void test_config_errors(void)
     b = c; b.learn.m = HDPG_MAX_ACT + 1;
     EXPECT(hdpg_loop_check(&b) == HDPG_ERR_SIZE, "m too large");
     b = c; b.learn.precision = HDPG_LEARN_Q15;
-    EXPECT(hdpg_loop_check(&b) == HDPG_ERR_VALUE && hdpg_loop_bytes(&b) == 0, "int16");
+    EXPECT(hdpg_loop_check(&b) == HDPG_OK && hdpg_loop_bytes(&b) > 0, "int16");
+    b.learn.normalize_obs = 0;
+    EXPECT(hdpg_loop_check(&b) == HDPG_ERR_VALUE, "int16 without the normaliser");
+    b = c; b.obs_float32 = 2;
+    EXPECT(hdpg_loop_check(&b) == HDPG_ERR_VALUE, "obs_float32 2");
     b = c; b.learn.lr = -1.0;
     EXPECT(hdpg_loop_check(&b) == HDPG_ERR_VALUE, "lr < 0");
     b = c; b.obs_clip = 0.0;

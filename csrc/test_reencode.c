@@ -159,8 +159,8 @@ static void test_refusals(void)
     c = config();
     c.reencode = 1;
     c.precision = HDPG_LEARN_Q15;
-    EXPECT(hdpg_learn_check(&c) == HDPG_ERR_VALUE && hdpg_learn_scratch_bytes(&c) == 0,
-           "re-encoding is float32 only");
+    EXPECT(hdpg_learn_check(&c) == HDPG_OK && hdpg_learn_scratch_bytes(&c) > 0,
+           "re-encoding in int16 (tests/test_loop_int16.py: the batch path's bits)");
     c = config();
     c.reencode = 1;
     const size_t sb = hdpg_learn_state_bytes(&c), xb = hdpg_learn_scratch_bytes(&c);
