@@ -169,8 +169,6 @@ typedef struct {
     const double *last_values;     /* K, V(obs after the last step) */
     const double *raw_obs;         /* N x n, the observations as the env gave them */
     int merged_rows;               /* rows of raw_obs already merged (obs_norm_every) */
-    const float *raw_obs32;        /* with raw_obs NULL: the observations, float32 values
-                                      (as gymnasium's Box(float32) gives them), N x n */
     /* cfg.reencode = 1 (cos_P and sin_P are then not read and may be NULL): */
     const float *S;                /* N x n, each row's normalised observation as encoded */
     const float *H, *B;            /* n x D and D, the projection: row r's encoding is
@@ -181,6 +179,8 @@ typedef struct {
     const uint16_t *B_q;           /* D */
     int phase_shift;               /* 32 - F_s - F_h: row r's encoding is
                                       hdpg_encode_q15 of S_q[r], what the act path used */
+    const float *raw_obs32;        /* with raw_obs NULL: the observations, float32 values
+                                      (as gymnasium's Box(float32) gives them), N x n */
 } hdpg_batch;
 
 typedef struct {

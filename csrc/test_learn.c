@@ -57,7 +57,8 @@ static hdpg_batch make_batch(void)
     last_values[0] = normal();
     last_values[1] = normal();
     hdpg_batch b = {T, cs[0], cs[1], actions, logp, values, rewards, terminated, truncated,
-                    trunc_values, last_values, raw_obs, 0, NULL, NULL, NULL};
+                    trunc_values, last_values, raw_obs, 0, NULL, NULL, NULL,
+                    NULL, NULL, NULL, 0, NULL};
     return b;
 }
 
