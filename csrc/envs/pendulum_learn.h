@@ -9,7 +9,7 @@
  * kept as observations and re-encoded by the update (learn.reencode), the
  * portable exp / log / pow (learn.math); otherwise hdpg/config.py's defaults but
  * for issue 21's Pendulum hint (gamma 0.9, lr 3e-3, bandwidth 1, no rate
- * annealing). Its block is 95 295 bytes (hdpg_loop_bytes; 2.1 MB with the
+ * annealing). Its block is 93 311 bytes (hdpg_loop_bytes; 2.1 MB with the
  * encodings kept).
  *
  * One line per update: the env steps so far, a space, the mean return of the
@@ -32,10 +32,14 @@ extern "C" {
 #define HDPG_PENDULUM_LEARN_WINDOW 20 /* episodes in the printed mean */
 #define HDPG_PENDULUM_LEARN_LINE 48   /* bytes a line needs, its NUL included */
 /* The block both programs give the loop, static: hdpg_loop_bytes of the config
- * is 95 295 bytes (hdpg_loop_init refuses a smaller block: HDPG_ERR_SIZE). */
+ * is 93 311 bytes (hdpg_loop_init refuses a smaller block: HDPG_ERR_SIZE). The int16
+ * config (precision Q15, D = 300, float32 observations kept) needs 57 535. */
 #define HDPG_PENDULUM_LEARN_BYTES (96 * 1024)
+/* The int16 config's block. */
+#define HDPG_PENDULUM_LEARN_BYTES_INT16 57600
 
-hdpg_loop_config hdpg_pendulum_learn_config(void);
+/* The config in float32 (HDPG_LEARN_F32) or int16 (HDPG_LEARN_Q15). */
+hdpg_loop_config hdpg_pendulum_learn_config(int precision);
 
 /* Writes one line (len bytes, no NUL); nonzero stops the run. */
 typedef int (*hdpg_line_fn)(void *ctx, const char *line, size_t len);
@@ -45,7 +49,7 @@ typedef int (*hdpg_line_fn)(void *ctx, const char *line, size_t len);
  * draw from their own generator keyed by the seed. HDPG_ERR_VALUE when emit
  * stops the run. */
 hdpg_status hdpg_pendulum_learn(void *mem, size_t mem_bytes, uint64_t seed, int64_t steps,
-                                hdpg_line_fn emit, void *ctx);
+                                int precision, hdpg_line_fn emit, void *ctx);
 
 /* "<steps> <mean>\n" into buf (HDPG_PENDULUM_LEARN_LINE bytes) as glibc's
  * printf("%lld %.3f\n") writes it: the mean's exact binary value rounded to
