@@ -43,6 +43,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import sys
 import tempfile
 
@@ -417,7 +418,11 @@ def _run_ray(pending, out, steps, workers, address, threads, log):
             run_config=tune.RunConfig(name="tune", storage_path=os.path.join(out_abs, "_ray"),
                                       verbose=0, failure_config=tune.FailureConfig(max_failures=0)),
         )
-        grid = tuner.fit()
+        handler = signal.getsignal(signal.SIGINT)
+        try:
+            grid = tuner.fit()
+        finally:  # Tune installs a SIGINT handler of its own and leaves it behind
+            signal.signal(signal.SIGINT, handler)
         n = len(specs)
         for k, r in enumerate(grid, 1):
             spec = r.config["spec"]

@@ -9,6 +9,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -207,11 +208,13 @@ def test_ray_missing_says_what_to_install(tmp_path, monkeypatch):
 def test_ray_backend_ten_seeds_two_envs(tmp_path):
     pytest.importorskip("ray.tune", reason=NO_RAY)
     out = str(tmp_path / "ray")
+    handler = signal.getsignal(signal.SIGINT)
     t0 = time.perf_counter()
     r = run_cli("--env", ENV, "--env", "HalfCheetah-v4", "--dim", 32, "--seeds", "0-9",
                 "--steps", 2000, "--out", out, "--backend", "ray", "--workers", 2)
     elapsed = time.perf_counter() - t0
     assert r.exit_code == 0, r.output
+    assert signal.getsignal(signal.SIGINT) is handler  # Ray Tune's own is not left behind
     summary = read_summary(out)
     assert len(summary) == 20
     assert {r["env"] for r in summary} == {ENV, "HalfCheetah-v4"}
