@@ -127,7 +127,8 @@ def import_env_module(name):
         importlib.import_module(name)
     except ImportError as e:
         raise EnvError(f"cannot import {name!r}, the module that should register the env "
-                       f"({e}); is it in the current folder, installed, or on PYTHONPATH?") from None
+                       f"({e}); is it in the current folder, installed, "
+                       "or on PYTHONPATH?") from None
 
 
 def env_spec(env_id):

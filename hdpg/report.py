@@ -411,7 +411,7 @@ def summarise_runs(runs, evaluated):
             seed_rows.append(seed_summary(r.rows, ev))
         steps = sorted({row["steps"] for row in seed_rows})
         protocols = {}
-        for r, row in zip(group, seed_rows):
+        for r in group:
             e = by_path[id(r)]["eval"]
             protocols.setdefault((e["episodes"], e.get("seed", EVAL_SEED)), []).append(r.seed)
         settings = dict(env=env, steps=steps[0] if len(steps) == 1 else [steps[0], steps[-1]])

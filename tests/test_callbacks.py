@@ -10,9 +10,9 @@ from types import SimpleNamespace
 import pytest
 
 from hdpg import HDPG, HDPGConfig, kernels
-from hdpg.callbacks import (EVAL_COLUMNS, PROGRESS_COLUMNS, BaseCallback, CallbackList, CheckpointCallback,
-                            CSVLogger, FunctionCallback, ProgressBarCallback, make_callback,
-                            read_progress)
+from hdpg.callbacks import (EVAL_COLUMNS, PROGRESS_COLUMNS, BaseCallback, CallbackList,
+                            CheckpointCallback, CSVLogger, FunctionCallback, ProgressBarCallback,
+                            make_callback, read_progress)
 from hdpg.runfolder import RunFolder, trim_progress
 
 kernels.set_num_threads(1)
@@ -355,7 +355,8 @@ def test_progress_bar_fits_80_columns_and_starts_where_a_resume_starts(monkeypat
     new row per update); a resumed call says where it resumes and draws from there."""
     import os
     import shutil
-    monkeypatch.setattr(shutil, "get_terminal_size", lambda fallback=None: os.terminal_size((80, 24)))
+    monkeypatch.setattr(shutil, "get_terminal_size",
+                        lambda fallback=None: os.terminal_size((80, 24)))
     tty = TTY()
     stats = dict(episodes=500, mean_return_100=-1234.5, sigma=0.123)
     updates = list(range(324000, 1_000_001, 3000))

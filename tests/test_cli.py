@@ -446,7 +446,8 @@ def test_sigkill_leaves_a_loadable_checkpoint(tmp_path):
     deadline = time.time() + 120
     while not (out / "model.npz").exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.01)
-    assert (out / "model.npz").exists(), f"no first checkpoint: {proc.poll()} {proc.stderr.read() if proc.poll() is not None else ''}"
+    err = proc.stderr.read() if proc.poll() is not None else ""
+    assert (out / "model.npz").exists(), f"no first checkpoint: {proc.poll()} {err}"
     rng = np.random.default_rng(0)
     for _ in range(5):
         time.sleep(float(rng.uniform(0.0, 0.05)))

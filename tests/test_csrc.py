@@ -21,8 +21,8 @@ def make(tmp_path, *args):
 def sanitizers_work(tmp_path):
     src = tmp_path / "probe.c"
     src.write_text("int main(void){return 0;}\n")
-    r = subprocess.run(["cc", "-fsanitize=address,undefined", str(src), "-o", str(tmp_path / "probe")],
-                       capture_output=True)
+    r = subprocess.run(["cc", "-fsanitize=address,undefined", str(src),
+                        "-o", str(tmp_path / "probe")], capture_output=True)
     return r.returncode == 0 and subprocess.run([str(tmp_path / "probe")]).returncode == 0
 
 
@@ -120,5 +120,6 @@ def test_the_library_follows_the_flags_given(tmp_path):
     assert " -c " not in r.stdout, r.stdout
     r = make(tmp_path, "CFLAGS=-O0 -DHDPG_PROBE_FLAG")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert r.stdout.count("-DHDPG_PROBE_FLAG -c ") == len(
-        [f for f in os.listdir(CSRC) if f.endswith(".c") and not f.startswith(("test_", "run_", "main_"))])
+    sources = [f for f in os.listdir(CSRC)
+               if f.endswith(".c") and not f.startswith(("test_", "run_", "main_"))]
+    assert r.stdout.count("-DHDPG_PROBE_FLAG -c ") == len(sources)

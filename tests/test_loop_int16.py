@@ -31,8 +31,10 @@ static void ints(const char *name, const long long *v, int len)
     for (int i = 0; i < len; i++) printf(" %lld", v[i]);
     printf("\n");
 }
-#define PRINT_INTS(name, arr, len) do { long long *t_ = malloc(sizeof(long long) * (len)); \
-    for (int i_ = 0; i_ < (len); i_++) t_[i_] = (arr)[i_]; ints(name, t_, len); free(t_); } while (0)
+#define PRINT_INTS(name, arr, len) do { \
+    long long *t_ = malloc(sizeof(long long) * (len)); \
+    for (int i_ = 0; i_ < (len); i_++) t_[i_] = (arr)[i_]; \
+    ints(name, t_, len); free(t_); } while (0)
 static void floats(const char *name, const float *v, int len)
 {
     printf("%s", name);

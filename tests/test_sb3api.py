@@ -10,8 +10,9 @@ import pytest
 
 from hdpg import HDPG
 
-needs_sb3 = pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
-                               reason="stable-baselines3 is not installed (pip install 'hdpg[compare]')")
+needs_sb3 = pytest.mark.skipif(
+    importlib.util.find_spec("stable_baselines3") is None,
+    reason="stable-baselines3 is not installed (pip install 'hdpg[compare]')")
 
 ENV = "InvertedPendulum-v4"
 SMALL = dict(dim=32, seed=1)
