@@ -15,7 +15,7 @@
  *
  * The algorithms are fdlibm's (Sun Microsystems, 1993; the kernel of newlib's
  * and FreeBSD's libm): the same reductions and polynomial coefficients, so the
- * errors are fdlibm's, below 1 ulp (tests/test_pmath.py measures them against
+ * errors are fdlibm's, below 1 ulp (csrc/test_pmath.c measures them against
  * the host's libm). Domains: sin and cos reduce |x| < 2^19 pi/2 (about 8e5)
  * exactly; beyond it the result is still deterministic but loses accuracy.
  * pow(x, y) is exp(y log x) for x > 0, so its error grows with |y log x|

@@ -34,7 +34,7 @@
  * path this CPU has (hdpg_q15_simd_level(): AVX2 on x86-64 when the CPU has
  * it, else portable C); its twin hdpg_<op>_q15_ref runs the portable C only,
  * on every CPU, with the same argument checks. The twins give identical bits
- * (tests: csrc/test_q15.c, tests/test_q15.py): the _ref entry points are the
+ * (tests: csrc/test_q15.c, tests/test_q15_kernels.py): the _ref entry points are the
  * reference the SIMD paths are tested against, and what a board without
  * SIMD runs (from Python: portable=True in hdpg._q15). hdpg_quantize_obs_q15
  * has no SIMD path (portable C only), so no twin.

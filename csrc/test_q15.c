@@ -4,7 +4,7 @@
  * portable twin (_ref) on odd sizes, fused act == batch kernels, edge sizes,
  * the critic update's visiting order, status codes, a generated projection
  * == its stored arrays. The bit-exact comparison
- * with the golden model is tests/test_q15.py (both paths).
+ * with the golden model is tests/test_q15_kernels.py (both paths).
  * Run: make -C csrc test   (and make SANITIZE=1 test for ASan + UBSan).
  */
 #include <math.h>

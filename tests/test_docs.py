@@ -321,6 +321,90 @@ def test_relative_links_in_docs_resolve(path):
     assert not broken, f"{os.path.relpath(path, ROOT)}: broken links {broken}"
 
 
+# ------------------------------------------------ paths named in code and docs
+# A repository path as prose and comments name it: tests/test_x.py, hdpg/foo.py, csrc/x.h,
+# docs/x.md, bench/x.py. Globs (csrc/*.c) and placeholders (tests/test_<name>.py) are not
+# paths. A line that names a commit (7 to 40 hex digits with a letter among them, or
+# "commit 1234567") is history and may name a file that is gone.
+REPO_PATH = re.compile(r"(?<![\w./-])((?:tests|hdpg|cli|csrc|docs|bench)/[\w./-]*?\w"
+                       r"\.(?:py|pyx|pxd|pxi|c|h|md|toml|json|sh))(?![\w*<{])")
+COMMIT = re.compile(r"\b(?:commit\s+[0-9a-f]{7,40}|(?=[0-9]*[a-f])(?=[a-f]*[0-9])[0-9a-f]{7,40})\b")
+NAMING_DIRS = ["hdpg", "cli", "csrc", "bench"]
+NAMING_EXTS = (".py", ".pyx", ".pxd", ".pxi", ".c", ".h", ".md")
+
+
+def _naming_files():
+    files = _doc_files() + [os.path.join(ROOT, "CONTRIBUTING.md")]
+    for top in NAMING_DIRS:
+        for folder, dirs, names in os.walk(os.path.join(ROOT, top)):
+            dirs[:] = sorted(d for d in dirs if d not in ("results", "build", "__pycache__"))
+            files += [os.path.join(folder, n) for n in sorted(names)
+                      if n.endswith(NAMING_EXTS) and not _generated(os.path.join(folder, n))]
+    return files
+
+
+def _generated(path):
+    """A C file Cython wrote from a .pyx beside it."""
+    return path.endswith(".c") and os.path.exists(path[:-2] + ".pyx")
+
+
+def missing_paths(text):
+    """(line number, path) for each repository path named in text that does not exist."""
+    missing = []
+    for number, line in enumerate(text.splitlines(), 1):
+        if COMMIT.search(line):
+            continue
+        for name in REPO_PATH.findall(line):
+            # the CLI's sources are shipped as hdpg.cli: hdpg/cli/x.py names cli/x.py
+            alias = "cli/" + name[len("hdpg/cli/"):] if name.startswith("hdpg/cli/") else name
+            if not (os.path.exists(os.path.join(ROOT, name))
+                    or os.path.exists(os.path.join(ROOT, alias))):
+                missing.append((number, name))
+    return missing
+
+
+def test_missing_paths_finds_a_named_file_that_is_gone():
+    assert missing_paths("see tests/test_nowhere.py and csrc/hdpg.h") == [
+        (1, "tests/test_nowhere.py")]
+    assert missing_paths("removed tests/test_nowhere.py in 0123abc") == []
+    assert missing_paths("tests/test_nowhere.py, gone since commit 8442199") == []
+    assert missing_paths("tests/test_nowhere.py, 1500000 steps") == [(1, "tests/test_nowhere.py")]
+    assert missing_paths("tests/test_*.py and tests/test_<name>.py, csrc/*.c") == []
+
+
+@pytest.mark.parametrize("path", _naming_files(), ids=lambda p: os.path.relpath(p, ROOT))
+def test_every_path_named_in_code_and_docs_exists(path):
+    with open(path, encoding="utf-8") as f:
+        missing = missing_paths(f.read())
+    assert not missing, f"{os.path.relpath(path, ROOT)} names files that do not exist: " + \
+        ", ".join(f"line {n}: {name}" for n, name in missing)
+
+
+# ------------------------------------------------ tests that cannot fail
+def literal_asserts(source):
+    """Line numbers of asserts whose test is a string literal (always true if not empty)."""
+    return [node.lineno for node in ast.walk(ast.parse(source))
+            if isinstance(node, ast.Assert)
+            and (isinstance(node.test, ast.JoinedStr)
+                 or (isinstance(node.test, ast.Constant)
+                     and isinstance(node.test.value, (str, bytes))))]
+
+
+def test_literal_asserts_finds_a_string_literal():
+    assert literal_asserts('assert "x in y"\nassert f"{a}"\nassert x == "y"\nassert False') \
+        == [1, 2]
+
+
+def test_no_test_asserts_a_literal():
+    tests = os.path.join(ROOT, "tests")
+    bad = []
+    for name in sorted(os.listdir(tests)):
+        if name.endswith(".py"):
+            with open(os.path.join(tests, name), encoding="utf-8") as f:
+                bad += [f"tests/{name}:{n}" for n in literal_asserts(f.read())]
+    assert not bad, "asserts of a string literal (always true): " + ", ".join(bad)
+
+
 def test_readme_starts_with_the_two_setup_commands():
     """CI runs the second command; both stay exactly as they are, first in the README."""
     with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as f:
