@@ -30,6 +30,8 @@ import os
 
 import numpy as np
 
+from .runformat import CONFIG, MODEL, PROGRESS, last_wall_s, read_progress
+
 __all__ = ["BOOTSTRAP", "EVAL_SEED", "EVAL_EPISODES", "MD_HEADER", "RUN_EVAL_KEYS",
            "ReportError", "Run",
            "iqm_ci", "over_seeds", "seed_summary", "task_summary", "markdown_row", "notes",
@@ -257,7 +259,7 @@ def json_safe(v):
 # --------------------------------------------------------------- run folders
 class Run:
     """One run folder read for a report: ``path``, ``config`` (config.json), ``rows``
-    (progress.csv, :func:`hdpg.callbacks.read_progress`), ``run`` (run.json's
+    (progress.csv, :func:`hdpg.runformat.read_progress`), ``run`` (run.json's
     contents, or None: not evaluated yet)."""
 
     def __init__(self, path, config, rows, run=None):
@@ -293,8 +295,6 @@ def _read_json(path, what):
 def load_run(path):
     """A :class:`Run` from a run folder; ReportError (one line) when ``path`` is not
     one: not a folder, no progress.csv or config.json, rows without a training mean."""
-    from .callbacks import read_progress
-    from .runfolder import CONFIG, MODEL, PROGRESS
     path = os.fspath(path)
     if not os.path.isdir(path):
         what = "not a folder" if os.path.exists(path) else "no such folder"
@@ -343,11 +343,9 @@ def evaluate_run(run, episodes=EVAL_EPISODES, seed=EVAL_SEED):
     precision, on its env (id and keyword arguments as saved). Writes nothing.
     ReportError for a model or env that cannot be used."""
     from .agent import HDPG
-    from .callbacks import last_wall_s
     from .env import make_env
     from .errors import EnvError, ModelFormatError, ObservationError
     from .evaluate import evaluate
-    from .runfolder import MODEL, PROGRESS
     path = os.path.join(run.path, MODEL)
     try:
         model = HDPG.load(path)

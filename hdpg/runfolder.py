@@ -4,7 +4,7 @@ Layout::
 
     model.npz      the model: every ``checkpoint_every`` updates, at the end, on Ctrl-C
     best_model.npz the model of the best deterministic evaluation so far (with eval_every)
-    progress.csv   one row per update (hdpg.callbacks.PROGRESS_COLUMNS; the eval_*
+    progress.csv   one row per update (hdpg.runformat.PROGRESS_COLUMNS; the eval_*
                    columns filled in the rows of updates that evaluated)
     config.json    what was run: env, steps, seed, D, hyperparameters, command, version
     curve.png      the learning curve and the periodic evaluations, titled with env,
@@ -32,51 +32,14 @@ with a better model; best_model.npz is the model of that row.
 Every file but the append-only progress.csv is written through
 :mod:`hdpg.fileio` (atomically).
 """
-import csv
-import io
 import math
 import os
 import sys
 
-from .callbacks import (DEFAULT_EVAL_EPISODES, PROGRESS_COLUMNS, CheckpointCallback, CSVLogger,
-                        EvalCallback, read_progress)
-from .fileio import atomic_write, remove_stale_temporaries, write_json, write_text
-
-MODEL, PROGRESS, CONFIG, CURVE = "model.npz", "progress.csv", "config.json", "curve.png"
-BEST = "best_model.npz"
-
-
-def trim_progress(path, max_steps):
-    """Keep the rows of a progress CSV up to ``max_steps`` env steps, whole rows only
-    (a row cut short by a kill is dropped), under the PROGRESS_COLUMNS header (the
-    rows of an older header are carried over by column name); atomically, and only
-    when something changes. A missing or empty file is left alone."""
-    if not os.path.isfile(path):
-        return
-    with open(path, newline="") as f:
-        lines = f.read().splitlines(keepends=True)
-    if not lines:
-        return
-    header = next(csv.reader(lines[:1]))
-    keep = []
-    for line in lines[1:]:
-        values = next(csv.reader([line]), [])
-        if not line.endswith("\n") or len(values) != len(header):
-            continue  # cut short by a kill
-        row = dict(zip(header, values))
-        try:
-            steps = float(row.get("env_steps", ""))
-        except ValueError:
-            continue
-        if steps <= max_steps:
-            keep.append(row)
-    if header == PROGRESS_COLUMNS and len(keep) == len(lines) - 1:
-        return
-    out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=PROGRESS_COLUMNS, extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(keep)
-    write_text(path, out.getvalue())
+from .callbacks import DEFAULT_EVAL_EPISODES, CheckpointCallback, CSVLogger, EvalCallback
+from .fileio import atomic_write, remove_stale_temporaries, write_json
+from .runformat import (BEST, CONFIG, CURVE, MODEL, PROGRESS, read_config,  # noqa: F401
+                        read_progress, trim_progress)
 
 
 def curve_series(rows):
@@ -200,13 +163,7 @@ class RunFolder:
 
     def config(self):
         """config.json's contents, {} when it is missing or unreadable."""
-        import json
-        try:
-            with open(self.config_path) as f:
-                config = json.load(f)
-        except (OSError, ValueError):
-            return {}
-        return config if isinstance(config, dict) else {}
+        return read_config(self.config_path)
 
     def env_kwargs(self):
         """The env's keyword arguments config.json records ({} when it records none)."""

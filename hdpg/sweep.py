@@ -16,7 +16,8 @@ Layout of ``out``::
     sweep.json              the budget and the grid (a rerun must match it)
     summary.csv             one row per finished trial, in grid order
     <trial id>/params.json  what the trial trains (written when it starts)
-    <trial id>/progress.csv one row per update (hdpg.callbacks.PROGRESS_COLUMNS, as hdpg train)
+    <trial id>/config.json  the run's config.json, as hdpg train writes it
+    <trial id>/progress.csv one row per update (hdpg.runformat.PROGRESS_COLUMNS, as hdpg train)
     <trial id>/model.npz    the trained model
     <trial id>/result.json  written last, atomically: a trial is finished iff it exists
     _ray/                   Ray Tune's own records (backend "ray" only)
@@ -27,8 +28,8 @@ are kept, an unfinished trial folder is cleared and the trial starts over
 deterministic in its seed).
 
 On a Ray cluster, every node needs hdpg installed (same version). A trial
-writes its folder on the node that ran it and also reports its result and its
-progress.csv to the driver, which writes them under ``out`` when that node's
+writes its folder on the node that ran it and also reports its result, its
+config.json and its progress.csv to the driver, which writes them under ``out`` when that node's
 folder is not visible from the driver (no shared filesystem); model.npz then
 stays on the worker node.
 
@@ -48,6 +49,7 @@ import tempfile
 
 from hdpg.errors import MissingExtra  # noqa: F401 - raised here, imported from here too
 from hdpg.fileio import write_json, write_text
+from hdpg.runformat import CONFIG, PROGRESS
 
 # Reward goals of the paper (100-episode mean), by env family.
 GOALS = {"HalfCheetah": 1000.0, "Walker2d": 600.0}
@@ -124,8 +126,8 @@ def expand_grid(envs, seeds, dims=(None,), params=None, preset="default"):
 # --------------------------------------------------------------- one trial
 def summarise_curve(curve, goal, batch=3000):
     """Final mean, time to goal and update costs from a curve: rows of
-    :data:`hdpg.callbacks.PROGRESS_COLUMNS` (as dicts of numbers), the rows that
-    CSVLogger writes and :func:`hdpg.callbacks.read_progress` reads back.
+    :data:`hdpg.runformat.PROGRESS_COLUMNS` (as dicts of numbers), the rows that
+    CSVLogger writes and :func:`hdpg.runformat.read_progress` reads back.
 
     The costs per batch are medians over the full batches (``batch`` samples):
     the machine may be shared, and a median is not moved by a few slow updates.
@@ -163,9 +165,10 @@ def train_hdpg(env_id, steps, seed=0, dim=None, threads=1, preset="default", par
     """Train one HDPG run and return ``(result, curve)``.
 
     ``curve`` has one dict per update, the row of progress.csv
-    (:data:`hdpg.callbacks.PROGRESS_COLUMNS`, as for ``hdpg train``; ``actor_s`` and
-    ``critic_s`` are the agent's own timings of that update). With ``out_dir``,
-    progress.csv is written as training goes and model.npz at the end.
+    (:data:`hdpg.runformat.PROGRESS_COLUMNS`, as for ``hdpg train``; ``actor_s`` and
+    ``critic_s`` are the agent's own timings of that update). With ``out_dir`` the
+    folder is a run folder (:mod:`hdpg.runformat`, read by ``hdpg report``):
+    config.json first, progress.csv as training goes and model.npz at the end.
     ``callback`` (anything ``HDPG.learn`` takes) runs after every update, after
     the row is logged.
     """
@@ -178,6 +181,9 @@ def train_hdpg(env_id, steps, seed=0, dim=None, threads=1, preset="default", par
     if run is not None:
         run.create(exist_ok=True)
     model = HDPG(env_id, dim=dim, seed=seed, preset=preset, **(params or {}))
+    if run is not None:
+        run.write_config(model, steps, preset=preset, command=sys.argv,
+                         sweep={"params": dict(params or {}), "threads": threads})
     log = CSVLogger(run.progress_path if run is not None else None, keep_rows=True)
     try:
         model.learn(steps, callback=[log] + ([callback] if callback is not None else []))
@@ -383,15 +389,19 @@ def init_ray(ray, address, workers):
 
 
 def _ray_spec_trainable(config):
-    """Tune function trainable: run one trial, report its result and its progress.csv."""
+    """Tune function trainable: run one trial, report its result, config.json and
+    progress.csv."""
     from ray import tune
     spec = config["spec"]
     trial, trial_dir = spec["trial"], spec["trial_dir"]
     res = run_trial(trial, trial_dir, spec["steps"], spec["threads"])
-    with open(os.path.join(trial_dir, "progress.csv")) as f:
+    with open(os.path.join(trial_dir, PROGRESS)) as f:
         progress = f.read()
+    with open(os.path.join(trial_dir, CONFIG)) as f:
+        config = f.read()
     tune.report({"final_mean_return_100": res["final_mean_return_100"],
-                 "result_json": json.dumps(res), "progress_csv": progress})
+                 "result_json": json.dumps(res), "progress_csv": progress,
+                 "config_json": config})
 
 
 def _run_ray(pending, out, steps, workers, address, threads, log):
@@ -432,7 +442,8 @@ def _run_ray(pending, out, steps, workers, address, threads, log):
             if not os.path.isfile(os.path.join(d, "result.json")):
                 # the trial ran on a node whose disk the driver does not see
                 os.makedirs(d, exist_ok=True)
-                write_text(os.path.join(d, "progress.csv"), r.metrics["progress_csv"])
+                write_text(os.path.join(d, PROGRESS), r.metrics["progress_csv"])
+                write_text(os.path.join(d, CONFIG), r.metrics["config_json"])
                 write_json(os.path.join(d, "params.json"),
                             dict(spec["trial"], steps=steps, threads=threads))
                 write_json(os.path.join(d, "result.json"), res)

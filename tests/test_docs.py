@@ -155,8 +155,10 @@ def _inherited_from_documented(title, cls, instances, all_instances):
     """Names ``cls`` gets unchanged from a base class that has a section of its own."""
     out = set()
     for base in cls.__mro__[1:]:
-        base_title = f"{base.__module__}.{base.__qualname__}"
-        if base_title not in OBJECT_SECTIONS:
+        # the section names the class where it is imported from (hdpg.callbacks
+        # re-exports hdpg.basecallback's), not necessarily where it is defined
+        base_title = next((t for t in OBJECT_SECTIONS if _resolve(t) is base), None)
+        if base_title is None:
             continue
         for n in _class_names(base, all_instances.get(base_title, [])):
             if getattr(base, n, None) is getattr(cls, n, None):

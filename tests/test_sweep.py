@@ -18,7 +18,7 @@ import time
 import pytest
 from click.testing import CliRunner
 
-from hdpg.callbacks import PROGRESS_COLUMNS
+from hdpg.runformat import PROGRESS_COLUMNS
 from hdpg.cli.main import main
 from hdpg.cli.sweep import parse_param, parse_seeds
 from hdpg.sweep import (MissingExtra, SweepError, expand_grid, run_sweep, summarise_curve,
@@ -86,7 +86,23 @@ def test_train_hdpg_curve_is_the_progress_csv(tmp_path):
     assert [set(r) for r in curve] == [set(PROGRESS_COLUMNS)] * 2
     assert [r["env_steps"] for r in on_disk] == [r["env_steps"] for r in curve] == [500, 1000]
     assert summarise_curve(on_disk, None, batch=500)["episodes"] == result["episodes"]
-    assert sorted(os.listdir(tmp_path / "t")) == ["model.npz", "progress.csv"]
+    assert sorted(os.listdir(tmp_path / "t")) == ["config.json", "model.npz", "progress.csv"]
+
+
+def test_a_trial_folder_is_a_run_folder_that_hdpg_report_reads(tmp_path):
+    from hdpg.report import load_run
+    out = tmp_path / "sw"
+    trials = expand_grid([ENV], [3], dims=[32], params=TINY)
+    run_sweep(trials, str(out), steps=1000, workers=1, log=lambda m: None)
+    trial = out / trials[0]["id"]
+    run = load_run(trial)
+    assert (run.env, run.dim, run.seed) == (ENV, 32, 3)
+    assert run.config["steps"] == 1000 and run.config["hyperparameters"]["update_every"] == 500
+    assert [r["env_steps"] for r in run.rows] == [500, 1000]
+    r = CliRunner().invoke(main, ["report", str(trial), "--episodes", "2", "--json"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.output)["tasks"][0]["summary"]
+    assert (summary["env"], summary["dim"], summary["seeds"]) == (ENV, 32, [3])
 
 
 def test_local_pool_runs_summarises_and_resumes(tmp_path):
@@ -98,7 +114,8 @@ def test_local_pool_runs_summarises_and_resumes(tmp_path):
     assert [r["trial"] for r in summary] == [t["id"] for t in trials]
     for t, r in zip(trials, summary):
         d = os.path.join(out, t["id"])
-        assert sorted(os.listdir(d)) == ["model.npz", "params.json", "progress.csv", "result.json"]
+        assert sorted(os.listdir(d)) == ["config.json", "model.npz", "params.json",
+                                         "progress.csv", "result.json"]
         with open(os.path.join(d, "progress.csv")) as f:
             progress = list(csv.DictReader(f))
         assert [int(p["env_steps"]) for p in progress] == [500, 1000]
