@@ -14,7 +14,7 @@ import os
 # otherwise. libgomp reads this when the C extensions load it, so it is set before
 # any of them is imported. With --threads 2 and a busy loop on the other core,
 # Walker2d trained at 0.51x the bare env with spinning threads, 0.71x with sleeping
-# ones, and 0.73x with one thread (issue 11; docs/algorithm.md, "Kernel threads").
+# ones, and 0.73x with one thread (docs/algorithm.md, "Kernel threads").
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from .config import HDPGConfig  # noqa: E402

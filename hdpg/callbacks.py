@@ -17,9 +17,9 @@ and then calls, in this order::
 
 ``on_update`` returning False stops training after that update. As in SB3,
 :meth:`BaseCallback._on_update` must return True to continue: any false value,
-None included, stops. A plain function ``fn(model, stats)`` (the callbacks of
-hdpg before this module) is wrapped in :class:`FunctionCallback`, which keeps
-their rule: only ``False`` stops, ``None`` continues.
+None included, stops. A plain function ``fn(model, stats)`` is wrapped in
+:class:`FunctionCallback`, whose rule is looser: only ``False`` stops, ``None``
+continues.
 
 Here: :class:`CallbackList`, :class:`FunctionCallback`,
 :class:`ProgressBarCallback` (:mod:`hdpg.progressbar`), :class:`CSVLogger` (progress.csv

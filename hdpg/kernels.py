@@ -58,7 +58,7 @@ except ModuleNotFoundError as e:
 # One kernel thread unless OMP_NUM_THREADS asks for more. The per-step kernels are too
 # small to split, and libgomp's waiting threads make two slower than one when another
 # process holds a core: HDPG("HalfCheetah-v4").learn() ran at 6810-8105 steps/s with two
-# threads against 11709-11884 with one, a busy loop on the other core (issue 11).
+# threads against 11709-11884 with one, a busy loop on the other core.
 # set_num_threads(k) still chooses k.
 if "OMP_NUM_THREADS" not in os.environ:
     set_num_threads(1)

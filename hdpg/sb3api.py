@@ -1,5 +1,5 @@
 """The parts of Stable-Baselines3's model API that apply to HDPG, so that an SB3
-script with ``PPO`` replaced by ``HDPG`` keeps working (issue 12).
+script with ``PPO`` replaced by ``HDPG`` keeps working.
 
 - ``HDPG("MlpPolicy", env, ...)``: SB3 passes the policy first (:func:`parse_args`). HDPG has one
   policy (the linear actor over the encoding), SB3's "MlpPolicy" counterpart: that name

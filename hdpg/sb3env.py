@@ -1,4 +1,4 @@
-"""Stable-Baselines3's VecEnvs as HDPG training envs (issue 12).
+"""Stable-Baselines3's VecEnvs as HDPG training envs.
 
 An SB3 VecEnv (``DummyVecEnv``, ``SubprocVecEnv``, ``VecNormalize`` or any
 other wrapper) resets its sub-envs itself when an episode ends and reports the

@@ -362,9 +362,9 @@ def init_ray(ray, address, workers):
     does not answer within seconds is refused before Ray's own minutes of retries.
 
     Ray puts the driver's current folder first on every worker's import path unless
-    the job has a working_dir. Run from a checkout of hdpg, the workers then imported
+    the job has a working_dir. Run from a checkout of hdpg, the workers would import
     its hdpg/ (no compiled kernels in a checkout installed without -e) instead of the
-    hdpg this driver imported, and every trial failed (issue 12). An empty working_dir
+    hdpg this driver imported, and every trial would fail. An empty working_dir
     leaves each worker the import path of its own Python.
     """
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
