@@ -31,7 +31,7 @@ wall, episodes, 100-episode mean, update timings), ``summary.csv``,
 Needs the compare extra: pip install "hdpg[compare]".
 
     nice -n 5 python bench/compare_ppo.py --env HalfCheetah-v4 --env Walker2d-v4 \\
-        --steps 300000 --seed 0 --out results/compare
+        --steps 300000 --seed 0 --out bench/results/compare-ppo
     python bench/compare_ppo.py --env HalfCheetah-v4 --steps 6000 --out /tmp/cmp  # smoke
 """
 import argparse

@@ -14,8 +14,8 @@ per trial under --work, resumable, a local process pool or Ray), then writes to
 The paper measures at 5000 episodes; HalfCheetah's episodes are all 1000 steps
 long, so --steps 100000 is 100 episodes (a much smaller budget than the paper's).
 
-    nice -n 5 python bench/dimension_sweep.py --steps 100000 --seeds 0 --out results/dimension
-    python bench/dimension_sweep.py --seeds 0 1 2 --workers 2 --out results/dimension-3seeds
+    nice -n 5 python bench/dimension_sweep.py --steps 100000 --seeds 0 --out bench/results/dimension
+    python bench/dimension_sweep.py --seeds 0 1 2 --workers 2 --out bench/results/dimension-3seeds
     python bench/dimension_sweep.py --backend ray --address auto --seeds 0 1 2 3 4 --out ...
 """
 import argparse
