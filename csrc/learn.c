@@ -2,7 +2,7 @@
  * learn.c -- one HDPG update from a full batch (hdpg_learn.h): the returns
  * and advantages, the actor's clipped-gradient epochs with Adam, the critic's
  * eq. 6 passes (float32 or int16), the observation statistics, sigma's
- * schedule. The NumPy reference it is tested against is tests/reference_update.py.
+ * schedule. The NumPy reference it is tested against is hdpg/reference_update.py.
  *
  * cfg.math picks whose exp, log and pow run (libm's or hdpg_math.h's); with
  * HDPG_MATH_LIBM every call is the libm call it always was. cfg.reencode keeps

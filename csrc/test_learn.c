@@ -64,7 +64,7 @@ static hdpg_batch make_batch(void)
 
 static void test_generator_known_words(void)
 {
-    /* From the NumPy twin (tests/reference_update.py's Rng) for key 1. */
+    /* From the NumPy twin (hdpg/reference_update.py's Rng) for key 1. */
     const uint64_t want[3] = {10451216379200822465ULL, 13757245211066428519ULL,
                               17911839290282890590ULL};
     hdpg_rng g = {1, 0};

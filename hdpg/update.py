@@ -10,7 +10,7 @@ schedule for the next batch. The C code updates the model's own arrays in place
 ``parallel_update`` the critic's phase runs in a second thread while the actor's
 runs (the kernels release the GIL); the result is the same bits either way.
 
-The NumPy reference the C is tested against is tests/reference_update.py.
+The NumPy reference the C is tested against is hdpg/reference_update.py.
 """
 from ._learn import Learner
 

@@ -1,5 +1,5 @@
 """The C learner (csrc/learn.c, returns.c, rng.c through hdpg._learn) against the NumPy
-reference of tests/reference_update.py, update by update, on odd sizes and on a real batch.
+reference of hdpg/reference_update.py, update by update, on odd sizes and on a real batch.
 
 The reference does what the C does in the same order, with IEEE float32/float64
 arithmetic and the same libm exp/log (reference_update.py says how), so the bound
@@ -13,7 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import reference_update as ref
+from hdpg import reference_update as ref
 from hdpg import HDPG, _learn
 from hdpg.kernels import KernelError
 from hdpg.update import learn_state, make_learner
