@@ -94,8 +94,9 @@ ENV_LEARN_SRC = envs/pendulum_learn.c envs/pendulum.c
 $(BUILD)/pendulum_learn: envs/main_pendulum_learn.c $(ENV_LEARN_SRC) $(BUILD)/libhdpg.a $(HEADERS) $(ENV_HEADERS) $(BUILD)/flags.stamp
 	$(CC) $(WARN) $(CFLAGS) envs/main_pendulum_learn.c $(ENV_LEARN_SRC) $(BUILD)/libhdpg.a $(LDFLAGS) $(LDLIBS) -o $@
 
+# OUT=FILE (a path from csrc/, or absolute): the learned policy's model blob, too.
 pendulum-learn: $(BUILD)/pendulum_learn
-	@$< $(SEED) $(STEPS) $(PRECISION)
+	@$< $(SEED) $(STEPS) $(PRECISION) $(OUT)
 
 test: $(TEST_BIN)
 	@set -e; for t in $(TEST_BIN); do echo "== $$t"; $$t; done
@@ -264,8 +265,9 @@ $(M4_LEARN_ELF): embed/main_m4_learn.c embed/m4_startup.h $(M4_LEARN)/envs/pendu
 
 m4-learn-elf: $(M4_LEARN_ELF)
 
+# OUT=FILE: the board writes its model blob there through semihosting (the host's bytes).
 m4-learn: $(M4_LEARN_ELF)
-	@$(QEMU_M4) -kernel $<
+	@$(QEMU_M4) -kernel $< $(if $(OUT),-append $(OUT))
 
 PYTHON ?= python3
 table:

@@ -152,6 +152,26 @@ hdpg_status hdpg_loop_act(hdpg_loop *lp, float *action, const double *obs);
 hdpg_status hdpg_loop_observe(hdpg_loop *lp, double reward, int terminated, int truncated,
                               const double *next_obs, int *updated);
 
+/* A byte sink: writes len bytes; nonzero stops the writer (HDPG_ERR_VALUE). */
+typedef int (*hdpg_write_fn)(void *ctx, const void *data, size_t len);
+
+/* The loop's current policy as the C runtime's model blob (hdpg_model.h, format
+ * version 1, both checksums), what `hdpg export` writes for the same model:
+ * critic (M_re, M_im) and the action bounds included, H and B stored. In int16
+ * (precision Q15) the int16 model the act runs on (H_q, B_q, C_q with its
+ * exponents, the critic as weights_to_q15 rounds it, the normaliser widened),
+ * so hdpg_model_act gives the loop's mean action bit for bit; in float32 the
+ * float32 arrays (obs_mean32, obs_inv_std32, H, B, C^T, M). The model is the
+ * one of the last update (or of init before it). hdpg_loop_model_bytes: its
+ * size (a multiple of 8; 0 for NULL). save_model streams it to `write` in
+ * pieces, header first (two passes over the model: the payload's CRC-32 goes
+ * in the header), so a board needs no buffer for it (int16 D = 300: 4.5 KB).
+ * write_model writes it into buf: HDPG_ERR_SIZE when size is short (nothing
+ * written); *written (may be NULL) gets the size. */
+size_t hdpg_loop_model_bytes(const hdpg_loop *lp);
+hdpg_status hdpg_loop_save_model(const hdpg_loop *lp, hdpg_write_fn write, void *ctx);
+hdpg_status hdpg_loop_write_model(const hdpg_loop *lp, void *buf, size_t size, size_t *written);
+
 #ifdef __cplusplus
 }
 #endif

@@ -7,6 +7,7 @@
 
 #include "hdpg_loop.h"
 #include "hdpg_math.h"
+#include "hdpg_model.h"
 
 #define ALIGN 64
 #define LOG_2PI 1.8378770664093453 /* log(2 pi) */
@@ -460,5 +461,155 @@ hdpg_status hdpg_loop_observe(hdpg_loop *lp, double reward, int terminated, int 
     s = update(lp);
     if (s == HDPG_OK && updated)
         *updated = 1;
+    return s;
+}
+
+/* ---- the policy as a model blob (hdpg_model.h, version 1) ------------------------ */
+/* A pass over the payload: counts its bytes, runs its CRC-32, and (write non-NULL)
+ * hands them on in pieces; the zero padding that starts each array at a multiple
+ * of 8 from the blob's start is part of it. */
+typedef struct {
+    hdpg_write_fn write; /* NULL: count and checksum only */
+    void *ctx;
+    size_t off;          /* from the blob's start */
+    uint32_t crc;
+    int failed;
+} blob_pass;
+
+static void emit(blob_pass *w, const void *src, size_t len)
+{
+    w->crc = hdpg_crc32(w->crc, src, len);
+    if (w->write && !w->failed && len)
+        w->failed = w->write(w->ctx, src, len) != 0;
+    w->off += len;
+}
+
+static void pad8(blob_pass *w)
+{
+    static const unsigned char zeros[8];
+    if (w->off % 8)
+        emit(w, zeros, 8 - w->off % 8);
+}
+
+static void put(blob_pass *w, const void *src, size_t len)
+{
+    pad8(w);
+    emit(w, src, len);
+}
+
+static void put_f64_of_f32(blob_pass *w, const float *src, int len)
+{
+    pad8(w);
+    for (int i = 0; i < len; i++) {
+        const double v = (double)src[i];
+        emit(w, &v, 8);
+    }
+}
+
+static void le16(unsigned char *p, uint16_t v)
+{
+    p[0] = (unsigned char)v;
+    p[1] = (unsigned char)(v >> 8);
+}
+
+static void le32(unsigned char *p, uint32_t v)
+{
+    for (int i = 0; i < 4; i++)
+        p[i] = (unsigned char)(v >> (8 * i));
+}
+
+static void put_payload(const hdpg_loop *lp, blob_pass *w)
+{
+    const hdpg_learn_config *l = &lp->cfg.learn;
+    const size_t n = (size_t)l->n, m = (size_t)l->m, D = (size_t)l->D;
+    if (l->precision == HDPG_LEARN_Q15) {
+        put(w, lp->obs_mean64, n * 8);
+        put(w, lp->obs_inv_std64, n * 8);
+        put_f64_of_f32(w, lp->act_low, (int)m);
+        put_f64_of_f32(w, lp->act_high, (int)m);
+        put(w, lp->c_frac, m);
+        put(w, lp->H_q, n * D * 2);
+        put(w, lp->B_q, D * 2);
+        put(w, lp->Ct_q, m * D * 2);
+        put(w, lp->M_re_q, D * 2);
+        put(w, lp->M_im_q, D * 2);
+    } else {
+        put(w, lp->st.obs_mean32, n * 4);
+        put(w, lp->st.obs_inv_std32, n * 4);
+        put_f64_of_f32(w, lp->act_low, (int)m);
+        put_f64_of_f32(w, lp->act_high, (int)m);
+        put(w, lp->H, n * D * 4);
+        put(w, lp->B, D * 4);
+        put(w, lp->st.Ct, m * D * 4);
+        put(w, lp->st.M_re, D * 4);
+        put(w, lp->st.M_im, D * 4);
+    }
+    pad8(w);
+}
+
+size_t hdpg_loop_model_bytes(const hdpg_loop *lp)
+{
+    if (!lp)
+        return 0;
+    blob_pass w = {NULL, NULL, HDPG_MODEL_HEADER_SIZE, 0, 0};
+    put_payload(lp, &w);
+    return w.off;
+}
+
+hdpg_status hdpg_loop_save_model(const hdpg_loop *lp, hdpg_write_fn write, void *ctx)
+{
+    CHECK(lp && write, HDPG_ERR_NULL);
+    blob_pass w = {NULL, NULL, HDPG_MODEL_HEADER_SIZE, 0, 0};
+    put_payload(lp, &w); /* the payload's size and CRC first: they are in the header */
+    const int q15 = lp->cfg.learn.precision == HDPG_LEARN_Q15;
+    unsigned char h[HDPG_MODEL_HEADER_SIZE] = {0};
+    memcpy(h, HDPG_MODEL_MAGIC, 8);
+    le16(h + 8, HDPG_MODEL_VERSION);
+    le16(h + 10, HDPG_MODEL_HEADER_SIZE);
+    h[12] = q15 ? HDPG_PRECISION_INT16 : HDPG_PRECISION_FLOAT32;
+    h[13] = HDPG_MODEL_FLAG_CRITIC | HDPG_MODEL_FLAG_BOUNDS;
+    h[14] = q15 ? HDPG_Q15_LUT_BITS : 0;
+    h[15] = q15 ? HDPG_Q15_OUT_FRAC : 0;
+    le32(h + 16, (uint32_t)lp->cfg.learn.n);
+    le32(h + 20, (uint32_t)lp->cfg.learn.D);
+    le32(h + 24, (uint32_t)lp->cfg.learn.m);
+    if (q15) {
+        h[28] = (unsigned char)lp->qm.s_frac;
+        h[29] = (unsigned char)lp->qm.h_frac;
+        h[30] = (unsigned char)lp->qm.m_frac;
+    }
+    /* float32: the obs_clip its act compares in (what `hdpg export` writes) */
+    const double clip = q15 ? lp->cfg.obs_clip : (double)(float)lp->cfg.obs_clip;
+    memcpy(h + 32, &clip, 8);
+    le32(h + 40, (uint32_t)(w.off - HDPG_MODEL_HEADER_SIZE));
+    le32(h + 44, w.crc);
+    le32(h + 60, hdpg_crc32(0, h, 60));
+    CHECK(write(ctx, h, sizeof h) == 0, HDPG_ERR_VALUE);
+    blob_pass out = {write, ctx, HDPG_MODEL_HEADER_SIZE, 0, 0};
+    put_payload(lp, &out);
+    return out.failed ? HDPG_ERR_VALUE : HDPG_OK;
+}
+
+typedef struct {
+    unsigned char *p;
+    size_t len;
+} buf_sink;
+
+static int to_buf(void *ctx, const void *data, size_t len)
+{
+    buf_sink *b = ctx;
+    memcpy(b->p + b->len, data, len);
+    b->len += len;
+    return 0;
+}
+
+hdpg_status hdpg_loop_write_model(const hdpg_loop *lp, void *buf, size_t size, size_t *written)
+{
+    CHECK(lp && buf, HDPG_ERR_NULL);
+    CHECK(size >= hdpg_loop_model_bytes(lp), HDPG_ERR_SIZE);
+    buf_sink b = {buf, 0};
+    const hdpg_status s = hdpg_loop_save_model(lp, to_buf, &b);
+    if (s == HDPG_OK && written)
+        *written = b.len;
     return s;
 }

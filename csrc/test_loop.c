@@ -2,7 +2,9 @@
  * test_loop.c -- the firmware loop (hdpg_loop.h): every refusal returns its
  * status and changes nothing; a toy env runs through a few updates; a seed
  * gives the same actions and model on every run, drawn H and B give what the
- * same H and B from the caller give; a truncation stores V(next_obs).
+ * same H and B from the caller give; a truncation stores V(next_obs); the
+ * learned policy's model blob loads in the C runtime, whose act gives the
+ * loop's mean action bit for bit (float32 and int16).
  * Run by `make test` (also under ASan/UBSan by tests/test_csrc.py).
  */
 #include <math.h>
@@ -10,6 +12,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "hdpg_loop.h"
+#include "hdpg_model.h"
 #include "test_util.h"
 
 #define N_OBS 2
@@ -219,8 +222,58 @@ static void test_learns_deterministically(void)
     free(mem1); free(mem2); free(mem3); free(a1); free(a2);
 }
 
+/* The blob of a loop after three updates: hdpg_model_load takes it, and its act is the
+ * loop's mean (lp->mu, clipped to the bounds), bit for bit. */
+static void test_model_blob(int precision)
+{
+    hdpg_loop_config c = small_config();
+    c.learn.precision = precision;
+    const size_t bytes = hdpg_loop_bytes(&c);
+    EXPECT(bytes > 0, "config (precision %d)", precision);
+    void *mem = malloc(bytes);
+    float *a = malloc(sizeof(float) * 200 * N_ACT);
+    hdpg_loop lp;
+    EXPECT(hdpg_loop_init(&lp, &c, mem, bytes, 7, LOW, HIGH, NULL, NULL) == HDPG_OK, "init");
+    EXPECT(run(&lp, a, 3 * BATCH) == 3, "three updates");
+    const size_t size = hdpg_loop_model_bytes(&lp);
+    EXPECT(size % 8 == 0 && size > HDPG_MODEL_HEADER_SIZE, "blob size %zu", size);
+    uint64_t *blob = calloc(size / 8 + 1, 8);
+    size_t written = 0;
+    EXPECT(hdpg_loop_write_model(&lp, blob, size - 1, &written) == HDPG_ERR_SIZE && written == 0,
+           "a short buffer is refused");
+    EXPECT(hdpg_loop_write_model(&lp, blob, size, &written) == HDPG_OK && written == size,
+           "the blob written");
+    hdpg_model model;
+    EXPECT(hdpg_model_load(&model, blob, size) == HDPG_OK, "the runtime loads it");
+    EXPECT(model.n == N_OBS && model.m == N_ACT && model.D == DIM && model.has_critic &&
+           model.precision == (precision == HDPG_LEARN_Q15 ? HDPG_PRECISION_INT16
+                                                           : HDPG_PRECISION_FLOAT32),
+           "its sizes and precision");
+    uint64_t work[HDPG_MODEL_WORK_WORDS(N_OBS, N_ACT)];
+    for (int i = 0; i < 20; i++) {
+        const double obs[N_OBS] = {-2.0 + 0.21 * i, 1.5 - 0.13 * i};
+        hdpg_loop probe = lp; /* act on a copy: the model is not changed by it */
+        float action[N_ACT];
+        double got[N_ACT];
+        EXPECT(hdpg_loop_act(&probe, action, obs) == HDPG_OK, "act %d", i);
+        EXPECT(hdpg_model_act(got, NULL, work, sizeof work, &model, obs) == HDPG_OK,
+               "the runtime's act %d", i);
+        for (int j = 0; j < N_ACT; j++) {
+            const float mu = probe.mu[j] < LOW[j] ? LOW[j] : probe.mu[j] > HIGH[j] ? HIGH[j]
+                                                                                    : probe.mu[j];
+            EXPECT(got[j] == (double)mu, "obs %d action %d: %.9g, the loop's mean %.9g", i, j,
+                   got[j], (double)mu);
+        }
+    }
+    ((unsigned char *)blob)[size - 9] ^= 1;
+    EXPECT(hdpg_model_load(&model, blob, size) == HDPG_ERR_CHECKSUM, "a flipped bit is caught");
+    free(mem); free(a); free(blob);
+}
+
 int main(void)
 {
+    test_model_blob(HDPG_LEARN_F32);
+    test_model_blob(HDPG_LEARN_Q15);
     test_config_errors();
     test_init_errors();
     test_call_order_and_bad_steps();

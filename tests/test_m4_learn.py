@@ -5,7 +5,10 @@ csrc/envs/pendulum_learn.c, on the host), from an image within the issue's budge
 data + bss + stack <= 128 KB, flash <= 256 KB, no heap, a stack reserve above the
 deepest call chain. A short run here (three updates); the full 150k-step run is a
 benchmark (bench/bench_embedded.py --learn, README "Learning on a Cortex-M4").
-Also: the line formatter, which writes without stdio, is printf's "%lld %.3f"."""
+Also: the line formatter, which writes without stdio, is printf's "%lld %.3f"; and
+the learned policy leaves the board: `OUT=FILE` writes the model blob
+(csrc/hdpg_model.h), the same bytes on the host and on the board, which `hdpg info`
+and csrc/build/hdpg_run read."""
 import os
 import re
 import shutil
@@ -52,13 +55,14 @@ def board(tmp_path_factory):
 def host16(host):
     """The host's int16 run (the library of the float32 run's build)."""
     return make(host[0], "pendulum-learn", f"SEED={SEED}", f"STEPS={STEPS}", "CFLAGS=-O1",
-                "PRECISION=int16")
+                "PRECISION=int16", f"OUT={host[0] / 'host16.bin'}")
 
 
 @pytest.fixture(scope="module")
 def board16(tmp_path_factory):
     build = tmp_path_factory.mktemp("m4-learn-int16")
-    return build, make(build, "m4-learn", f"SEED={SEED}", f"STEPS={STEPS}", "PRECISION=int16")
+    return build, make(build, "m4-learn", f"SEED={SEED}", f"STEPS={STEPS}", "PRECISION=int16",
+                       f"OUT={build / 'board16.bin'}")
 
 
 def image_sizes(folder):
@@ -164,3 +168,53 @@ int main(int argc, char **argv) {
     assert r.returncode == 0, r.stdout
     nan = subprocess.run([str(exe), "nan"], capture_output=True, text=True).stdout
     assert nan == "0 bad\n"
+
+
+def run_blob(build, blob, observations):
+    """csrc/build/hdpg_run's actions for the observations (one line each)."""
+    make(build, "run", "CFLAGS=-O1")
+    text = "\n".join(" ".join(repr(float(v)) for v in o) for o in observations) + "\n"
+    r = subprocess.run([str(build / "hdpg_run"), str(blob)], input=text, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return [float(line) for line in r.stdout.split()]
+
+
+@needs_cc
+def test_the_learned_policy_leaves_the_host(host, host16, tmp_path):
+    """pendulum-learn OUT=FILE: a model blob the runtime and `hdpg info` read (the same lines
+    printed); float32 too."""
+    from click.testing import CliRunner
+
+    from hdpg.cli.main import main
+    from hdpg.export import parse_blob
+    build = host[0]
+    blob16 = build / "host16.bin"
+    header, arrays = parse_blob(blob16.read_bytes())       # both CRCs checked
+    assert (header["precision"], header["n"], header["m"], header["D"]) == ("int16", 3, 1, 300)
+    assert header["critic"] and header["bounds"] and not header["generated"]
+    assert list(arrays["act_low"]) == [-2.0] and list(arrays["act_high"]) == [2.0]
+    r = CliRunner().invoke(main, ["info", str(blob16), "--json"])
+    assert r.exit_code == 0, r.output
+    assert '"precision": "int16"' in r.output and '"dim": 300' in r.output
+    r32 = make(build, "pendulum-learn", f"SEED={SEED}", f"STEPS={STEPS}", "CFLAGS=-O1",
+               f"OUT={tmp_path / 'host32.bin'}")
+    assert r32.stdout == host[1].stdout                    # OUT changes no line
+    h32, _ = parse_blob((tmp_path / "host32.bin").read_bytes())
+    assert (h32["precision"], h32["D"]) == ("float32", 500)
+    rng = np.random.default_rng(0)
+    th = rng.uniform(-np.pi, np.pi, 16)
+    obs = np.stack([np.cos(th), np.sin(th), rng.uniform(-8, 8, 16)], 1)
+    for blob in (blob16, tmp_path / "host32.bin"):
+        actions = run_blob(build, blob, obs)
+        assert len(actions) == 16 and all(-2.0 <= a <= 2.0 for a in actions)
+        assert len(set(actions)) > 1                       # a policy, not a constant
+
+
+@needs_arm
+def test_the_board_writes_the_hosts_blob(board16, host16, host):
+    """m4-learn OUT=FILE writes through semihosting the bytes the host run wrote."""
+    build, r = board16
+    assert r.stdout == host16.stdout
+    board_blob = (build / "board16.bin").read_bytes()
+    assert board_blob == (host[0] / "host16.bin").read_bytes()

@@ -11,6 +11,12 @@
  * -semihosting-config enable=on,target=native. The image exits with status 0
  * after the last step, 1 after printing an error on standard error.
  *
+ * The learned policy leaves the board: when QEMU's command line has a word
+ * after the image's name (`make m4-learn OUT=FILE`: -append FILE, read with
+ * SYS_GET_CMDLINE), the image writes the model blob (hdpg_loop_save_model, the
+ * bytes `make pendulum-learn OUT=FILE` writes on the host) to that host file
+ * through SYS_OPEN "wb" and SYS_WRITE, streamed: no buffer for it in RAM.
+ *
  * Each line is written by hdpg_m4_learn_emit: an instruction trace
  * (bench/bench_embedded.py) counts the instructions between two of its calls,
  * one batch of env steps and its update.
@@ -28,7 +34,9 @@
 #endif
 
 #define SYS_OPEN 0x01
+#define SYS_CLOSE 0x02
 #define SYS_WRITE 0x05
+#define SYS_GET_CMDLINE 0x15
 #define SYS_EXIT 0x18
 #define ADP_STOPPED_APPLICATION_EXIT 0x20026
 #define ADP_STOPPED_RUN_TIME_ERROR 0x20023
@@ -56,6 +64,16 @@ static int open_tt(int mode)
     return semihost(SYS_OPEN, args);
 }
 
+/* A host file opened "wb" (mode 5), or -1. */
+static int open_wb(const char *path)
+{
+    size_t len = 0;
+    while (path[len])
+        len++;
+    const uint32_t args[3] = {(uint32_t)(uintptr_t)path, 5, (uint32_t)len};
+    return semihost(SYS_OPEN, args);
+}
+
 static int write_all(int handle, const char *buf, size_t len)
 {
     const uint32_t args[3] = {(uint32_t)handle, (uint32_t)(uintptr_t)buf, (uint32_t)len};
@@ -75,11 +93,46 @@ __attribute__((noinline)) int hdpg_m4_learn_emit(void *ctx, const char *line, si
     return write_all(*(const int *)ctx, line, len);
 }
 
+static int write_model(void *ctx, const void *data, size_t len)
+{
+    return write_all(*(const int *)ctx, data, len);
+}
+
+/* The word after the image's name on QEMU's command line ("" when none). */
+static char cmdline[256];
+static const char *out_path(void)
+{
+    uint32_t args[2] = {(uint32_t)(uintptr_t)cmdline, sizeof cmdline - 1};
+    if (semihost(SYS_GET_CMDLINE, args) != 0)
+        return "";
+    cmdline[args[1] < sizeof cmdline ? args[1] : sizeof cmdline - 1] = 0;
+    char *p = cmdline;
+    while (*p && *p != ' ')
+        p++;
+    while (*p == ' ')
+        p++;
+    char *end = p;
+    while (*end && *end != ' ')
+        end++;
+    *end = 0;
+    return p;
+}
+
 int main(void)
 {
     int out = open_tt(4);
+    const char *path = out_path();
+    int model = -1;
+    if (path[0] && (model = open_wb(path)) == -1) {
+        const int err = open_tt(8);
+        write_all(err, "hdpg_m4_learn: cannot open the model's file\n", 44);
+        return 1;
+    }
     const hdpg_status s = hdpg_pendulum_learn(block, sizeof block, SEED, STEPS, PRECISION,
-                                              hdpg_m4_learn_emit, &out);
+                                              hdpg_m4_learn_emit, &out,
+                                              model != -1 ? write_model : NULL, &model);
+    if (model != -1)
+        semihost(SYS_CLOSE, &(uint32_t){(uint32_t)model});
     if (s != HDPG_OK) {
         const char *msg = hdpg_status_str(s);
         size_t len = 0;

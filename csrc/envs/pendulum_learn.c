@@ -97,7 +97,8 @@ size_t hdpg_pendulum_learn_line(char *buf, int64_t steps, double mean)
 
 /* ---- the run --------------------------------------------------------------------- */
 hdpg_status hdpg_pendulum_learn(void *mem, size_t mem_bytes, uint64_t seed, int64_t steps,
-                                int precision, hdpg_line_fn emit, void *ctx)
+                                int precision, hdpg_line_fn emit, void *ctx,
+                                hdpg_write_fn save, void *save_ctx)
 {
     if (!mem || !emit)
         return HDPG_ERR_NULL;
@@ -145,5 +146,5 @@ hdpg_status hdpg_pendulum_learn(void *mem, size_t mem_bytes, uint64_t seed, int6
                 return HDPG_ERR_VALUE;
         }
     }
-    return HDPG_OK;
+    return save ? hdpg_loop_save_model(&lp, save, save_ctx) : HDPG_OK;
 }

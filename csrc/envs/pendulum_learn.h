@@ -47,9 +47,11 @@ typedef int (*hdpg_line_fn)(void *ctx, const char *line, size_t len);
 /* Learns for `steps` env steps from `seed` in `mem` (mem_bytes >=
  * hdpg_loop_bytes(&cfg)), calling emit once per update. The env's resets
  * draw from their own generator keyed by the seed. HDPG_ERR_VALUE when emit
- * stops the run. */
+ * stops the run. save (may be NULL): the learned policy's model blob
+ * (hdpg_loop_save_model) goes to it after the last step. */
 hdpg_status hdpg_pendulum_learn(void *mem, size_t mem_bytes, uint64_t seed, int64_t steps,
-                                int precision, hdpg_line_fn emit, void *ctx);
+                                int precision, hdpg_line_fn emit, void *ctx,
+                                hdpg_write_fn save, void *save_ctx);
 
 /* "<steps> <mean>\n" into buf (HDPG_PENDULUM_LEARN_LINE bytes) as glibc's
  * printf("%lld %.3f\n") writes it: the mean's exact binary value rounded to
