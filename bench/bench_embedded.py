@@ -200,7 +200,7 @@ LEARN_STEPS = 150_000     # the learning run's length (within 150k steps)
 LEARN_D = {"float32": 500, "int16": 300}      # csrc/envs/pendulum_learn.c's configs
 # Wall time of one measurement on this machine's emulator (three batches traced),
 # said before it starts.
-LEARN_MINUTES = {"float32": "15-25", "int16": "3-6"}
+LEARN_MINUTES = {"float32": "7-25", "int16": "4-8"}   # 7 min 21 s each here (2026-12-22)
 
 
 def m4_learn_cost(tmp, seed=0, precision="float32"):
