@@ -27,6 +27,7 @@ import inspect
 import json
 import math
 import os
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -52,15 +53,16 @@ class ReportError(ValueError):
 
 
 # --------------------------------------------------------------- statistics
-def iqm(values):
+def iqm(values: Any) -> float:
     """The interquartile mean: ``scipy.stats.trim_mean(x, 0.25)`` (NaN for no values)."""
     from scipy import stats
     x = np.asarray(values, np.float64)
     return float(stats.trim_mean(x, 0.25)) if x.size else math.nan
 
 
-def iqm_ci(values, confidence=BOOTSTRAP["confidence"], n_resamples=BOOTSTRAP["n_resamples"],
-           random_state=BOOTSTRAP["random_state"]):
+def iqm_ci(values: Any, confidence: Any = BOOTSTRAP["confidence"],
+           n_resamples: Any = BOOTSTRAP["n_resamples"],
+           random_state: Any = BOOTSTRAP["random_state"]) -> Tuple[float, float, float]:
     """(IQM, low, high): ``scipy.stats.trim_mean(x, 0.25)`` and its percentile bootstrap
     interval over the values (NaN bounds for fewer than 2 values)."""
     from scipy import stats
@@ -78,7 +80,7 @@ def iqm_ci(values, confidence=BOOTSTRAP["confidence"], n_resamples=BOOTSTRAP["n_
     return mid, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
-def over_seeds(seeds, values):
+def over_seeds(seeds: Sequence[int], values: Any) -> Dict[str, Any]:
     """IQM with its interval, mean, and the worst seed of one number per seed."""
     iqm, lo, hi = iqm_ci(values)
     worst = int(np.argmin(values))
@@ -233,7 +235,8 @@ def seed_line(r):
             f"{r['eval_mean_length']:.0f}; training {r['wall_s']:.1f} s")
 
 
-def format_table(results, extra=None):
+def format_table(results: Sequence[Tuple[Dict[str, Any], List[Dict[str, Any]]]],
+                 extra: Optional[Callable[[Dict[str, Any]], List[str]]] = None) -> str:
     """The table of every task, then per task its notes and one line per seed.
     ``results``: (summary, seed rows) pairs; ``extra(summary)``: more lines of notes
     for a task (a list of strings), printed after its notes."""
@@ -292,7 +295,7 @@ def _read_json(path, what):
     return out
 
 
-def load_run(path):
+def load_run(path: str) -> "Run":
     """A :class:`Run` from a run folder; ReportError (one line) when ``path`` is not
     one: not a folder, no progress.csv or config.json, rows without a training mean."""
     path = os.fspath(path)
@@ -337,7 +340,8 @@ def load_run(path):
     return Run(path, config, rows, run)
 
 
-def evaluate_run(run, episodes=EVAL_EPISODES, seed=EVAL_SEED):
+def evaluate_run(run: "Run", episodes: int = EVAL_EPISODES,
+                 seed: int = EVAL_SEED) -> Dict[str, Any]:
     """run.json's contents for a run without one: its final model.npz played for
     ``episodes`` deterministic episodes, reset with ``seed + i``, in the model's own
     precision, on its env (id and keyword arguments as saved). Writes nothing.
@@ -368,9 +372,9 @@ def evaluate_run(run, episodes=EVAL_EPISODES, seed=EVAL_SEED):
                 wall_s=last_wall_s(os.path.join(run.path, PROGRESS)), eval=res.to_dict())
 
 
-def group_runs(runs):
+def group_runs(runs: Sequence["Run"]) -> Dict[Tuple[str, int], List["Run"]]:
     """{(env, dim): [runs]}, in the order first met; the runs of a task by seed."""
-    groups = {}
+    groups: Dict[Tuple[str, int], List[Run]] = {}
     for r in runs:
         groups.setdefault((r.env, r.dim), []).append(r)
     return {k: sorted(v, key=lambda r: r.seed) for k, v in groups.items()}
@@ -428,7 +432,8 @@ def summarise_runs(runs, evaluated):
     return out
 
 
-def report(runs, episodes=EVAL_EPISODES, seed=EVAL_SEED, log=None):
+def report(runs: Sequence["Run"], episodes: int = EVAL_EPISODES, seed: int = EVAL_SEED,
+           log: Optional[Callable[[str], None]] = None) -> Tuple[str, List[Dict[str, Any]]]:
     """(text, tasks) for :class:`Run` s: the markdown table with its notes, and per task
     {"summary", "seeds"} (JSON-safe). Runs without a run.json are evaluated
     (:func:`evaluate_run`, ``log(message)`` before each)."""
@@ -448,7 +453,7 @@ def report(runs, episodes=EVAL_EPISODES, seed=EVAL_SEED, log=None):
 
 
 # ------------------------------------------------------------------ figure
-def write_figure(runs, path):
+def write_figure(runs: Sequence["Run"], path: str) -> None:
     """One figure: per task (a panel), every seed's training curve (mean_return_100
     against env_steps) with its periodic evaluations (eval_return) as markers of
     the same colour; written atomically, the format by ``path``'s extension (png,
