@@ -15,7 +15,7 @@ from .collect import SingleEnvCollector, VectorEnvCollector, merge_rows, nonfini
 from .env import is_vector_env, resets_ended_envs
 from .interrupt import SigintGuard
 from .update import begin_batch, make_learner, update
-from .workers import WorkerCollector, WorkerPool
+from .workers import NO_MERGE_IN_WORKERS, WorkerCollector, WorkerPool
 
 
 def make_collector(model, env):
@@ -25,8 +25,7 @@ def make_collector(model, env):
     if isinstance(env, WorkerPool):
         if model.config.obs_norm_every and model.normalizer.enabled:
             # refused here, when the env is attached, rather than at the first batch
-            raise ValueError("obs_norm_every > 0 is not supported with worker processes "
-                             "(--num-envs K > 1 with vectorization='workers'); use 0")
+            raise ValueError(NO_MERGE_IN_WORKERS)
         return WorkerCollector(env, n, m, D, model.backend, model.normalizer.clip)
     if is_vector_env(env):
         return VectorEnvCollector(env, env.num_envs, n, m, D, model.act_low, model.act_high,

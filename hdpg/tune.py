@@ -373,8 +373,9 @@ def worker(spec: TuneSpec, n_trials: int, index: int = 0, log=None) -> None:
 
 
 def _shares(trials: int, jobs: int) -> List[int]:
-    return [trials // jobs + (1 if i < trials % jobs else 0) for i in range(jobs)
-            if trials // jobs + (1 if i < trials % jobs else 0)]
+    """``trials`` split over at most ``jobs`` workers (no worker with none)."""
+    jobs = min(jobs, trials)
+    return [trials // jobs + (1 if i < trials % jobs else 0) for i in range(jobs)]
 
 
 def run_study(spec: TuneSpec, trials: int, jobs: int = 1, address: Optional[str] = None,

@@ -39,6 +39,11 @@ def shared_zeros(shape, dtype, order="C"):
     return np.ndarray(shape, dtype, buffer=buf, order=order)
 
 
+# One message wherever obs_norm_every meets worker processes (they normalise with the
+# statistics they were sent, once per batch).
+NO_MERGE_IN_WORKERS = ("obs_norm_every > 0 is not supported with worker processes "
+                       "(--num-envs K > 1 with vectorization='workers'); use 0")
+
 class WorkerPool:
     """K envs of one id in K processes; see the module docstring.
 
@@ -140,9 +145,8 @@ class WorkerCollector(Collector):
         """One batch: the model into shared memory, every worker's T steps (the batch
         always completes: SIGINT waits for it); the finished episodes
         (hdpg.collect.finished_episodes)."""
-        if merge_every:
-            raise ValueError("obs_norm_every > 0 is not supported with worker processes "
-                             "(--num-envs K > 1 with vectorization='workers'); use 0")
+        if merge_every:  # a config changed after the env was attached (make_collector)
+            raise ValueError(NO_MERGE_IN_WORKERS)
         for name, a in zip(("mean", "inv_std", "C", "critic_re", "critic_im"), model.arrays):
             self.shared[name][...] = a
         self.env.send("collect", int(buf.T))
