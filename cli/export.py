@@ -6,8 +6,8 @@ from ._options import model_argument
 
 @click.command("export")
 @model_argument
-@click.option("--precision", type=click.Choice(["int16", "float32"]), default="int16",
-              show_default=True, help="Number format of the exported policy.")
+@click.option("--precision", type=click.Choice(["int16", "float32"]), default=None,
+              help="Number format of the exported policy.  [default: int16; a blob: its own]")
 @click.option("--format", "fmt", type=click.Choice(["bin", "c"]), default="bin",
               show_default=True,
               help="bin: the binary blob (a file for hdpg_run or a file system); "
@@ -29,6 +29,8 @@ def export(model, precision, fmt, out, force, no_critic, name, projection):
     """Export MODEL (a model.npz) for the C runtime (csrc/hdpg_model.h,
     docs/embedding.md). The file is written atomically. `hdpg_run OUT` then
     prints the same actions as `hdpg predict MODEL --precision PRECISION`.
+    MODEL may be a blob already (a policy learned by `make -C csrc m4-learn
+    OUT=F`): it is checked and written as it is, as C with --format c.
 
     \b
     Examples:
@@ -36,6 +38,7 @@ def export(model, precision, fmt, out, force, no_critic, name, projection):
       hdpg export model.npz --format c --name cheetah -o cheetah_model.c
       hdpg export model.npz --projection generated --format c -o walker_model.c
       echo "0 0 0 0" | csrc/build/hdpg_run policy.bin
+      hdpg export board.bin --format c -o board_model.c
     """
     import os
 
@@ -48,10 +51,16 @@ def export(model, precision, fmt, out, force, no_critic, name, projection):
     if os.path.lexists(out) and not force:
         raise click.ClickException(f"{out} exists (use --force to overwrite)")
     try:
+        given = click.get_current_context().get_parameter_source("projection")
         size = export_model(model, out, precision=precision, fmt=fmt, force=force,
-                            critic=not no_critic, name=name, projection=projection)
+                            critic=not no_critic, name=name,
+                            projection=projection if given.name == "COMMANDLINE" else None)
     except (ModelFormatError, FileNotFoundError, FileExistsError, ExportError) as e:
         raise click.ClickException(str(e)) from None
     except OSError as e:
         raise click.ClickException(f"cannot write {out}: {e}") from None
+    if precision is None:   # the blob's own (checked by export_model), or int16
+        from hdpg.export import parse_blob, read_blob
+        blob = read_blob(model)
+        precision = parse_blob(blob)[0]["precision"] if blob else "int16"
     click.echo(f"wrote {out} ({precision}, {fmt}, model blob of {size} bytes)", err=True)

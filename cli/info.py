@@ -58,14 +58,8 @@ def info(model, as_json):
 
 def _exported_blob(path):
     """The bytes of ``path`` when it starts with the exported blob's magic, else None."""
-    from hdpg.export import MAGIC
-    try:
-        with open(path, "rb") as f:
-            if f.read(len(MAGIC)) != MAGIC:
-                return None
-            return MAGIC + f.read()
-    except OSError:
-        return None  # load_model_or_fail says what is wrong with the path
+    from hdpg.export import read_blob
+    return read_blob(path)  # None: load_model_or_fail says what is wrong with the path
 
 
 def _describe_blob(path, blob, as_json):

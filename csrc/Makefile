@@ -116,10 +116,11 @@ M4_STACK ?= 1536
 M4_DIMS ?= -DOBS_DIM=17 -DACT_DIM=6
 M4 = $(BUILD)/m4
 
-# The linker script of a Cortex-M4 image (flash, RAM, the stack's bytes):
-# $(call m4_ld,FLASH,RAM,STACK) > file.
+# The linker script of a Cortex-M image (flash, RAM, the stack's bytes, and
+# where the flash starts: the STM32's 0x08000000 unless given):
+# $(call m4_ld,FLASH,RAM,STACK[,FLASH_ORIGIN]) > file.
 m4_ld = printf '%s\n' 'MEMORY {' \
-	  '  FLASH (rx) : ORIGIN = 0x08000000, LENGTH = $(1)' \
+	  '  FLASH (rx) : ORIGIN = $(or $(4),0x08000000), LENGTH = $(1)' \
 	  '  RAM (rwx) : ORIGIN = 0x20000000, LENGTH = $(2)' '}' \
 	  'ENTRY(Reset_Handler)' 'SECTIONS {' \
 	  '  .text : { KEEP(*(.isr_vector)) *(.text*) *(.rodata*) . = ALIGN(8); } > FLASH' \
@@ -269,6 +270,49 @@ m4-learn-elf: $(M4_LEARN_ELF)
 m4-learn: $(M4_LEARN_ELF)
 	@$(QEMU_M4) -kernel $< $(if $(OUT),-append $(OUT))
 
+# ---- learning on a Cortex-M3, a core with no FPU: the same run (the same
+# sources, the M4's learning flags but for the core) built for -mcpu=cortex-m3
+# -mfloat-abi=soft, so every float and double operation left in the learner is
+# a libgcc soft-float call, and run on qemu-system-arm's mps2-an385 (ARM's
+# MPS2 board with the AN385 Cortex-M3 FPGA image: code memory at 0, RAM at
+# 0x20000000). `make -s -C csrc m3-learn PRECISION=int16 SEED=S STEPS=N`
+# prints pendulum-learn's lines, within the same budgets as the M4's images.
+M3_ARCH = -mcpu=cortex-m3 -mthumb -mfloat-abi=soft
+M3_LEARN = $(subst /m4-learn,/m3-learn,$(M4_LEARN))
+M3_LEARN_CFLAGS = $(M3_ARCH) $(filter-out -mcpu=% -mthumb -mfloat-abi=% -mfpu=%,$(M4_LEARN_CFLAGS))
+M3_LEARN_ELF = $(M3_LEARN)/hdpg_m3_learn_s$(SEED)_n$(STEPS).elf
+QEMU_M3 = $(QEMU_ARM) -M mps2-an385 -nographic -monitor none -serial none \
+  -semihosting-config enable=on,target=native
+
+$(M3_LEARN) $(M3_LEARN)/envs:
+	mkdir -p $@
+
+$(M3_LEARN)/flags.stamp: FORCE | $(M3_LEARN)
+	@$(call stamp,'$(M4_CC) $(M3_LEARN_CFLAGS)' '$(AR)')
+
+$(M3_LEARN)/%.o: %.c $(HEADERS) $(ENV_HEADERS) $(M3_LEARN)/flags.stamp | $(M3_LEARN) $(M3_LEARN)/envs
+	$(M4_CC) $(M3_LEARN_CFLAGS) -c $< -o $@
+
+$(M3_LEARN)/libhdpg_m3_learn.a: $(LIB_SRC:%.c=$(M3_LEARN)/%.o)
+	$(AR) rcs $@ $^
+
+$(M3_LEARN)/m3_learn.ld: FORCE | $(M3_LEARN)
+	@$(call m4_ld,$(M4_LEARN_FLASH),$(M4_LEARN_RAM),$(M4_LEARN_STACK),0x00000000) > $@.new; $(keep_if_same)
+
+$(M3_LEARN_ELF): embed/main_m4_learn.c embed/m4_startup.h $(M3_LEARN)/envs/pendulum_learn.o $(M3_LEARN)/envs/pendulum.o $(M3_LEARN)/libhdpg_m3_learn.a $(M3_LEARN)/m3_learn.ld $(HEADERS) $(ENV_HEADERS)
+	$(M4_CC) $(M3_LEARN_CFLAGS) -DSEED=$(SEED) -DSTEPS=$(STEPS) -c embed/main_m4_learn.c \
+	  -o $(M3_LEARN)/main_m3_learn_s$(SEED)_n$(STEPS).o
+	$(M4_CC) $(M3_LEARN_CFLAGS) -nostartfiles --specs=nano.specs -T $(M3_LEARN)/m3_learn.ld \
+	  -Wl,--gc-sections -Wl,-Map=$(M3_LEARN)/hdpg_m3_learn.map \
+	  $(M3_LEARN)/main_m3_learn_s$(SEED)_n$(STEPS).o $(M3_LEARN)/envs/pendulum_learn.o \
+	  $(M3_LEARN)/envs/pendulum.o $(M3_LEARN)/libhdpg_m3_learn.a -lm -o $@
+	$(M4_SIZE) -A $@ > $(M3_LEARN)/size.txt
+
+m3-learn-elf: $(M3_LEARN_ELF)
+
+m3-learn: $(M3_LEARN_ELF)
+	@$(QEMU_M3) -kernel $< $(if $(OUT),-append $(OUT))
+
 PYTHON ?= python3
 table:
 	cd .. && $(PYTHON) -m hdpg.q15.formats > csrc/q15_table.c.tmp && mv csrc/q15_table.c.tmp csrc/q15_table.c
@@ -276,5 +320,6 @@ table:
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: all run test clean m4 m4-run table pendulum-learn m4-learn m4-learn-elf FORCE
+.PHONY: all run test clean m4 m4-run table pendulum-learn m4-learn m4-learn-elf m3-learn \
+  m3-learn-elf FORCE
 FORCE:

@@ -274,19 +274,46 @@ def c_source(blob, name="hdpg_model_data", header=False, comment=""):
     return "\n".join(lines) + "\n"
 
 
-def export_model(model_path, out, precision="int16", fmt="bin", force=False, critic=True,
-                 name="hdpg_model_data", projection="stored"):
+def export_model(model_path, out, precision=None, fmt="bin", force=False, critic=True,
+                 name="hdpg_model_data", projection=None):
     """Read model.npz at ``model_path`` and write its blob (fmt "bin") or C text
     (fmt "c"; a header-only variant when ``out`` ends in .h) to ``out``.
-    Returns the blob's size in bytes."""
-    from hdpg.modelio import load_model
-    arrays, meta = load_model(model_path)
-    blob = build_blob(arrays, meta, precision, critic=critic, projection=projection)
+    Returns the blob's size in bytes.
+
+    ``model_path`` may be a blob already (what `make pendulum-learn OUT=F` and a
+    board's `make m4-learn OUT=F` write): it is checked (magic, version, both
+    checksums) and written as it is, so ``--format c`` turns a policy learned on
+    the board into the act images' MODEL_C. Its precision, critic and projection
+    are the blob's: asking for others is an ExportError. ``precision=None`` and
+    ``projection=None``: the blob's, or int16 and stored for a model.npz."""
+    blob = read_blob(model_path)
+    if blob is not None:
+        header, _ = parse_blob(blob)
+        has = {"precision": header["precision"], "critic": header["critic"],
+               "projection": "generated" if header["generated"] else "stored"}
+        asked = {"precision": (precision, f"--precision {precision}"),
+                 "critic": (None if critic else False, "--no-critic"),
+                 "projection": (projection, f"--projection {projection}")}
+        for what, (want, option) in asked.items():
+            if want is not None and want != has[what]:
+                raise ExportError(f"{model_path} is an exported blob ({has['precision']}, "
+                                  f"critic {'in' if has['critic'] else 'left out'}, projection "
+                                  f"{has['projection']}): it can only be written as it is; "
+                                  f"{option} needs its model.npz")
+        precision = header["precision"]
+        desc = f"{header['n']}, D={header['D']}, m={header['m']}, precision {precision}, " \
+               "written as exported (hdpg export of a blob)"
+    else:
+        from hdpg.modelio import load_model
+        arrays, meta = load_model(model_path)
+        precision = precision or "int16"
+        blob = build_blob(arrays, meta, precision, critic=critic,
+                          projection=projection or "stored")
+        desc = (f"{meta.get('env_id')}: n={blob_dims(blob)}, precision {precision}, "
+                f"{meta.get('num_timesteps')} steps")
     if fmt == "bin":
         data = blob
     elif fmt == "c":
-        desc = (f"{meta.get('env_id')}: n={blob_dims(blob)}, precision {precision}, "
-                f"{meta.get('num_timesteps')} steps")
         data = c_source(blob, name, header=os.fspath(out).endswith(".h"), comment=desc).encode()
     else:
         raise ExportError(f"format must be bin or c, not {fmt!r}")
@@ -295,6 +322,18 @@ def export_model(model_path, out, precision="int16", fmt="bin", force=False, cri
     except FileExistsError:
         raise FileExistsError(f"{out} exists (use --force to overwrite)") from None
     return len(blob)
+
+
+def read_blob(path):
+    """The bytes of ``path`` when it starts with the blob's magic, else None (a
+    model.npz, or a path that load_model will say is wrong)."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(len(MAGIC)) != MAGIC:
+                return None
+            return MAGIC + f.read()
+    except OSError:
+        return None
 
 
 def blob_dims(blob):

@@ -189,3 +189,41 @@ def test_cli_bad_inputs_are_one_line_errors(model, tmp_path):
     assert not any(p.name.endswith(".bin") for p in tmp_path.iterdir())
     r = run("export", "--help")
     assert r.exit_code == 0 and "Examples" in r.output
+
+
+def test_a_blob_is_exported_as_it_is(model, tmp_path):
+    """MODEL may be a blob already (what a board's `make m4-learn OUT=F` writes):
+    --format bin copies its bytes, --format c holds them; asking for another
+    precision, critic or projection is a one-line error, and so is a corrupt blob."""
+    arrays, meta = load_model(model)
+    for precision in ("int16", "float32"):
+        blob = build_blob(arrays, meta, precision, critic=False)
+        src = tmp_path / f"learned-{precision}.bin"
+        src.write_bytes(blob)
+        out = tmp_path / f"copy-{precision}.bin"
+        r = run("export", src, "-o", out)
+        assert r.exit_code == 0, r.output
+        assert out.read_bytes() == blob and f"({precision}, bin," in r.output
+        r = run("export", src, "--format", "c", "-o", tmp_path / f"copy-{precision}.c")
+        assert r.exit_code == 0, r.output
+        text = (tmp_path / f"copy-{precision}.c").read_text()
+        words = [int(w, 16) for w in re.findall(r"0x([0-9a-f]{16})u", text)]
+        assert np.array_equal(np.array(words, np.uint64), np.frombuffer(blob, "<u8"))
+    src = tmp_path / "learned-int16.bin"
+    for option in (["--precision", "float32"], ["--projection", "generated"]):
+        r = run("export", src, *option, "-o", tmp_path / "no.bin")
+        assert r.exit_code == 1 and " ".join(option) + " needs its model.npz" in r.output
+        assert len(r.output.strip().splitlines()) == 1
+    # a blob without its critic exports with or without --no-critic; one with it
+    # cannot lose it
+    assert run("export", src, "--no-critic", "-o", tmp_path / "nc.bin").exit_code == 0
+    full = tmp_path / "full.bin"
+    full.write_bytes(build_blob(arrays, meta, "int16"))
+    r = run("export", full, "--no-critic", "-o", tmp_path / "no.bin")
+    assert r.exit_code == 1 and "--no-critic needs its model.npz" in r.output
+    bad = bytearray(full.read_bytes())
+    bad[-1] ^= 1
+    (tmp_path / "bad.bin").write_bytes(bytes(bad))
+    r = run("export", tmp_path / "bad.bin", "-o", tmp_path / "no.bin")
+    assert r.exit_code == 1 and "checksum" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "no.bin").exists()

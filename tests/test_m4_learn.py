@@ -8,7 +8,10 @@ benchmark (bench/bench_embedded.py --learn, README "Learning on a Cortex-M4").
 Also: the line formatter, which writes without stdio, is printf's "%lld %.3f"; and
 the learned policy leaves the board: `OUT=FILE` writes the model blob
 (csrc/hdpg_model.h), the same bytes on the host and on the board, which `hdpg info`
-and csrc/build/hdpg_run read."""
+and csrc/build/hdpg_run read, and the M4 act image (`make m4-run`) runs with the
+host's actions once `hdpg export` has made it C. A Cortex-M3 with no FPU learns too:
+`make m3-learn PRECISION=int16` (qemu's mps2-an385, -mfloat-abi=soft) prints the same
+lines and writes the same blob."""
 import os
 import re
 import shutil
@@ -63,6 +66,14 @@ def board16(tmp_path_factory):
     build = tmp_path_factory.mktemp("m4-learn-int16")
     return build, make(build, "m4-learn", f"SEED={SEED}", f"STEPS={STEPS}", "PRECISION=int16",
                        f"OUT={build / 'board16.bin'}")
+
+
+@pytest.fixture(scope="module")
+def board3(tmp_path_factory):
+    """The int16 run on the Cortex-M3 (no FPU)."""
+    build = tmp_path_factory.mktemp("m3-learn-int16")
+    return build, make(build, "m3-learn", f"SEED={SEED}", f"STEPS={STEPS}", "PRECISION=int16",
+                       f"OUT={build / 'board3.bin'}")
 
 
 def image_sizes(folder):
@@ -218,3 +229,57 @@ def test_the_board_writes_the_hosts_blob(board16, host16, host):
     assert r.stdout == host16.stdout
     board_blob = (build / "board16.bin").read_bytes()
     assert board_blob == (host[0] / "host16.bin").read_bytes()
+
+
+@needs_arm
+def test_the_m3_learns_the_hosts_run_with_no_fpu(board3, host16, host):
+    """m3-learn: the host's lines and blob from an image with no FPU instruction, the
+    float left in the learner (Adam, the actor's float32 pass, the O(T) statistics, the
+    env) done by libgcc's soft-float calls; within the int16 budget."""
+    build, r = board3
+    assert r.stderr == ""
+    assert r.stdout == host16.stdout
+    assert (build / "board3.bin").read_bytes() == (host[0] / "host16.bin").read_bytes()
+    folder = build / "m3-learn-int16"
+    sizes, ram, flash = image_sizes(folder)
+    assert ram <= 64 * 1024 and flash <= 128 * 1024, sizes
+    elf = next(folder.glob("hdpg_m3_learn_*.elf"))
+    # every object linked (libc, libm and libgcc's soft-float routines too) is built for
+    # v7-M with no FP unit: no Tag_FP_arch, no VFP register arguments; qemu's M3 has no
+    # FPU either, so a VFP instruction run would have faulted (NOCP), not printed lines
+    attrs = subprocess.run(["arm-none-eabi-readelf", "-A", str(elf)], capture_output=True,
+                           text=True, check=True).stdout
+    assert "Tag_CPU_arch: v7\n" in attrs and "Microcontroller" in attrs
+    assert "Tag_FP_arch" not in attrs and "Tag_ABI_VFP_args" not in attrs
+    text = subprocess.run(["arm-none-eabi-objdump", "-d", str(elf)], capture_output=True,
+                          text=True, check=True).stdout
+    assert "<__aeabi_fmul>:" in text and "<__aeabi_dmul>:" in text   # soft float instead
+    symbols = set(subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True,
+                                 text=True, check=True).stdout.split())
+    assert not symbols & {"malloc", "_malloc_r", "_sbrk", "_sbrk_r", "free"}
+
+
+@needs_arm
+def test_the_learned_blob_acts_on_the_m4_as_on_the_host(board16, host, tmp_path):
+    """The board's blob, made C by `hdpg export` (a blob is written as it is), linked
+    into the M4 act image (`make m4-run`): the actions of csrc/build/hdpg_run on the
+    same blob, line for line."""
+    from click.testing import CliRunner
+
+    from hdpg.cli.main import main
+    build, _ = board16
+    blob = build / "board16.bin"
+    src = tmp_path / "board16_model.c"
+    r = CliRunner().invoke(main, ["export", str(blob), "--format", "c", "-o", str(src)])
+    assert r.exit_code == 0, r.output
+    rng = np.random.default_rng(1)
+    th = rng.uniform(-np.pi, np.pi, 12)
+    obs = np.stack([np.cos(th), np.sin(th), rng.uniform(-8, 8, 12)], 1)
+    want = run_blob(host[0], blob, obs)
+    (tmp_path / "obs.txt").write_text(
+        "\n".join(" ".join(repr(float(v)) for v in o) for o in obs) + "\n")
+    r = make(tmp_path / "act", "m4-run", f"MODEL_C={src}", f"OBS={tmp_path / 'obs.txt'}",
+             "M4_DIMS=-DOBS_DIM=3 -DACT_DIM=1")
+    assert r.stderr == ""
+    assert [float(line) for line in r.stdout.split()] == want
+    assert len(set(want)) > 1
