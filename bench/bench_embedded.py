@@ -6,8 +6,8 @@ reserve; the stack reserve is checked against the deepest call chain of
 GCC's -fcallgraph-info=su), and the cost of one act on the Cortex-M4.
 
     python bench/bench_embedded.py [--dims 1000 1500] [--latency-dim 1500] [--json]
-    python bench/bench_embedded.py --learn [--precision float32|int16] [--json]
-                                                        # learning on the M4 (minutes)
+    python bench/bench_embedded.py --learn [--precision float32|int16] [--board m4|m3] [--json]
+                                                        # learning on the M4 / M3 (minutes)
 
 The cost on the M4 is counted, not timed: the image of `make -C csrc m4-run`
 runs under qemu-system-arm (netduinoplus2, a Cortex-M4F) with one guest
@@ -115,6 +115,8 @@ def footprint(tmp, D, critic, projection="stored"):
             "flash": sizes[".text"] + sizes.get(".data", 0),
             "ram": sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"],
             "bss": sizes.get(".bss", 0), "stack_reserve": sizes[".stack"],
+            "soft_float_share": sum(profile[k] for k in soft) / insns,
+            "soft_float_cycles_per_step": sum(profile_cycles[k] for k in soft) / 500,
             "stack_chain": chain}
 
 
@@ -122,9 +124,18 @@ M4_MHZ = 168
 PROJECTIONS = ("stored", "generated")   # hdpg export --projection
 
 
-def _cycles_of(mnemonic):
-    """Estimated Cortex-M4 cycles of one executed instruction (see the docstring)."""
+# The Cortex-M3's multiplies are slower than the M4's single-cycle MAC unit
+# (Cortex-M3 TRM, "Processor instruction timings": MLA / MLS 2, SMULL / UMULL
+# 3-5 counted as 4, SMLAL / UMLAL 4-7 counted as 5); the rest is as on the M4.
+M3_CYCLES = {"mla": 2, "mls": 2, "smull": 4, "umull": 4, "smlal": 5, "umlal": 5}
+
+
+def _cycles_of(mnemonic, core="m4"):
+    """Estimated cycles of one executed instruction on the Cortex-M4 (or M3: its
+    multiplies, M3_CYCLES) (see the docstring)."""
     op = mnemonic.split(".")[0]
+    if core == "m3" and op in M3_CYCLES:
+        return M3_CYCLES[op]
     if op in ("vdiv", "vsqrt"):
         return 14
     if op in ("sdiv", "udiv"):
@@ -134,6 +145,12 @@ def _cycles_of(mnemonic):
     if op.startswith(("ldr", "ldm", "pop", "vldr", "vldm", "vpop")):
         return 2
     return 1
+
+
+# libgcc's software floating point (__aeabi_fmul, __adddf3, __fixunsdfsi, ...):
+# what a core with no FPU (or with a single-precision one, for double) pays instead.
+SOFT_FLOAT = re.compile(r"^__(aeabi_(c?[fd](add|sub|rsub|mul|div|neg|r?cmp\w*|2\w+)|u?[il]2[fd])"
+                        r"|[a-z]*(sf|df)[a-z0-9]*)$")
 
 
 def m4_act_cost(tmp, D, critic=True, projection="stored", observations=3):
@@ -201,9 +218,12 @@ LEARN_D = {"float32": 500, "int16": 300}      # csrc/envs/pendulum_learn.c's con
 # Wall time of one measurement on this machine's emulator (three batches traced),
 # said before it starts.
 LEARN_MINUTES = {"float32": "7-25", "int16": "4-8"}   # 7 min 21 s each here (2026-12-22)
+# The learning images: make target, folder and image name stem, QEMU machine.
+BOARDS = {"m4": ("m4-learn", "hdpg_m4_learn", "netduinoplus2"),
+          "m3": ("m3-learn", "hdpg_m3_learn", "mps2-an385")}
 
 
-def m4_learn_cost(tmp, seed=0, precision="float32"):
+def m4_learn_cost(tmp, seed=0, precision="float32", board="m4"):
     """Instructions (exact) and estimated cycles per training step of the Cortex-M4
     learning image (`make m4-learn`: HDPG learns the C Pendulum, D = 500, batch 500):
     one batch of env steps and its update, counted between the second and the third
@@ -215,26 +235,32 @@ def m4_learn_cost(tmp, seed=0, precision="float32"):
     (with ``-singlestep`` the log would have one line per instruction, 10^8 per
     batch). Also the flat profile (instructions by the function a block belongs to),
     the image's RAM and flash, and the seconds of LEARN_STEPS steps at 168 MHz. None
-    when qemu-system-arm or the arm toolchain is missing."""
+    when qemu-system-arm or the arm toolchain is missing.
+
+    board="m3": the Cortex-M3 image (`make m3-learn`: no FPU, -mfloat-abi=soft, on
+    qemu's mps2-an385), its cycles with the M3's multiply timings; for either board
+    ``soft_float_share`` and ``soft_float_cycles_per_step`` say what libgcc's
+    software floating point (SOFT_FLOAT) takes of it."""
     if not (shutil.which("qemu-system-arm") and shutil.which("arm-none-eabi-gcc")):
         return None
-    build = os.path.join(tmp, f"m4learn-{precision}")
-    folder = os.path.join(build, "m4-learn-int16" if precision == "int16" else "m4-learn")
+    target, stem, machine = BOARDS[board]
+    build = os.path.join(tmp, f"{board}learn-{precision}")
+    folder = os.path.join(build, f"{target}-int16" if precision == "int16" else target)
     steps = 3 * 500
-    sh(["make", "-s", "-C", CSRC, f"BUILD={build}", "m4-learn-elf", f"SEED={seed}",
+    sh(["make", "-s", "-C", CSRC, f"BUILD={build}", f"{target}-elf", f"SEED={seed}",
         f"STEPS={steps}", f"PRECISION={precision}"])
-    elf = os.path.join(folder, f"hdpg_m4_learn_s{seed}_n{steps}.elf")
+    elf = os.path.join(folder, f"{stem}_s{seed}_n{steps}.elf")
     emit = next(int(line.split()[0], 16) for line in sh(["arm-none-eabi-nm", elf]).splitlines()
                 if line.split()[-1] == "hdpg_m4_learn_emit")
     sizes = {m.group(1): int(m.group(2)) for m in re.finditer(
         r"^(\.[\w.]+)\s+(\d+)\s+\d+", open(os.path.join(folder, "size.txt")).read(),
         re.M)}
-    cmd = ["qemu-system-arm", "-M", "netduinoplus2", "-nographic", "-monitor", "none",
+    cmd = ["qemu-system-arm", "-M", machine, "-nographic", "-monitor", "none",
            "-serial", "none", "-semihosting-config", "enable=on,target=native",
            "-d", "in_asm,exec,nochain", "-kernel", elf]
     blocks = {}                  # pc -> (instructions, estimated cycles)
     cur_pc, cur_n, cur_c = None, 0, 0
-    emits, insns, cycles, profile = 0, 0, 0, {}
+    emits, insns, cycles, profile, profile_cycles = 0, 0, 0, {}, {}
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, bufsize=1 << 20)
     for line in proc.stderr:
@@ -253,20 +279,23 @@ def m4_learn_cost(tmp, seed=0, precision="float32"):
                 cycles += c
                 sym = line[line.index("]") + 2:].strip()
                 profile[sym] = profile.get(sym, 0) + n
+                profile_cycles[sym] = profile_cycles.get(sym, 0) + c
         elif c0 == "0" and line[1] == "x":   # an instruction of the block being translated
             if cur_pc is None:
                 cur_pc = int(line[2:10], 16)
             cur_n += 1
-            cur_c += _cycles_of(line[24:].split()[0])
+            cur_c += _cycles_of(line[24:].split()[0], board)
         elif cur_pc is not None:             # the block's end
             blocks[cur_pc] = (cur_n, cur_c)
             cur_pc, cur_n, cur_c = None, 0, 0
     proc.wait()
     if emits < 3:
-        raise SystemExit(f"the M4 learning image under qemu: {emits} lines, exit {proc.returncode}")
+        raise SystemExit(f"the {board} learning image under qemu: {emits} lines, "
+                         f"exit {proc.returncode}")
     per_step = insns / 500
     cyc_step = cycles / 500
-    return {"precision": precision, "D": LEARN_D[precision], "batch": 500,
+    soft = [k for k in profile if SOFT_FLOAT.match(k)]
+    return {"board": board, "precision": precision, "D": LEARN_D[precision], "batch": 500,
             "instructions_per_step": per_step,
             "cycles_per_step": cyc_step,
             "us_per_step_at_168mhz": cyc_step / M4_MHZ,
@@ -275,6 +304,8 @@ def m4_learn_cost(tmp, seed=0, precision="float32"):
             "ram_bytes": sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"],
             "flash_bytes": sizes[".text"] + sizes.get(".ARM.exidx", 0) + sizes.get(".data", 0),
             "bss": sizes.get(".bss", 0), "stack_reserve": sizes[".stack"],
+            "soft_float_share": sum(profile[k] for k in soft) / insns,
+            "soft_float_cycles_per_step": sum(profile_cycles[k] for k in soft) / 500,
             "profile": sorted(((k, v / insns) for k, v in profile.items()),
                               key=lambda kv: -kv[1])[:10]}
 
@@ -297,15 +328,19 @@ def main():
                          "per training step, counted over one batch; minutes of emulation")
     ap.add_argument("--precision", nargs="+", choices=("float32", "int16"),
                     default=["float32"], help="with --learn: the learners to measure")
+    ap.add_argument("--board", choices=tuple(BOARDS), default="m4",
+                    help="with --learn: the Cortex-M4 (make m4-learn) or the Cortex-M3 with "
+                         "no FPU (make m3-learn)")
     args = ap.parse_args()
     if args.learn:
-        print(f"measuring {', '.join(args.precision)} learning on the emulated Cortex-M4: "
+        print(f"measuring {', '.join(args.precision)} learning on the emulated "
+              f"Cortex-{args.board.upper()}: "
               f"about {' + '.join(LEARN_MINUTES[p] for p in args.precision)} minutes",
               file=sys.stderr, flush=True)
         for precision in args.precision:
             tmp = tempfile.mkdtemp(prefix="hdpg-bench-embedded-")
             try:
-                r = m4_learn_cost(tmp, precision=precision)
+                r = m4_learn_cost(tmp, precision=precision, board=args.board)
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
             if args.json:
@@ -363,9 +398,11 @@ def main():
 
 
 def print_learn(r):
-    print(f"Learning Pendulum-v1 on the Cortex-M4 (make m4-learn PRECISION={r['precision']}: "
-          f"D = {r['D']}, batch {r['batch']}, re-encoded; qemu-system-arm netduinoplus2, "
-          "instructions counted from its trace, cycles estimated as for an act):")
+    target, _, machine = BOARDS[r["board"]]
+    print(f"Learning Pendulum-v1 on the Cortex-{r['board'].upper()} (make {target} "
+          f"PRECISION={r['precision']}: D = {r['D']}, batch {r['batch']}, re-encoded; "
+          f"qemu-system-arm {machine}, instructions counted from its trace, cycles estimated "
+          "as for an act):")
     print(f"  instructions per training step  {r['instructions_per_step']:>12,.0f}   "
           "(env step + act + observe + 1/500 of an update)")
     print(f"  est. cycles per training step   {r['cycles_per_step']:>12,.0f}   "
@@ -375,6 +412,8 @@ def print_learn(r):
     print(f"  RAM {r['ram_bytes']:,} bytes (bss {r['bss']:,} + stack reserve "
           f"{r['stack_reserve']:,}), flash {r['flash_bytes']:,} bytes; no heap")
     print("  where the instructions go: " + ", ".join(f"{k} {v:.0%}" for k, v in r["profile"]))
+    print(f"  software floating point (libgcc): {r['soft_float_share']:.0%} of the instructions, "
+          f"{r['soft_float_cycles_per_step']:,.0f} est. cycles per step")
 
 
 if __name__ == "__main__":

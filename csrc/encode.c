@@ -112,8 +112,11 @@ void hdpg_row_encode(const hdpg_row_encoder *e, float *cos_P, float *sin_P, size
         return;
     }
     /* arguments valid by construction (the learner checked them) */
-    hdpg_encode_q15(e->cos_q, e->sin_q, e->S_q + r * n, e->H_q, e->B_q, e->phase_shift, 1, n,
-                    D);
+    if (sin_P)
+        hdpg_encode_q15(e->cos_q, e->sin_q, e->S_q + r * n, e->H_q, e->B_q, e->phase_shift, 1,
+                        n, D);
+    else /* the actor's row: its cos alone */
+        hdpg_encode_cos_q15(e->cos_q, e->S_q + r * n, e->H_q, e->B_q, e->phase_shift, 1, n, D);
     const float scale = 0x1p-15f; /* cos_q 2^-15: exact in float32 */
     for (int d = 0; d < D; d++)
         cos_P[d] = (float)e->cos_q[d] * scale;

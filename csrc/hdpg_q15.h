@@ -138,6 +138,9 @@ hdpg_status hdpg_encode_q15(int16_t *cos_q, int16_t *sin_q, const int16_t *S_q,
 hdpg_status hdpg_encode_q15_ref(int16_t *cos_q, int16_t *sin_q, const int16_t *S_q,
                                 const int16_t *H_q, const uint16_t *B_q, int phase_shift,
                                 int N, int n, int D);
+/* The cos_q of hdpg_encode_q15 alone (the actor's features), the same bits. */
+hdpg_status hdpg_encode_cos_q15(int16_t *cos_q, const int16_t *S_q, const int16_t *H_q,
+                                const uint16_t *B_q, int phase_shift, int N, int n, int D);
 
 /* mu_q[i,j] = sat32(rsr(sum_d X_q[i,d] Ct_q[j,d], c_frac[j] - 1)); N x m, Q15.16. */
 hdpg_status hdpg_actor_mean_q15(int32_t *mu_q, const int16_t *X_q, const int16_t *Ct_q,

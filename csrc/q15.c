@@ -291,15 +291,60 @@ hdpg_status hdpg_sincos_q15_ref(int16_t *c, int16_t *s, const uint32_t *theta, i
     return q15_sincos(c, s, theta, len, HDPG_Q15_SIMD_NONE);
 }
 
+/* One observation's cos_q (and sin_q unless it is NULL) column by column for a
+ * small n: each column's phase summed in a register from its n products and
+ * taken to the table at once, never stored (the blocks below write theta out
+ * and read it back n times). The same terms mod 2^32, so the same bits; n is a
+ * constant in each call of q15_encode_small, so the k loop unrolls. */
+#define Q15_SMALL_N 4
+static inline void q15_encode_cols(int16_t *restrict c, int16_t *restrict s,
+                                   const int16_t *restrict sq, const int16_t *restrict H,
+                                   const uint16_t *restrict B, int sh, int n, int D)
+{
+    /* the rows of H and the values of s_q in registers, written out (GCC does not
+     * unroll a loop of 3) */
+    const int32_t s0 = sq[0], s1 = n > 1 ? sq[1] : 0, s2 = n > 2 ? sq[2] : 0,
+                  s3 = n > 3 ? sq[3] : 0;
+    const int16_t *restrict h0 = H, *restrict h1 = H + (n > 1 ? D : 0),
+                  *restrict h2 = H + (n > 2 ? 2 * (size_t)D : 0),
+                  *restrict h3 = H + (n > 3 ? 3 * (size_t)D : 0);
+    for (int d = 0; d < D; d++) {
+        uint32_t acc = (uint32_t)(s0 * (int32_t)h0[d]);
+        if (n > 1)
+            acc += (uint32_t)(s1 * (int32_t)h1[d]);
+        if (n > 2)
+            acc += (uint32_t)(s2 * (int32_t)h2[d]);
+        if (n > 3)
+            acc += (uint32_t)(s3 * (int32_t)h3[d]);
+        const uint32_t th = (acc << sh) + ((uint32_t)B[d] << 16);
+        if (s)
+            q15_cos_sin(c + d, s + d, th);
+        else
+            c[d] = q15_cos(th);
+    }
+}
+
+static void q15_encode_small(int16_t *c, int16_t *s, const int16_t *sq, const int16_t *H,
+                             const uint16_t *B, int sh, int n, int D)
+{
+    switch (n) {
+    case 1: q15_encode_cols(c, s, sq, H, B, sh, 1, D); break;
+    case 2: q15_encode_cols(c, s, sq, H, B, sh, 2, D); break;
+    case 3: q15_encode_cols(c, s, sq, H, B, sh, 3, D); break;
+    default: q15_encode_cols(c, s, sq, H, B, sh, 4, D); break;
+    }
+}
+
 /*
- * Scaling and Overflow Behavior (hdpg_encode_q15):
- *   hdpg_project_q15 then hdpg_sincos_q15, block by block; identical bits.
+ * Scaling and Overflow Behavior (hdpg_encode_q15, hdpg_encode_cos_q15):
+ *   hdpg_project_q15 then hdpg_sincos_q15, block by block (or column by column
+ *   for n <= Q15_SMALL_N); identical bits. sin_q NULL: cos_q only.
  */
 static inline hdpg_status q15_encode(int16_t *cos_q, int16_t *sin_q, const int16_t *S_q,
                                      const int16_t *H_q, const uint16_t *B_q, int phase_shift,
                                      int N, int n, int D, int simd)
 {
-    Q15_CHECK(cos_q && sin_q && S_q && H_q && B_q, HDPG_ERR_NULL);
+    Q15_CHECK(cos_q && S_q && H_q && B_q, HDPG_ERR_NULL);
     Q15_CHECK(N >= 1 && n >= 1 && D >= 1, HDPG_ERR_SIZE);
     Q15_CHECK(phase_shift >= 0 && phase_shift <= 31, HDPG_ERR_VALUE);
 #ifdef _OPENMP
@@ -307,21 +352,27 @@ static inline hdpg_status q15_encode(int16_t *cos_q, int16_t *sin_q, const int16
 #endif
     for (int i = 0; i < N; i++) {
         uint32_t th[HDPG_Q15_BLOCK];
+        int16_t *restrict c = cos_q + (size_t)i * D;
+        int16_t *restrict s = sin_q ? sin_q + (size_t)i * D : NULL;
         int done = 0;
 #if Q15_AVX2
-        if (simd == HDPG_Q15_SIMD_AVX2) {
-            hdpg_q15_avx2_encode_row(cos_q + (size_t)i * D, sin_q + (size_t)i * D,
-                                     S_q + (size_t)i * n, H_q, B_q, phase_shift, n, D);
+        if (simd == HDPG_Q15_SIMD_AVX2 && s) {
+            hdpg_q15_avx2_encode_row(c, s, S_q + (size_t)i * n, H_q, B_q, phase_shift, n, D);
             done = D & ~15;
         }
 #endif
+        if (!done && n <= Q15_SMALL_N) {
+            q15_encode_small(c, s, S_q + (size_t)i * n, H_q, B_q, phase_shift, n, D);
+            continue;
+        }
         for (int d0 = done; d0 < D; d0 += HDPG_Q15_BLOCK) {
             const int len = D - d0 < HDPG_Q15_BLOCK ? D - d0 : HDPG_Q15_BLOCK;
             q15_phase_block(th, S_q + (size_t)i * n, H_q, B_q, phase_shift, n, D, d0, len);
-            int16_t *restrict c = cos_q + (size_t)i * D + d0;
-            int16_t *restrict s = sin_q + (size_t)i * D + d0;
             for (int d = 0; d < len; d++) {
-                q15_cos_sin(c + d, s + d, th[d]);
+                if (s)
+                    q15_cos_sin(c + d0 + d, s + d0 + d, th[d]);
+                else
+                    c[d0 + d] = q15_cos(th[d]);
             }
         }
     }
@@ -334,6 +385,7 @@ hdpg_status hdpg_encode_q15(int16_t *cos_q, int16_t *sin_q, const int16_t *S_q,
                             const int16_t *H_q, const uint16_t *B_q, int phase_shift,
                             int N, int n, int D)
 {
+    Q15_CHECK(sin_q, HDPG_ERR_NULL);
     return q15_encode(cos_q, sin_q, S_q, H_q, B_q, phase_shift, N, n, D, hdpg_q15_simd_level());
 }
 
@@ -342,7 +394,15 @@ hdpg_status hdpg_encode_q15_ref(int16_t *cos_q, int16_t *sin_q, const int16_t *S
                                 const int16_t *H_q, const uint16_t *B_q, int phase_shift,
                                 int N, int n, int D)
 {
+    Q15_CHECK(sin_q, HDPG_ERR_NULL);
     return q15_encode(cos_q, sin_q, S_q, H_q, B_q, phase_shift, N, n, D, HDPG_Q15_SIMD_NONE);
+}
+
+Q15_HOT
+hdpg_status hdpg_encode_cos_q15(int16_t *cos_q, const int16_t *S_q, const int16_t *H_q,
+                                const uint16_t *B_q, int phase_shift, int N, int n, int D)
+{
+    return q15_encode(cos_q, NULL, S_q, H_q, B_q, phase_shift, N, n, D, HDPG_Q15_SIMD_NONE);
 }
 
 /* sum_d x[d] y[d], exact in int64. */

@@ -105,13 +105,20 @@ static inline void q15_prefetch_ahead(const int16_t *cos_q, const int16_t *sin_q
 /* ---- the table (q15_table.c) ------------------------------------------------ */
 
 /* cos_q of a phase: table + linear interpolation (see hdpg_sincos_q15).
- * (dt f + 2^15) is in (-2^25, 2^25): adding 2^30 makes it non-negative, so the
- * floor shift is a plain >> and the 2^30 comes back out as 2^14. */
+ * (dt f + 2^15) is in (-2^25, 2^25): its floor shift is a plain >> under GCC and
+ * Clang; elsewhere adding 2^30 makes it non-negative, and the 2^30 comes back
+ * out as 2^14. */
 static inline int32_t q15_interp(uint32_t i, int32_t f)
 {
     const int32_t t0 = hdpg_q15_cos_table[i];
     const int32_t dt = hdpg_q15_cos_table[i + 1] - t0;
+#if defined(__GNUC__)
+    /* GCC and Clang define >> of a negative int as the floor shift: the same
+     * value without the offset, two instructions fewer per value */
+    return t0 + ((dt * f + (1 << 15)) >> HDPG_Q15_LUT_FRAC);
+#else
     return t0 + ((dt * f + (1 << 15) + (1 << 30)) >> HDPG_Q15_LUT_FRAC) - (1 << 14);
+#endif
 }
 
 static inline int16_t q15_cos(uint32_t theta)

@@ -21,7 +21,8 @@
  *   - portable C (gcc clones it for AVX2, which cannot change exact integer
  *     results): the W update runs in 32-bit lanes (add_rsr32) for the shifts
  *     training uses (17 <= 45 - w_frac <= 30), with the int64 form of the
- *     comment above as its definition and its fallback;
+ *     comment above as its definition and its fallback; on ARM that int64 form
+ *     itself (SMULL and QADD), 1 <= 45 - w_frac <= 31;
  *   - AVX2 (q15_avx2.c, when hdpg_q15_simd_level() says so and
  *     16 <= 45 - w_frac <= 32): exact int64 products from vpmuldq, the dot of
  *     row r + 1 in the same pass as the update of row r (as the float32
@@ -31,6 +32,9 @@
  * with q15_critic_w (q15_internal.h).
  */
 #include "q15_internal.h"
+#if defined(__ARM_FEATURE_DSP)
+#include <arm_acle.h>
+#endif
 
 /* sat32(W + rsr(g x, us)) for g = gh 2^16 + gl (gh = g >> 16, gl = g & 0xFFFF,
  * |g| <= 2^31), |x| <= 2^15 and 17 <= us <= 30, in int32 arithmetic only:
@@ -55,6 +59,45 @@ static inline int32_t add_rsr32(int32_t W, int32_t gh, int32_t gl, int16_t x, in
     return sum >> 31 ? -(int32_t)(~sum) - 1 : (int32_t)sum;
 }
 
+/* Q15_ARM_LONG: an ARM core under GCC or Clang, whose >> of a negative signed
+ * integer is the arithmetic (floor) shift, as both compilers document. */
+#if defined(__ARM_ARCH) && defined(__GNUC__)
+#define Q15_ARM_LONG 1
+#else
+#define Q15_ARM_LONG 0
+#endif
+
+/* sat32(W + r): QADD where the core has the DSP extension (Cortex-M4, M7). */
+static inline int32_t q15_add_sat32(int32_t W, int32_t r)
+{
+#if defined(__ARM_FEATURE_DSP)
+    return __qadd(W, r);
+#else
+    return q15_sat32((int64_t)W + r);
+#endif
+}
+
+#if Q15_ARM_LONG
+/* W[d] = sat32(W[d] + rsr(g x[d], us)), 1 <= us <= 31, on ARM: the definition
+ * itself is the fast form there. g x + 2^(us-1) is exact in int64 (SMULL, or
+ * SMLAL: one instruction), and the floor shift, below 2^22 in magnitude for an
+ * int32 g (q15_critic_g saturates it), is the low word of the 64-bit shift:
+ * (hi << (32 - us)) | (lo >> us); then the saturating add (QADD on the M4).
+ * noinline: g reaches it as an int32, so GCC multiplies 32 x 32 (inlined, it
+ * sees g's int64 origin and multiplies 64 x 64). */
+__attribute__((noinline)) static void arm_critic_w(int32_t *restrict W,
+                                                   const int16_t *restrict x, int32_t g,
+                                                   int us, int D)
+{
+    const int64_t half = (int64_t)1 << (us - 1);
+    for (int d = 0; d < D; d++) {
+        const uint64_t p = (uint64_t)((int64_t)g * x[d] + half);
+        const uint32_t lo = (uint32_t)p, hi = (uint32_t)(p >> 32);
+        W[d] = q15_add_sat32(W[d], (int32_t)((hi << (32 - us)) | (lo >> us)));
+    }
+}
+#endif
+
 /* The portable loop (arguments checked). */
 Q15_HOT
 static void critic_update_portable(int32_t *W_re, int32_t *W_im, const int16_t *cos_q,
@@ -68,9 +111,18 @@ static void critic_update_portable(int32_t *W_re, int32_t *W_im, const int16_t *
         const int16_t *restrict c = cos_q + t * D, *restrict s = sin_q + t * D;
         q15_prefetch_ahead(cos_q, sin_q, rows, r, count, (size_t)D);
         int64_t acc = 0;
-        for (int d = 0; d < D; d++)
-            acc += (int64_t)c[d] * W_re[d] + (int64_t)s[d] * W_im[d];
+        for (int d = 0; d < D; d++) {   /* two multiply-accumulates (SMLAL on ARM) */
+            acc += (int64_t)c[d] * W_re[d];
+            acc += (int64_t)s[d] * W_im[d];
+        }
         const int64_t g = q15_critic_g(acc, R_q[t], step_q, w_frac);
+#if Q15_ARM_LONG
+        if (us >= 1 && us <= 31) {
+            arm_critic_w(W_re, c, (int32_t)g, us, D);
+            arm_critic_w(W_im, s, (int32_t)g, us, D);
+            continue;
+        }
+#endif
         if (us >= 17 && us <= 30) {
             /* The same rsr(g x, us) in 32-bit lanes (see add_rsr32): 3x faster on AVX2,
              * which has no 64-bit arithmetic shift. */

@@ -326,6 +326,10 @@ static void check_simd_equals_ref(int N, int n, int D, int m, uint64_t seed)
             CHECK(hdpg_encode_q15(c, s, S, H, B, sh, N, n, D) == HDPG_OK);
             CHECK(hdpg_encode_q15_ref(c2, s2, S, H, B, sh, N, n, D) == HDPG_OK);
             CHECK(memcmp(c, c2, sizeof(int16_t) * ND) == 0 && memcmp(s, s2, sizeof(int16_t) * ND) == 0);
+            /* the actor's cos alone: the same cos */
+            memset(c2, 0, sizeof(int16_t) * ND);
+            CHECK(hdpg_encode_cos_q15(c2, S, H, B, sh, N, n, D) == HDPG_OK);
+            CHECK(memcmp(c, c2, sizeof(int16_t) * ND) == 0);
         }
         CHECK(hdpg_sincos_q15(c, s, th, (int)ND) == HDPG_OK);
         CHECK(hdpg_sincos_q15_ref(c2, s2, th, (int)ND) == HDPG_OK);

@@ -90,7 +90,7 @@ def test_format_constants_mirror_the_header():
 @pytest.mark.parametrize("D", ODD_D)
 def test_project_encode_bit_exact(D, portable):
     rng = np.random.default_rng(D)
-    for N, n in ((1, 1), (3, 17), (2, 4)):
+    for N, n in ((1, 1), (3, 17), (2, 4), (2, 2), (1, 3), (2, 5)):   # n <= 4: column by column
         S = rand_i16(rng, (N, n))                 # full int16 range, -32768 included
         H = rand_i16(rng, (n, D))
         B = rng.integers(0, 1 << 16, D).astype(np.uint16)
