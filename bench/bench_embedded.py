@@ -115,8 +115,6 @@ def footprint(tmp, D, critic, projection="stored"):
             "flash": sizes[".text"] + sizes.get(".data", 0),
             "ram": sizes.get(".data", 0) + sizes.get(".bss", 0) + sizes[".stack"],
             "bss": sizes.get(".bss", 0), "stack_reserve": sizes[".stack"],
-            "soft_float_share": sum(profile[k] for k in soft) / insns,
-            "soft_float_cycles_per_step": sum(profile_cycles[k] for k in soft) / 500,
             "stack_chain": chain}
 
 

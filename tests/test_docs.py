@@ -482,8 +482,9 @@ def _runnable(line):
         return None, "bench_embedded (minutes)"
     if "--video" in line:
         return None, "rendering"
-    tools = [(r"\bm4(-run|-learn)?\b(?!-)", "arm-none-eabi-gcc"),
-             (r"\bm4-(run|learn)\b", "qemu-system-arm"), (r"qemu-aarch64", "qemu-aarch64"),
+    tools = [(r"\bm4(-run|-learn)?\b(?!-)|\bm3-learn\b", "arm-none-eabi-gcc"),
+             (r"\bm4-(run|learn)\b|\bm3-learn\b", "qemu-system-arm"),
+             (r"qemu-aarch64", "qemu-aarch64"),
              (r"qemu-aarch64", "aarch64-linux-gnu-gcc"),  # runs what the cross build made
              (r"aarch64-linux-gnu-gcc", "aarch64-linux-gnu-gcc")]
     for pattern, tool in tools:
