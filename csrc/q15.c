@@ -297,7 +297,7 @@ hdpg_status hdpg_sincos_q15_ref(int16_t *c, int16_t *s, const uint32_t *theta, i
  * and read it back n times). The same terms mod 2^32, so the same bits; n is a
  * constant in each call of q15_encode_small, so the k loop unrolls. */
 #define Q15_SMALL_N 4
-static inline void q15_encode_cols(int16_t *restrict c, int16_t *restrict s,
+static Q15_ALWAYS_INLINE void q15_encode_cols(int16_t *restrict c, int16_t *restrict s,
                                    const int16_t *restrict sq, const int16_t *restrict H,
                                    const uint16_t *restrict B, int sh, int n, int D)
 {
@@ -327,11 +327,21 @@ static inline void q15_encode_cols(int16_t *restrict c, int16_t *restrict s,
 static void q15_encode_small(int16_t *c, int16_t *s, const int16_t *sq, const int16_t *H,
                              const uint16_t *B, int sh, int n, int D)
 {
-    switch (n) {
-    case 1: q15_encode_cols(c, s, sq, H, B, sh, 1, D); break;
-    case 2: q15_encode_cols(c, s, sq, H, B, sh, 2, D); break;
-    case 3: q15_encode_cols(c, s, sq, H, B, sh, 3, D); break;
-    default: q15_encode_cols(c, s, sq, H, B, sh, 4, D); break;
+    /* s == NULL and n constants in each call, so that each loop is specialised */
+    if (s) {
+        switch (n) {
+        case 1: q15_encode_cols(c, s, sq, H, B, sh, 1, D); break;
+        case 2: q15_encode_cols(c, s, sq, H, B, sh, 2, D); break;
+        case 3: q15_encode_cols(c, s, sq, H, B, sh, 3, D); break;
+        default: q15_encode_cols(c, s, sq, H, B, sh, 4, D); break;
+        }
+    } else {
+        switch (n) {
+        case 1: q15_encode_cols(c, NULL, sq, H, B, sh, 1, D); break;
+        case 2: q15_encode_cols(c, NULL, sq, H, B, sh, 2, D); break;
+        case 3: q15_encode_cols(c, NULL, sq, H, B, sh, 3, D); break;
+        default: q15_encode_cols(c, NULL, sq, H, B, sh, 4, D); break;
+        }
     }
 }
 
