@@ -214,6 +214,60 @@ def summarise(out, report=()):
     return summary, seed_rows
 
 
+def eval_best(out, episodes=None):
+    """Deterministic evaluation of each finished seed's best_model.npz (the model of
+    its best periodic evaluation, which `hdpg train` saves beside model.npz) on the
+    episodes the final model was evaluated on (reset seeds EVAL_SEED, ...): is the best
+    model a better delivery than the last? Writes OUT/best-eval.json and best-eval.md;
+    returns the markdown."""
+    from hdpg import HDPG
+    from hdpg.env import make_env
+    from hdpg.evaluate import evaluate
+    from hdpg.fileio import write_json, write_text
+    rows = []
+    for d in sorted((d for d in os.listdir(out) if d.startswith("seed-")),
+                    key=lambda d: int(d.split("-", 1)[1])):
+        path = os.path.join(out, d)
+        best = os.path.join(path, "best_model.npz")
+        if not (os.path.isfile(os.path.join(path, "run.json")) and os.path.isfile(best)):
+            continue
+        with open(os.path.join(path, "run.json")) as f:
+            run = json.load(f)
+        n = episodes or run["eval"]["episodes"]
+        model = HDPG.load(best)
+        env = make_env(model.env_id)
+        try:
+            res = evaluate(model.policy(model.config.precision), env, n, EVAL_SEED)
+        finally:
+            env.close()
+            model.close()
+        rows.append(dict(seed=run["seed"], steps=model.num_timesteps, final=run["eval"],
+                         best=res.to_dict()))
+    if not rows:
+        raise SystemExit(f"{out}: no finished seed with a best_model.npz")
+    seeds = [r["seed"] for r in rows]
+    final = over_seeds(seeds, [r["final"]["mean_return"] for r in rows])
+    best = over_seeds(seeds, [r["best"]["mean_return"] for r in rows])
+
+    def cell(s, key):
+        falls = sum(r[key]["falls"] for r in rows)
+        total = sum(r[key]["episodes"] for r in rows)
+        return (f"**{s['iqm']:.0f}** [{s['ci'][0]:.0f}, {s['ci'][1]:.0f}] | {s['min']:.0f} "
+                f"(s{s['min_seed']}) | {falls}/{total} ({falls / total:.0%})")
+    md = ["| model delivered | deterministic eval: IQM [95% CI] | worst seed | falls |",
+          "|---|---|---|---|",
+          f"| model.npz (the last) | {cell(final, 'final')} |",
+          f"| best_model.npz (the best periodic evaluation) | {cell(best, 'best')} |", ""]
+    md += [f"- seed {r['seed']}: last {r['final']['mean_return']:.1f} "
+           f"({r['final']['falls']} fell), best model (saved at step {r['steps']}) "
+           f"{r['best']['mean_return']:.1f} ({r['best']['falls']} fell)" for r in rows]
+    text = "\n".join(md) + "\n"
+    write_json(os.path.join(out, "best-eval.json"), json_safe(dict(final=final, best=best,
+                                                                   seeds=rows)))
+    write_text(os.path.join(out, "best-eval.md"), text)
+    return text
+
+
 def print_summary(results, file=None):
     """The table of every task, its notes and one line per seed."""
     print(format_table(results), end="", file=file or sys.stdout)
@@ -242,7 +296,12 @@ def parse_args(argv=None):
     ap.add_argument("--out", help="output folder")
     ap.add_argument("--summarise", nargs="+", metavar="OUT",
                     help="recompute the summary of these output folders; no training")
+    ap.add_argument("--eval-best", nargs="+", metavar="OUT",
+                    help="evaluate each seed's best_model.npz of these output folders on the "
+                         "final evaluation's episodes (OUT/best-eval.md); no training")
     args = ap.parse_args(argv)
+    if args.eval_best:
+        return args
     if not args.summarise and not (args.env and args.out):
         ap.error("--env and --out are required (unless --summarise)")
     if args.eval_episodes < 1 or args.jobs < 1 or args.eval_every < 0:
@@ -252,6 +311,10 @@ def parse_args(argv=None):
 
 def main(argv=None):
     args = parse_args(argv)
+    if args.eval_best:
+        for out in args.eval_best:
+            print(f"{out}:\n{eval_best(out)}")
+        return 0
     if args.summarise:
         print_summary([summarise(out, args.report) for out in args.summarise])
         return 0

@@ -131,22 +131,32 @@ def build_config(preset, overrides, env_id=None):
 
 
 class ModelPath(click.Path):
-    """A model file, or a run folder (``hdpg train --out``), which stands for its
-    model.npz."""
+    """A model file, or a run folder (``hdpg train --out``), which stands for the model
+    it delivers: best_model.npz, the model of its best deterministic evaluation during
+    training, when it has one (a run with --eval-every), else model.npz, the last. A
+    folder's best model is said on stderr in one line; pass FOLDER/model.npz for the last.
+    (On ten held-out seeds at 1M steps the best model falls in 20% of the deterministic
+    episodes on Walker2d and 23% on Hopper, the last in 38% and 51%: docs/results.md.)"""
 
     def __init__(self):
         super().__init__(exists=True, dir_okay=True)
 
     def convert(self, value, param, ctx):
         import os
+
+        from hdpg.runformat import BEST, MODEL
         path = super().convert(value, param, ctx)
-        if os.path.isdir(path):
-            inner = os.path.join(path, "model.npz")
-            if not os.path.isfile(inner):
-                self.fail(f"{path} is a folder without a model.npz; pass a model file "
-                          f"(a run folder holds model.npz and best_model.npz)", param, ctx)
-            return inner
-        return path
+        if not os.path.isdir(path):
+            return path
+        best, last = os.path.join(path, BEST), os.path.join(path, MODEL)
+        if os.path.isfile(best):
+            click.echo(f"{path}: its best model, {BEST} (the best deterministic evaluation "
+                       f"during training); {last} is the last", err=True)
+            return best
+        if not os.path.isfile(last):
+            self.fail(f"{path} is a folder without a {MODEL}; pass a model file "
+                      f"(a run folder holds {MODEL} and {BEST})", param, ctx)
+        return last
 
 
 model_argument = click.argument("model", type=ModelPath())

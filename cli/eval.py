@@ -41,7 +41,7 @@ def eval_cmd(model, env_id, env_kwargs, gym_packages, episodes, seed, precision,
 
     \b
     Examples:
-      hdpg eval runs/Walker2d-v4-d1500-s0            # the run folder's model.npz
+      hdpg eval runs/Walker2d-v4-d1500-s0            # the folder's best_model.npz (else model.npz)
       hdpg eval model.npz --episodes 100 --json
       hdpg eval model.npz --env Walker2d-v5 --other-env --seed 7
       hdpg eval runs/Walker2d-v5-d1500-s0 --episodes 1 --video walker.mp4

@@ -183,7 +183,8 @@ def _best_text(run):
     falls = best.get("eval_falls")
     return (f"; best deterministic eval return {best['eval_return']:.1f} at "
             f"{best['env_steps']} steps" + (f" ({falls} fell)" if falls else "")
-            + f", in {run.best_model_path}")
+            + f", in {run.best_model_path} (what eval, predict and export take for "
+            f"the folder)")
 
 
 def _resume(run, env, env_id, cfg, overrides):

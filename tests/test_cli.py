@@ -290,11 +290,23 @@ def test_eval_on_another_env_than_the_models_is_refused(trained):
     assert r.output.startswith("InvertedPendulum-v5: mean return")
 
 
-def test_a_run_folder_stands_for_its_model(trained, tmp_path):
-    r = run("eval", trained, "--episodes", 1, "--json")
+def test_a_run_folder_stands_for_its_delivered_model(trained, tmp_path):
+    """A run folder is its best_model.npz (the best deterministic evaluation), said in
+    one line on stderr; without one (no --eval-every) its model.npz; an empty folder is a
+    one-line error."""
+    import shutil
+    assert (trained / "best_model.npz").is_file()
+    r = CliRunner().invoke(main, ["eval", str(trained), "--episodes", "1", "--json"])
     assert r.exit_code == 0, r.output
-    assert json.loads(r.output)["model"].endswith("model.npz")
+    assert json.loads(r.stdout)["model"] == str(trained / "best_model.npz")
+    assert r.stderr.count("\n") == 1 and "best_model.npz" in r.stderr and "the last" in r.stderr
     assert run("info", trained).exit_code == 0
+    last_only = tmp_path / "last-only"
+    last_only.mkdir()
+    shutil.copy(trained / "model.npz", last_only / "model.npz")
+    r = CliRunner().invoke(main, ["eval", str(last_only), "--episodes", "1", "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["model"] == str(last_only / "model.npz") and r.stderr == ""
     (tmp_path / "empty").mkdir()
     r = run("eval", tmp_path / "empty")
     assert_one_line_error(r, 2, "without a model.npz")
@@ -366,9 +378,9 @@ def test_eval_and_predict_play_the_precision_the_model_was_trained_in(tmp_path):
     assert r.exit_code == 0, r.output
     with open(out / "progress.csv", newline="") as f:
         own = float(list(csv.DictReader(f))[-1]["eval_return"])
-    d = json.loads(run("eval", out, "--episodes", 5, "--json").output)
+    d = json.loads(run("eval", out, "--episodes", 5, "--json").stdout)   # the best model's
     assert d["precision"] == "int16" and d["mean_return"] == pytest.approx(own, abs=1e-9)
-    f32 = json.loads(run("eval", out, "--episodes", 5, "--json", "--precision", "float32").output)
+    f32 = json.loads(run("eval", out, "--episodes", 5, "--json", "--precision", "float32").stdout)
     assert f32["precision"] == "float32"
     obs = "\n".join(" ".join(f"{v:.6f}" for v in row)
                      for row in np.random.default_rng(1).standard_normal((20, 4)) * 0.2) + "\n"
@@ -376,7 +388,7 @@ def test_eval_and_predict_play_the_precision_the_model_was_trained_in(tmp_path):
     assert lines == run("predict", out / "model.npz", "--precision", "int16", input=obs).output
     assert lines != run("predict", out / "model.npz", "--precision", "float32", input=obs).output
     assert "precision:      int16" in run("info", out).output
-    assert json.loads(run("info", out, "--json").output)["precision"] == "int16"
+    assert json.loads(run("info", out, "--json").stdout)["precision"] == "int16"
 
 
 def test_sigint_checkpoints_and_resumes(tmp_path):
