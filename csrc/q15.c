@@ -294,15 +294,17 @@ hdpg_status hdpg_sincos_q15_ref(int16_t *c, int16_t *s, const uint32_t *theta, i
 /* One observation's cos_q (and sin_q unless it is NULL) column by column for a
  * small n: each column's phase summed in a register from its n products and
  * taken to the table at once, never stored (the blocks below write theta out
- * and read it back n times). The same terms mod 2^32, so the same bits; n is a
- * constant in each call of q15_encode_small, so the k loop unrolls. */
+ * and read it back n times). The same terms mod 2^32, so the same bits. n and
+ * whether s is NULL are constants in each call of q15_encode_small, so the terms
+ * and the sin an instance does not have are compiled out of it. */
 #define Q15_SMALL_N 4
 static Q15_ALWAYS_INLINE void q15_encode_cols(int16_t *restrict c, int16_t *restrict s,
-                                   const int16_t *restrict sq, const int16_t *restrict H,
-                                   const uint16_t *restrict B, int sh, int n, int D)
+                                              const int16_t *restrict sq,
+                                              const int16_t *restrict H,
+                                              const uint16_t *restrict B, int sh, int n, int D)
 {
-    /* the rows of H and the values of s_q in registers, written out (GCC does not
-     * unroll a loop of 3) */
+    /* the values of s_q in registers and the n terms written out (GCC does not
+     * unroll a loop over k of 3) */
     const int32_t s0 = sq[0], s1 = n > 1 ? sq[1] : 0, s2 = n > 2 ? sq[2] : 0,
                   s3 = n > 3 ? sq[3] : 0;
     const int16_t *restrict h0 = H, *restrict h1 = H + (n > 1 ? D : 0),
