@@ -102,13 +102,22 @@ static inline void q15_prefetch_ahead(const int16_t *cos_q, const int16_t *sin_q
 #define Q15_AVX2_US_MIN 16
 #define Q15_AVX2_US_MAX 32
 
+/* Inlined even at -Os (the M4 images): as a call, the projection generator's 5
+ * operations, or the table's interpolation, cost as much again in call, return
+ * and spills. */
+#if defined(__GNUC__)
+#define Q15_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define Q15_ALWAYS_INLINE inline
+#endif
+
 /* ---- the table (q15_table.c) ------------------------------------------------ */
 
 /* cos_q of a phase: table + linear interpolation (see hdpg_sincos_q15).
  * (dt f + 2^15) is in (-2^25, 2^25): its floor shift is a plain >> under GCC and
  * Clang; elsewhere adding 2^30 makes it non-negative, and the 2^30 comes back
  * out as 2^14. */
-static inline int32_t q15_interp(uint32_t i, int32_t f)
+static Q15_ALWAYS_INLINE int32_t q15_interp(uint32_t i, int32_t f)
 {
     const int32_t t0 = hdpg_q15_cos_table[i];
     const int32_t dt = hdpg_q15_cos_table[i + 1] - t0;
@@ -139,14 +148,6 @@ static inline void q15_cos_sin(int16_t *c, int16_t *s, uint32_t theta)
 }
 
 /* ---- the projection generator (hdpg_gen_projection_q15) -------------------- */
-
-/* Inlined even at -Os (the M4 image): as a call, the generator's 5 operations
- * cost as much again in call, return and spills. */
-#if defined(__GNUC__)
-#define Q15_ALWAYS_INLINE inline __attribute__((always_inline))
-#else
-#define Q15_ALWAYS_INLINE inline
-#endif
 
 /* Word i of the stream of seed: a Weyl sequence through a 32-bit bijective
  * mixer (all arithmetic mod 2^32, in uint32_t). */
