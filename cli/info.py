@@ -23,7 +23,8 @@ def info(model, as_json):
       hdpg info model.npz --json
       hdpg info policy.bin
     """
-    blob = _exported_blob(model)
+    from hdpg.export import read_blob
+    blob = read_blob(model)   # None: a model.npz, or a path load_model_or_fail explains
     if blob is not None:
         _describe_blob(model, blob, as_json)
         return
@@ -54,12 +55,6 @@ def info(model, as_json):
         f"format version: {d['format_version']} (written by hdpg {d['hdpg_version']})",
     ]
     click.echo("\n".join(lines))
-
-
-def _exported_blob(path):
-    """The bytes of ``path`` when it starts with the exported blob's magic, else None."""
-    from hdpg.export import read_blob
-    return read_blob(path)  # None: load_model_or_fail says what is wrong with the path
 
 
 def _describe_blob(path, blob, as_json):

@@ -243,26 +243,38 @@ M4_LEARN_STACK ?= 12288
 endif
 M4_LEARN_ELF = $(M4_LEARN)/hdpg_m4_learn_s$(SEED)_n$(STEPS).elf
 
-$(M4_LEARN) $(M4_LEARN)/envs:
-	mkdir -p $@
+# $(call learn_image,CORE,DIR,CFLAGS,FLASH_ORIGIN): the rules of one learning image,
+# DIR/hdpg_CORE_learn_s$(SEED)_n$(STEPS).elf -- the library, envs/ and
+# embed/main_m4_learn.c built with CFLAGS (a stamp of them in DIR), linked in the
+# learning budget (M4_LEARN_FLASH, _RAM, _STACK) with the flash at FLASH_ORIGIN
+# (empty: the STM32's), its sizes in DIR/size.txt. The M4 image below, the M3's after.
+define learn_image
+$(2) $(2)/envs:
+	mkdir -p $$@
 
-$(M4_LEARN)/%.o: %.c $(HEADERS) $(ENV_HEADERS) | $(M4_LEARN) $(M4_LEARN)/envs
-	$(M4_CC) $(M4_LEARN_CFLAGS) -c $< -o $@
+$(2)/flags.stamp: FORCE | $(2)
+	@$$(call stamp,'$$(M4_CC) $(3)' '$$(AR)')
 
-$(M4_LEARN)/libhdpg_m4_learn.a: $(LIB_SRC:%.c=$(M4_LEARN)/%.o)
-	$(AR) rcs $@ $^
+$(2)/%.o: %.c $$(HEADERS) $$(ENV_HEADERS) $(2)/flags.stamp | $(2) $(2)/envs
+	$$(M4_CC) $(3) -c $$< -o $$@
 
-$(M4_LEARN)/m4_learn.ld: FORCE | $(M4_LEARN)
-	@$(call m4_ld,$(M4_LEARN_FLASH),$(M4_LEARN_RAM),$(M4_LEARN_STACK)) > $@.new; $(keep_if_same)
+$(2)/libhdpg_$(1)_learn.a: $$(LIB_SRC:%.c=$(2)/%.o)
+	$$(AR) rcs $$@ $$^
 
-$(M4_LEARN_ELF): embed/main_m4_learn.c embed/m4_startup.h $(M4_LEARN)/envs/pendulum_learn.o $(M4_LEARN)/envs/pendulum.o $(M4_LEARN)/libhdpg_m4_learn.a $(M4_LEARN)/m4_learn.ld $(HEADERS) $(ENV_HEADERS)
-	$(M4_CC) $(M4_LEARN_CFLAGS) -DSEED=$(SEED) -DSTEPS=$(STEPS) -c embed/main_m4_learn.c \
-	  -o $(M4_LEARN)/main_m4_learn_s$(SEED)_n$(STEPS).o
-	$(M4_CC) $(M4_LEARN_CFLAGS) -nostartfiles --specs=nano.specs -T $(M4_LEARN)/m4_learn.ld \
-	  -Wl,--gc-sections -Wl,-Map=$(M4_LEARN)/hdpg_m4_learn.map \
-	  $(M4_LEARN)/main_m4_learn_s$(SEED)_n$(STEPS).o $(M4_LEARN)/envs/pendulum_learn.o \
-	  $(M4_LEARN)/envs/pendulum.o $(M4_LEARN)/libhdpg_m4_learn.a -lm -o $@
-	$(M4_SIZE) -A $@ > $(M4_LEARN)/size.txt
+$(2)/$(1)_learn.ld: FORCE | $(2)
+	@$$(call m4_ld,$$(M4_LEARN_FLASH),$$(M4_LEARN_RAM),$$(M4_LEARN_STACK),$(4)) > $$@.new; $$(keep_if_same)
+
+$(2)/hdpg_$(1)_learn_s$$(SEED)_n$$(STEPS).elf: embed/main_m4_learn.c embed/m4_startup.h $(2)/envs/pendulum_learn.o $(2)/envs/pendulum.o $(2)/libhdpg_$(1)_learn.a $(2)/$(1)_learn.ld $$(HEADERS) $$(ENV_HEADERS)
+	$$(M4_CC) $(3) -DSEED=$$(SEED) -DSTEPS=$$(STEPS) -c embed/main_m4_learn.c \
+	  -o $(2)/main_$(1)_learn_s$$(SEED)_n$$(STEPS).o
+	$$(M4_CC) $(3) -nostartfiles --specs=nano.specs -T $(2)/$(1)_learn.ld \
+	  -Wl,--gc-sections -Wl,-Map=$(2)/hdpg_$(1)_learn.map \
+	  $(2)/main_$(1)_learn_s$$(SEED)_n$$(STEPS).o $(2)/envs/pendulum_learn.o \
+	  $(2)/envs/pendulum.o $(2)/libhdpg_$(1)_learn.a -lm -o $$@
+	$$(M4_SIZE) -A $$@ > $(2)/size.txt
+endef
+
+$(eval $(call learn_image,m4,$(M4_LEARN),$(M4_LEARN_CFLAGS),))
 
 m4-learn-elf: $(M4_LEARN_ELF)
 
@@ -284,29 +296,7 @@ M3_LEARN_ELF = $(M3_LEARN)/hdpg_m3_learn_s$(SEED)_n$(STEPS).elf
 QEMU_M3 = $(QEMU_ARM) -M mps2-an385 -nographic -monitor none -serial none \
   -semihosting-config enable=on,target=native
 
-$(M3_LEARN) $(M3_LEARN)/envs:
-	mkdir -p $@
-
-$(M3_LEARN)/flags.stamp: FORCE | $(M3_LEARN)
-	@$(call stamp,'$(M4_CC) $(M3_LEARN_CFLAGS)' '$(AR)')
-
-$(M3_LEARN)/%.o: %.c $(HEADERS) $(ENV_HEADERS) $(M3_LEARN)/flags.stamp | $(M3_LEARN) $(M3_LEARN)/envs
-	$(M4_CC) $(M3_LEARN_CFLAGS) -c $< -o $@
-
-$(M3_LEARN)/libhdpg_m3_learn.a: $(LIB_SRC:%.c=$(M3_LEARN)/%.o)
-	$(AR) rcs $@ $^
-
-$(M3_LEARN)/m3_learn.ld: FORCE | $(M3_LEARN)
-	@$(call m4_ld,$(M4_LEARN_FLASH),$(M4_LEARN_RAM),$(M4_LEARN_STACK),0x00000000) > $@.new; $(keep_if_same)
-
-$(M3_LEARN_ELF): embed/main_m4_learn.c embed/m4_startup.h $(M3_LEARN)/envs/pendulum_learn.o $(M3_LEARN)/envs/pendulum.o $(M3_LEARN)/libhdpg_m3_learn.a $(M3_LEARN)/m3_learn.ld $(HEADERS) $(ENV_HEADERS)
-	$(M4_CC) $(M3_LEARN_CFLAGS) -DSEED=$(SEED) -DSTEPS=$(STEPS) -c embed/main_m4_learn.c \
-	  -o $(M3_LEARN)/main_m3_learn_s$(SEED)_n$(STEPS).o
-	$(M4_CC) $(M3_LEARN_CFLAGS) -nostartfiles --specs=nano.specs -T $(M3_LEARN)/m3_learn.ld \
-	  -Wl,--gc-sections -Wl,-Map=$(M3_LEARN)/hdpg_m3_learn.map \
-	  $(M3_LEARN)/main_m3_learn_s$(SEED)_n$(STEPS).o $(M3_LEARN)/envs/pendulum_learn.o \
-	  $(M3_LEARN)/envs/pendulum.o $(M3_LEARN)/libhdpg_m3_learn.a -lm -o $@
-	$(M4_SIZE) -A $@ > $(M3_LEARN)/size.txt
+$(eval $(call learn_image,m3,$(M3_LEARN),$(M3_LEARN_CFLAGS),0x00000000))
 
 m3-learn-elf: $(M3_LEARN_ELF)
 

@@ -380,12 +380,12 @@ static inline hdpg_status q15_encode(int16_t *cos_q, int16_t *sin_q, const int16
         for (int d0 = done; d0 < D; d0 += HDPG_Q15_BLOCK) {
             const int len = D - d0 < HDPG_Q15_BLOCK ? D - d0 : HDPG_Q15_BLOCK;
             q15_phase_block(th, S_q + (size_t)i * n, H_q, B_q, phase_shift, n, D, d0, len);
-            for (int d = 0; d < len; d++) {
-                if (s)
+            if (s)
+                for (int d = 0; d < len; d++)
                     q15_cos_sin(c + d0 + d, s + d0 + d, th[d]);
-                else
+            else
+                for (int d = 0; d < len; d++)
                     c[d0 + d] = q15_cos(th[d]);
-            }
         }
     }
     (void)simd;
