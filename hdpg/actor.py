@@ -49,8 +49,39 @@ class Actor:
 
     def draw_noise(self, buf, rng):
         """The batch's pre-drawn noise σ·ε and its log-probabilities into ``buf``
-        (σ as the learner set it for this batch)."""
-        eps = rng.standard_normal((buf.N, self.m))
+        (σ as the learner set it for this batch): white, or coloured over each env's
+        steps (``noise_color``), every ε_t standard normal either way."""
+        beta = self.cfg.noise_color
+        if beta == 0:
+            eps = rng.standard_normal((buf.N, self.m))
+        else:  # rows t*K + k: env k's steps are column k of a (T, K, m) array
+            eps = colored_normal(beta, buf.T, buf.K * self.m, rng).reshape(buf.N, self.m)
         buf.logp[:] = self.log_prob_of_noise(eps)
         np.multiply(eps, self.sigma, out=eps)
         buf.noise[:] = eps
+
+
+def colored_normal(beta, T, n, rng):
+    """n independent Gaussian sequences of length T with power spectrum 1/f^β, as a
+    (T, n) float64 array whose every entry is exactly N(0, 1).
+
+    Each sequence is the inverse real FFT of independent complex Gaussian
+    coefficients of amplitude f^(-β/2) (Timmer & König 1995), the lowest
+    frequency standing for f = 0. Every entry is then the same linear combination
+    of independent Gaussians, so its variance is the same at every t; dividing by
+    its square root makes each ε_t standard normal. β = 0 is white but for the
+    DC and Nyquist terms' share (use a plain draw for that).
+    """
+    f = np.fft.rfftfreq(T)
+    f[0] = 1.0 / T
+    amp = f ** (-0.5 * beta)
+    re, im = rng.standard_normal((2, n, f.size))
+    im[:, 0] = 0.0                  # the DC term is real
+    weight = np.full(f.size, 4.0)   # x_t = (X_0 + 2 Σ Re(X_k e^{iωt}) + X_{T/2}(-1)^t) / T
+    weight[0] = 1.0
+    if T % 2 == 0 and T > 1:
+        im[:, -1] = 0.0             # so is the Nyquist term
+        weight[-1] = 1.0
+    x = np.fft.irfft(amp * (re + 1j * im), n=T, axis=1)
+    x /= np.sqrt(np.dot(weight, amp * amp)) / T
+    return np.ascontiguousarray(x.T)

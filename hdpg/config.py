@@ -98,6 +98,9 @@ positive_finite = Constraint(
     lambda click: click.FloatRange(min=0.0, min_open=True))
 non_negative = Constraint("must be >= 0", lambda v: _is_real(v) and v >= 0,  # nan fails
                           lambda click: click.FloatRange(min=0.0))
+colour_exponent = Constraint("must be in [0, 2] (white to brown)",
+                             lambda v: _is_real(v) and 0 <= v <= 2,
+                             lambda click: click.FloatRange(0.0, 2.0))
 finite = Constraint("must be a finite number", lambda v: _is_real(v) and math.isfinite(v),
                     lambda click: click.FLOAT)
 boolean = Constraint("must be true or false", lambda v: isinstance(v, bool),
@@ -180,6 +183,12 @@ class HDPGConfig:
     sigma_half_life: float = _f(
         300_000.0, "Env steps over which the scheduled σ halves; 0 keeps σ constant.",
         check=non_negative)
+    noise_color: float = _f(
+        0.0, "Colour β of the exploration noise over time: each env's noise in a batch has "
+             "power spectrum 1/f^β (0: white, as PPO; 1: pink; Hollenstein et al. 2024, "
+             "'Colored noise in PPO'). Every step's noise stays exactly N(0, σ²), so the "
+             "update's probabilities are unchanged; only consecutive steps are correlated.",
+        check=colour_exponent)
     log_sigma_lr: float = _f(3e-4, "Adam rate of log σ when sigma_mode='learned'.",
                              check=positive_finite)
     optimizer: str = _f(
