@@ -89,7 +89,7 @@ def extensions():
 setup(
     packages=["hdpg", "hdpg.q15", "hdpg.cli"],
     package_dir={"hdpg": "hdpg", "hdpg.cli": "cli"},
-    package_data={"hdpg": ["hyperparams.toml", "py.typed"]},
+    package_data={"hdpg": ["hyperparams.toml", "py.typed", "*.pyi"]},
     ext_modules=extensions(),
     cmdclass={"build_ext": BuildExt},
 )
