@@ -61,6 +61,7 @@ DEFAULT_SPACE: Dict[str, Dict[str, Any]] = {
     "critic_beta": {"low": 0.01, "high": 0.3, "log": True},
     "critic_epochs": {"low": 3, "high": 20},
     "reward_scale": {},
+    "noise_color": {"low": 0.0, "high": 0.75},
 }
 
 OBJECTIVES = ("train", "eval")
