@@ -75,5 +75,6 @@ def test_per_env_defaults(monkeypatch):
     # Hopper's coloured noise (docs/algorithm.md, "Coloured noise"): v4 and v5, not Walker2d
     assert HDPGConfig.preset("default", env_id="Hopper-v5").noise_color == 0.25
     assert HDPGConfig.preset("default", env_id="Hopper-v4", noise_color=0.0).noise_color == 0.0
-    assert w.noise_color == 0.0 and HDPGConfig.preset("paper", env_id="Hopper-v4").noise_color == 0.0
+    assert w.noise_color == 0.0
+    assert HDPGConfig.preset("paper", env_id="Hopper-v4").noise_color == 0.0
     assert HDPGConfig.preset("default", env_id="HalfCheetah-v4") == HDPGConfig.preset("default")
