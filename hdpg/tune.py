@@ -369,8 +369,27 @@ def worker(spec: TuneSpec, n_trials: int, index: int = 0, log=None) -> None:
                                         deepcopy=False))
     study = optuna.load_study(study_name=spec.study, storage=storage,
                               sampler=_sampler(spec, index, n_done), pruner=_pruner(spec))
+    if index > 0:
+        wait_for_queue(storage, study._study_id)
     study.optimize(lambda t: objective(t, spec), n_trials=n_trials, catch=(ValueError,),
                    callbacks=[_progress(log)])
+
+
+def wait_for_queue(storage, study_id: int, timeout_s: float = GRACE_S) -> bool:
+    """Wait until the study has no enqueued (WAITING) trial, at most ``timeout_s``; True
+    when none is left. Jobs other than the first call this before their first trial: on
+    SQLite two processes can both pop the same enqueued trial (the env's defaults), and
+    the second to finish it fails with "Trial#0 has already finished" (optuna/optuna
+    issues 4002 and 4621), so the first job alone takes the queue."""
+    import time
+
+    from optuna.trial import TrialState
+    deadline = time.monotonic() + timeout_s
+    while storage.get_all_trials(study_id, deepcopy=False, states=(TrialState.WAITING,)):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.2)
+    return True
 
 
 def _shares(trials: int, jobs: int) -> List[int]:

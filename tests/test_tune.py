@@ -239,3 +239,25 @@ def test_trials_as_tasks_on_a_local_ray_instance(tmp_path):
     assert r.exit_code == 0, r.output
     trials = trials_in(tmp_path)
     assert len(trials) == 3 and set(states(trials)) == {"COMPLETE"}
+
+
+def test_only_the_first_job_takes_the_enqueued_defaults_trial(tmp_path):
+    """On SQLite two jobs could both pop the enqueued defaults trial, and the second to
+    finish it failed ("Trial#0 has already finished"): a job other than the first now
+    waits until the queue is empty before its first trial."""
+    import threading
+
+    from hdpg.tune import TuneSpec, create_study, worker
+    spec = TuneSpec(env=ENV, steps=2000, seeds=1, storage=f"sqlite:///{tmp_path / 'study.db'}",
+                    study="s", folder=str(tmp_path / "runs"), evaluations=2, eval_episodes=1)
+    create_study(spec)
+    assert states(trials_in(tmp_path)) == ["WAITING"]  # the env's defaults, enqueued
+    second = threading.Thread(target=worker, args=(spec, 1, 1, lambda msg: None))
+    second.start()
+    time.sleep(1.5)
+    assert states(trials_in(tmp_path)) == ["WAITING"]  # the second job left it alone
+    worker(spec, 1, 0, lambda msg: None)
+    second.join(timeout=120)
+    trials = trials_in(tmp_path)
+    assert states(trials) == ["COMPLETE", "COMPLETE"]
+    assert trials[0].user_attrs.get("defaults") and not trials[1].user_attrs.get("defaults")
