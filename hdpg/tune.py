@@ -365,12 +365,12 @@ def worker(spec: TuneSpec, n_trials: int, index: int = 0, log=None) -> None:
     optuna = _import_optuna()
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     storage = open_storage(spec.storage)
-    n_done = len(storage.get_all_trials(storage.get_study_id_from_name(spec.study),
-                                        deepcopy=False))
+    study_id = storage.get_study_id_from_name(spec.study)
+    n_done = len(storage.get_all_trials(study_id, deepcopy=False))
     study = optuna.load_study(study_name=spec.study, storage=storage,
                               sampler=_sampler(spec, index, n_done), pruner=_pruner(spec))
     if index > 0:
-        wait_for_queue(storage, study._study_id)
+        wait_for_queue(storage, study_id)
     study.optimize(lambda t: objective(t, spec), n_trials=n_trials, catch=(ValueError,),
                    callbacks=[_progress(log)])
 
@@ -383,9 +383,9 @@ def wait_for_queue(storage, study_id: int, timeout_s: float = GRACE_S) -> bool:
     issues 4002 and 4621), so the first job alone takes the queue."""
     import time
 
-    from optuna.trial import TrialState
+    waiting = (_import_optuna().trial.TrialState.WAITING,)
     deadline = time.monotonic() + timeout_s
-    while storage.get_all_trials(study_id, deepcopy=False, states=(TrialState.WAITING,)):
+    while storage.get_all_trials(study_id, deepcopy=False, states=waiting):
         if time.monotonic() >= deadline:
             return False
         time.sleep(0.2)
