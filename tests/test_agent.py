@@ -77,4 +77,11 @@ def test_per_env_defaults(monkeypatch):
     assert HDPGConfig.preset("default", env_id="Hopper-v4", noise_color=0.0).noise_color == 0.0
     assert w.noise_color == 0.0
     assert HDPGConfig.preset("paper", env_id="Hopper-v4").noise_color == 0.0
-    assert HDPGConfig.preset("default", env_id="HalfCheetah-v4") == HDPGConfig.preset("default")
+    # HalfCheetah's entry, the best of a study (docs/experiments.md, "A study:
+    # HalfCheetah-v4"): v4 and v5; the paper preset keeps the paper's settings
+    h = HDPGConfig.preset("default", env_id="HalfCheetah-v5")
+    assert (h.update_every, h.epochs, h.reward_scale) == (1000, 6, "return_std")
+    assert h.lr == 0.00021261432011268998 and h.critic_epochs == 10
+    assert HDPGConfig.preset("default", env_id="HalfCheetah-v4") == h
+    assert HDPGConfig.preset("paper", env_id="HalfCheetah-v4").update_every == 3000
+    assert HDPGConfig.preset("default", env_id="Swimmer-v4") == HDPGConfig.preset("default")
