@@ -578,6 +578,11 @@ def _check_getting_started_samples(outputs):
     assert _as_pattern(progress).search(first_run), (progress, first_run)
     assert final.strip() in first_run.splitlines(), (final, first_run)
     assert eval_line.strip() == evaluated.strip(), (eval_line, evaluated)
+    # the prose quotes the resumed run's final line (its best evaluation)
+    with open(os.path.join(ROOT, "docs", "getting-started.md"), encoding="utf-8") as f:
+        text = f.read()
+    quoted = re.search(r"`(; best deterministic eval return\s+\S+ at \d+ steps, in "
+                       r"runs/hc/best_model\.npz)`", text)
+    assert quoted, "getting-started.md no longer quotes the resumed run's best evaluation"
     resumed = next(o + e for line, o, e in outputs if "--out runs/hc --resume" in line)
-    assert "; best deterministic eval return -1.1 at 6000 steps, in runs/hc/best_model.npz" \
-        in resumed, resumed
+    assert " ".join(quoted.group(1).split()) in resumed, (quoted.group(1), resumed)
