@@ -12,8 +12,8 @@ from ._options import env_options, make_env_or_fail
 @env_options
 @click.option("--dim", type=click.IntRange(min=1), default=None,
               help="Hypervector dimension D [default: by env].")
-@click.option("--trials", type=click.IntRange(min=1), required=True,
-              help="Trials to add to the study in this call.")
+@click.option("--trials", type=click.IntRange(min=0), required=True,
+              help="Trials to add to the study in this call (0: none, e.g. to re-rank).")
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
               help="Trials at once: processes on this machine, or Ray tasks with --address.")
 @click.option("--steps", type=click.IntRange(min=1), default=1_000_000, show_default=True,
@@ -40,6 +40,12 @@ from ._options import env_options, make_env_or_fail
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="Write the best trial's hyperparameters here (the per-env file format "
                    "that `hdpg train --hyperparams FILE` reads).")
+@click.option("--rerank", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Then train the K best finished trials, and the env's defaults beside "
+                   "them, on --rerank-seeds more seeds, rank them on those seeds alone, and "
+                   "write the re-ranked best to --out (the study's seeds flatter its best).")
+@click.option("--rerank-seeds", type=click.IntRange(min=1), default=None,
+              help="Seeds --seeds.. of the re-ranking [default: up to ten seeds in all].")
 @click.option("--sampler", type=click.Choice(["tpe", "random"]), default="tpe",
               show_default=True)
 @click.option("--pruner", type=click.Choice(["median", "none"]), default="median",
@@ -56,19 +62,21 @@ from ._options import env_options, make_env_or_fail
                    "ray://HEAD:10001; 'local' starts a local instance); needs hdpg[ray].")
 @click.option("--json", "as_json", is_flag=True, help="Print the study as one JSON object.")
 def tune(env_id, env_kwargs, gym_packages, dim, trials, jobs, steps, seeds, objective,
-         evaluations, eval_episodes, folder, storage, study_name, out, sampler, pruner,
-         startup_trials, sampler_seed, space_file, address, as_json):
+         evaluations, eval_episodes, folder, storage, study_name, out, rerank, rerank_seeds,
+         sampler, pruner, startup_trials, sampler_seed, space_file, address, as_json):
     """Search HDPG's hyperparameters for ENV with Optuna, in a study that lasts.
 
     Each trial trains --seeds seeds for --steps steps; one line per finished trial
     (its value, its parameters, the best so far), then a table of the study. A
     second call with the same --storage and --study adds trials; a killed call
-    loses no finished trial. `optuna-dashboard URL` shows the study.
+    loses no finished trial. `optuna-dashboard URL` shows the study. --rerank K
+    trains the K best and the defaults on more seeds and chooses among them there.
 
     \b
     Examples:
       hdpg tune --env Pendulum-v1 --trials 20 --jobs 2 --steps 50000 --seeds 2 --out best.toml
       hdpg train --env Pendulum-v1 --hyperparams best.toml
+      hdpg tune --env Pendulum-v1 --trials 0 --steps 50000 --seeds 2 --rerank 3 --out best.toml
       hdpg tune --env Hopper-v4 --trials 50 --steps 300000 --storage postgresql://h/db \\
           --address auto --jobs 16
     """
@@ -76,7 +84,11 @@ def tune(env_id, env_kwargs, gym_packages, dim, trials, jobs, steps, seeds, obje
     from hdpg.errors import MissingExtra
     from hdpg.hyperparams import dumps
     from hdpg.tune import (DEFAULT_SPACE, TuneError, TuneSpec, best_hyperparams, check_space,
-                           format_table, read_space, run_study, summary)
+                           format_reranking, format_table, read_space, rerank as rerank_study,
+                           run_study, summary)
+    if trials == 0 and rerank == 0:
+        raise click.BadParameter("0 trials and no --rerank: nothing to do", param_hint="--trials")
+    more = rerank_seeds or max(1, 10 - seeds)
     make_env_or_fail(env_id, 1, env_kwargs).close()  # an unknown env fails before the study
     dim_used = HDPGConfig(dim=dim).dim_for(env_id)
     name = env_id.rpartition(":")[2].replace("/", "_")
@@ -95,28 +107,44 @@ def tune(env_id, env_kwargs, gym_packages, dim, trials, jobs, steps, seeds, obje
         click.echo(f"study {study_name} in {storage}: {trials} trials, {jobs} at a time, "
                    f"{seeds} seeds x {steps} steps each", err=True)
         study = run_study(spec, trials, jobs, address)
+        ranked = rerank_study(spec, rerank, more, jobs, address) if rerank else None
     except (TuneError, MissingExtra) as e:
         raise click.ClickException(str(e)) from None
     except KeyboardInterrupt:
-        click.echo(f"\ninterrupted; the finished trials are in {storage} (study "
-                   f"{study_name}): rerun to add more", err=True)
+        click.echo(f"\ninterrupted; the finished trials and re-ranking seeds are in "
+                   f"{storage} (study {study_name}): rerun to add more", err=True)
         raise SystemExit(130) from None
     s = summary(study, spec)
-    if out is not None and s["best"] is not None:
-        header = (f"hdpg tune: the best trial ({s['best']['number']}, value "
-                  f"{s['best']['value']:.1f}) of study {study_name} in {storage}\n"
+    chosen = s["best"]
+    if ranked is not None:
+        s["reranking"] = ranked
+        chosen = ranked[0] if ranked[0]["value"] is not None else None
+    if out is not None and chosen is not None:
+        if ranked is None:
+            what = f"the best trial ({chosen['number']}, value {chosen['value']:.1f})"
+        else:
+            what = (f"the re-ranked best trial ({chosen['number']}: {chosen['value']:.1f} on "
+                    f"seeds {seeds}..{seeds + more - 1}, "
+                    f"{chosen['study_value']:.1f} on the study's)")
+        header = (f"hdpg tune: {what} of study {study_name} in {storage}\n"
                   f"({seeds} seeds x {steps} steps, objective {objective}). Train with:\n"
                   f"  hdpg train --env {env_id} --hyperparams {out}")
         from hdpg.fileio import write_text
-        write_text(out, dumps(best_hyperparams(s, spec), header))
+        write_text(out, dumps(best_hyperparams(s, spec, chosen), header))
     if as_json:
         click.echo(json.dumps(s, default=str))
         return
     click.echo(format_table(s))
-    if s["best"] is None:
-        click.echo("no trial has finished yet", err=True)
+    if ranked is not None:
+        click.echo(f"\nre-ranked on seeds {seeds}..{seeds + more - 1} (ranked on them "
+                   f"alone; * the env's defaults):")
+        click.echo(format_reranking(ranked, spec))
+    if chosen is None:
+        click.echo("no trial has finished yet" if ranked is None else
+                   "the re-ranking is not complete (a seed failed)", err=True)
     else:
-        click.echo(f"best: trial {s['best']['number']}, {s['best']['value']:.1f}"
+        label = "best" if ranked is None else "re-ranked best"
+        click.echo(f"{label}: trial {chosen['number']}, {chosen['value']:.1f}"
                    + (f"; written to {out}" if out else ""), err=True)
 
 

@@ -202,36 +202,49 @@ class _Reporter:
         return True
 
 
+def train_seed(spec: TuneSpec, params: Dict[str, Any], seed: int, run_dir: str, tag: Dict,
+               callback) -> float:
+    """Train ``params`` on one seed into the run folder ``run_dir``, evaluating as the study
+    does (``callback`` sees each evaluation and may stop the run); the final 100-episode
+    training mean."""
+    from .agent import HDPG
+    from .runfolder import RunFolder
+    cfg = HDPGConfig.preset("default", env_id=spec.env,
+                            **({"dim": spec.dim} if spec.dim else {}), **params)
+    run = RunFolder(run_dir)
+    run.create(exist_ok=True)
+    model = HDPG(spec.env, config=cfg, seed=seed, env_kwargs=spec.env_kwargs)
+    try:
+        run.write_config(model, spec.steps, command=["hdpg tune", spec.study],
+                         eval={"every": spec.eval_every, "episodes": spec.eval_episodes,
+                               "seed": 0}, env_kwargs=spec.env_kwargs, tune=tag)
+        run.train(model, spec.steps, checkpoint_every=None, eval_every=spec.eval_every,
+                  eval_episodes=spec.eval_episodes, callback=callback)
+    finally:
+        model.close()
+    return float(model.mean_return_100)
+
+
+def _seed_dir(spec: TuneSpec, number: int, seed: int) -> str:
+    return os.path.join(spec.folder, f"trial-{number:04d}", f"seed-{seed}")
+
+
 def objective(trial, spec: TuneSpec) -> float:
     """Train the trial's point on every seed and return the IQM of its objective;
     optuna.TrialPruned when the pruner stops it."""
     import optuna
 
-    from .agent import HDPG
-    from .runfolder import RunFolder
     params = suggest(trial, spec.space)
-    cfg = HDPGConfig.preset("default", env_id=spec.env,
-                            **({"dim": spec.dim} if spec.dim else {}), **params)
+    tag = {"study": spec.study, "trial": trial.number, "params": params}
     finals, evals = [], []
     for k in range(spec.seeds):
-        run = RunFolder(os.path.join(spec.folder, f"trial-{trial.number:04d}", f"seed-{k}"))
-        run.create(exist_ok=True)
-        model = HDPG(spec.env, config=cfg, seed=k, env_kwargs=spec.env_kwargs)
-        try:
-            run.write_config(model, spec.steps, command=["hdpg tune", spec.study],
-                             eval={"every": spec.eval_every, "episodes": spec.eval_episodes,
-                                   "seed": 0}, env_kwargs=spec.env_kwargs,
-                             tune={"study": spec.study, "trial": trial.number, "params": params})
-            reporter = _Reporter(trial, k * spec.steps,
-                                 end=spec.steps if k == spec.seeds - 1 else None)
-            run.train(model, spec.steps, checkpoint_every=None, eval_every=spec.eval_every,
-                      eval_episodes=spec.eval_episodes, callback=reporter)
-        finally:
-            model.close()
+        reporter = _Reporter(trial, k * spec.steps,
+                             end=spec.steps if k == spec.seeds - 1 else None)
+        final = train_seed(spec, params, k, _seed_dir(spec, trial.number, k), tag, reporter)
         if reporter.pruned_at is not None:
             trial.set_user_attr("pruned_at", [k, reporter.pruned_at])
             raise optuna.TrialPruned(f"seed {k} at {reporter.pruned_at} steps")
-        finals.append(model.mean_return_100)
+        finals.append(final)
         evals.append(reporter.last_eval)
     trial.set_user_attr("final_mean_return_100", finals)
     trial.set_user_attr("eval_return", evals)
@@ -401,12 +414,14 @@ def _shares(trials: int, jobs: int) -> List[int]:
 def run_study(spec: TuneSpec, trials: int, jobs: int = 1, address: Optional[str] = None,
               log=None):
     """Add ``trials`` trials to the study, ``jobs`` at a time: in this process (1), in
-    that many local processes, or as Ray tasks at ``address``. Returns the study."""
-    if trials < 1 or jobs < 1:
-        raise TuneError("trials and jobs must be at least 1")
-    spec = dataclasses.replace(spec, storage=absolute_storage(spec.storage),
-                               folder=os.path.abspath(spec.folder))
+    that many local processes, or as Ray tasks at ``address``. Returns the study
+    (``trials`` = 0 only opens it, creating it if new)."""
+    if trials < 0 or jobs < 1:
+        raise TuneError("trials must be at least 0 and jobs at least 1")
+    spec = _absolute(spec)
     study = create_study(spec)
+    if trials == 0:
+        return study
     shares = _shares(trials, jobs)
     if address:
         _run_ray(spec, shares, address, log)
@@ -427,6 +442,12 @@ def run_study(spec: TuneSpec, trials: int, jobs: int = 1, address: Optional[str]
     return study
 
 
+def _absolute(spec: TuneSpec) -> TuneSpec:
+    """The spec with an absolute storage and folder (what workers elsewhere can open)."""
+    return dataclasses.replace(spec, storage=absolute_storage(spec.storage),
+                               folder=os.path.abspath(spec.folder))
+
+
 def _ray_worker(spec, n_trials, index):
     worker(spec, n_trials, index)
     return n_trials
@@ -445,6 +466,170 @@ def _run_ray(spec: TuneSpec, shares: List[int], address: str, log) -> None:
     finally:
         if started:
             ray.shutdown()
+
+
+# ------------------------------------------------------------ the re-ranking
+# A study's best on its K seeds is flattered by them: over many trials some point
+# draws K lucky seeds (the winner's curse). In the HalfCheetah study (docs/
+# experiments.md) the best of 30 trials on seeds 0-2 was better than the defaults on
+# only 3 of the 7 seeds after them, and the third was better on 6. Re-ranking trains
+# the best few, and the env's defaults beside them, on seeds that no trial saw, and
+# ranks them on those seeds alone. Each seed's result is a study user attribute, so a
+# killed call loses no finished seed and the next call trains only the missing ones.
+def _rerank_key(number: int, seed: int) -> str:
+    return f"rerank:{number}:{seed}"
+
+
+class _LastEval:
+    """A callback that keeps the last deterministic evaluation and never stops a run."""
+
+    def __init__(self):
+        self.last_eval = math.nan
+
+    def __call__(self, model, stats):
+        value = stats.get("eval_return")
+        if value is not None and value == value:
+            self.last_eval = float(value)
+        return True
+
+
+def rerank_seed(spec: TuneSpec, number: int, params: Dict[str, Any], seed: int):
+    """Train trial ``number``'s point on one more seed (into its trial folder) and store
+    the result in the study; a ValueError (a point that cannot train) is stored too."""
+    callback = _LastEval()
+    tag = {"study": spec.study, "trial": number, "params": params, "rerank": True}
+    try:
+        result = {"final": train_seed(spec, params, seed, _seed_dir(spec, number, seed), tag,
+                                      callback),
+                  "eval": callback.last_eval}
+    except ValueError as e:
+        result = {"error": str(e).splitlines()[0] if str(e) else type(e).__name__}
+    storage = open_storage(spec.storage)
+    storage.set_study_user_attr(storage.get_study_id_from_name(spec.study),
+                                _rerank_key(number, seed), result)
+    return number, seed, result
+
+
+def rerank_candidates(study, top: int) -> List[Any]:
+    """The ``top`` best finished trials, best first, and the env's defaults trial (when it
+    finished and is not among them) last, as the reference."""
+    complete = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
+    best = sorted(complete, key=lambda t: -t.value)[:top]  # stable: ties by trial number
+    chosen = {t.number for t in best}
+    defaults = [t for t in complete if t.user_attrs.get("defaults") and t.number not in chosen]
+    return best + defaults[:1]
+
+
+def rerank(spec: TuneSpec, top: int, more: int, jobs: int = 1, address: Optional[str] = None,
+           log=None) -> List[Dict[str, Any]]:
+    """Train the study's ``top`` best finished trials and its defaults trial on ``more``
+    seeds each after the study's own (``spec.seeds`` .. ``spec.seeds + more - 1``),
+    ``jobs`` runs at a time (processes here, or Ray tasks at ``address``); seeds already
+    stored are not trained again. Returns :func:`reranking`."""
+    optuna = _import_optuna()
+    if top < 1 or more < 1:
+        raise TuneError("re-ranking needs at least one trial and one more seed")
+    spec = _absolute(spec)
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    study = optuna.load_study(study_name=spec.study, storage=open_storage(spec.storage))
+    candidates = rerank_candidates(study, top)
+    if not candidates:
+        raise TuneError(f"study {spec.study!r} has no finished trial to re-rank")
+    seeds = range(spec.seeds, spec.seeds + more)
+    tasks = [(spec, t.number, dict(t.params), k) for t in candidates for k in seeds
+             if _rerank_key(t.number, k) not in study.user_attrs]
+    log(f"re-ranking trials {', '.join(str(t.number) for t in candidates)} on seeds "
+        f"{seeds[0]}..{seeds[-1]}: {len(tasks)} runs to train")
+    for number, seed, result in _run_tasks(rerank_seed, tasks, jobs, address):
+        got = (f"{result['final']:.1f}" if "final" in result else f"failed: {result['error']}")
+        log(f"re-rank: trial {number}, seed {seed}: {got}")
+    study = optuna.load_study(study_name=spec.study, storage=open_storage(spec.storage))
+    return reranking(study, spec, top, more)
+
+
+def _run_tasks(fn, tasks: List[tuple], jobs: int, address: Optional[str]):
+    """``fn(*task)`` for each task, ``jobs`` at a time, yielding results as they finish: in
+    this process (one job), in spawned processes, or as Ray tasks at ``address``."""
+    if not tasks:
+        return
+    if address:
+        from .sweep import import_ray, init_ray
+        ray, _ = import_ray()
+        started = not ray.is_initialized()
+        if started:
+            init_ray(ray, None if address == "local" else address, jobs)
+        try:
+            remote = ray.remote(num_cpus=1)(fn)
+            pending = [remote.remote(*task) for task in tasks]
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                yield ray.get(done[0])
+        finally:
+            if started:
+                ray.shutdown()
+    elif jobs == 1 or len(tasks) == 1:
+        for task in tasks:
+            yield fn(*task)
+    else:
+        import multiprocessing
+        with multiprocessing.get_context("spawn").Pool(min(jobs, len(tasks))) as pool:
+            yield from pool.imap_unordered(_star, [(fn, task) for task in tasks])
+
+
+def _star(fn_task):
+    fn, task = fn_task
+    return fn(*task)
+
+
+def reranking(study, spec: TuneSpec, top: int, more: int) -> List[Dict[str, Any]]:
+    """The re-ranked trials, best first: each with its study value, its objective on the
+    study's seeds and on the new ones, ``value`` (the IQM over the new seeds alone, what
+    ranks them: the study's seeds chose them, so those flatter them), the IQM over all
+    seeds, its worst seed, and how many new seeds it beat the defaults on. A trial with
+    a seed missing or failed has no value and comes last."""
+    from .report import iqm
+    key = "final" if spec.objective == "train" else "eval"
+    metric = "final_mean_return_100" if spec.objective == "train" else "eval_return"
+    seeds = list(range(spec.seeds, spec.seeds + more))
+    rows = []
+    for t in rerank_candidates(study, top):
+        results = [study.user_attrs.get(_rerank_key(t.number, k)) for k in seeds]
+        new = [r.get(key) if r else None for r in results]
+        first = list(t.user_attrs.get(metric, []))
+        done = all(v is not None for v in new)
+        rows.append(dict(number=t.number, defaults=bool(t.user_attrs.get("defaults")),
+                         params=dict(t.params), study_value=t.value, study_seeds=first,
+                         seeds=seeds, new=new, value=iqm(new) if done else None,
+                         all_seeds=iqm(first + new) if done else None,
+                         worst=min(first + new) if done else None,
+                         failed=[k for k, r in zip(seeds, results) if r and "error" in r]))
+    reference = next((r for r in rows if r["defaults"]), None)
+    for r in rows:
+        if reference is not None and reference["value"] is not None and r["value"] is not None:
+            r["beats_defaults"] = sum(a > b for a, b in zip(r["new"], reference["new"]))
+    rows.sort(key=lambda r: (r["value"] is None, -(r["value"] or 0)))
+    return rows
+
+
+def format_reranking(rows: List[Dict[str, Any]], spec: TuneSpec) -> str:
+    """The re-ranking as a text table, best first; the defaults marked with a *."""
+    seeds = rows[0]["seeds"]
+    first = f"0..{spec.seeds - 1}" if spec.seeds > 1 else "0"
+    new = f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
+    head = ["trial", f"seeds {first} (study)", f"seeds {new}", f"seeds 0..{seeds[-1]}",
+            "worst seed", "beats defaults"]
+
+    def num(v):
+        return "" if v is None else f"{v:.1f}"
+    body = [[str(r["number"]) + ("*" if r["defaults"] else ""), num(r["study_value"]),
+             num(r["value"]) if r["value"] is not None else
+             ("failed" if r["failed"] else "unfinished"),
+             num(r["all_seeds"]), num(r["worst"]),
+             "" if r["defaults"] or "beats_defaults" not in r
+             else f"{r['beats_defaults']} of {len(seeds)}"] for r in rows]
+    widths = [max(len(x) for x in col) for col in zip(head, *body)]
+    return "\n".join("  ".join(x.rjust(w) for x, w in zip(line, widths))
+                     for line in [head] + body)
 
 
 # -------------------------------------------------------------- the results
@@ -477,10 +662,13 @@ def format_table(s: Dict[str, Any]) -> str:
                      for line in [head] + body)
 
 
-def best_hyperparams(s: Dict[str, Any], spec: TuneSpec) -> Dict[str, Dict[str, Any]]:
-    """The best trial's point as hyperparameter file tables (hdpg.hyperparams): one table
-    named after the env id, holding D and the parameters searched."""
-    if s["best"] is None:
+def best_hyperparams(s: Dict[str, Any], spec: TuneSpec,
+                     chosen: Optional[Dict[str, Any]] = None) -> Dict[str, Dict[str, Any]]:
+    """The best trial's point (or ``chosen``'s, a re-ranking's row) as hyperparameter file
+    tables (hdpg.hyperparams): one table named after the env id, holding D and the
+    parameters searched."""
+    chosen = chosen or s["best"]
+    if chosen is None:
         raise TuneError(f"study {spec.study!r} has no finished trial yet")
-    values = {**({"dim": spec.dim} if spec.dim else {}), **s["best"]["params"]}
+    values = {**({"dim": spec.dim} if spec.dim else {}), **chosen["params"]}
     return {spec.env.rpartition(":")[2]: values}

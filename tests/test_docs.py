@@ -484,6 +484,8 @@ def _runnable(line):
         return None, "rendering"
     tools = [(r"\bm4(-run|-learn)?\b(?!-)|\bm3-learn\b", "arm-none-eabi-gcc"),
              (r"\bm4-(run|learn)\b|\bm3-learn\b", "qemu-system-arm"),
+             (r"\bboard16\.bin\b", "arm-none-eabi-gcc"),  # what the skipped m4-learn wrote
+             (r"\bboard16\.bin\b", "qemu-system-arm"),
              (r"qemu-aarch64", "qemu-aarch64"),
              (r"qemu-aarch64", "aarch64-linux-gnu-gcc"),  # runs what the cross build made
              (r"aarch64-linux-gnu-gcc", "aarch64-linux-gnu-gcc")]

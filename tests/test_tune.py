@@ -200,7 +200,7 @@ def test_a_space_file_narrows_the_search(tmp_path):
 
 @pytest.mark.parametrize("args,message", [
     (["--env", "NoSuchEnv-v0"], "unknown env id 'NoSuchEnv-v0'"),
-    (["--trials", "0"], "0 is not in the range x>=1"),
+    (["--trials", "-1"], "-1 is not in the range x>=0"),
     (["--storage", "nosuchdb://x"], "cannot open the storage nosuchdb://x"),
     (["--storage", "sqlite:////proc/no/such.db"], "cannot open the storage"),
 ])
@@ -261,3 +261,56 @@ def test_only_the_first_job_takes_the_enqueued_defaults_trial(tmp_path):
     trials = trials_in(tmp_path)
     assert states(trials) == ["COMPLETE", "COMPLETE"]
     assert trials[0].user_attrs.get("defaults") and not trials[1].user_attrs.get("defaults")
+
+
+def test_rerank_trains_the_best_and_the_defaults_on_new_seeds_and_out_takes_the_winner(
+        tmp_path, monkeypatch):
+    """--rerank K: the K best finished trials and the env's defaults train seeds K.. that
+    no trial saw, are ranked on those alone, and --out takes the winner; a new seed's
+    value is what `hdpg train` gives that point on that seed; a second call trains
+    nothing more."""
+    from hdpg.report import iqm
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "best.toml"
+    r = tune(tmp_path, "--trials", 3, "--rerank", 1, "--rerank-seeds", 2, "--out", out,
+             "--json")
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.output.strip().splitlines()[-1])
+    rows = s["reranking"]
+    best = max((t for t in s["trials"] if t["state"] == "complete"), key=lambda t: t["value"])
+    assert rows and {rows[0]["number"], rows[-1]["number"]} >= {best["number"]}
+    assert any(row["defaults"] for row in rows) and len(rows) == (1 if best.get("defaults")
+                                                                  else 2)
+    for row in rows:
+        assert row["seeds"] == [2, 3] and None not in row["new"]
+        assert row["value"] == iqm(row["new"])  # ranked on the new seeds alone
+        assert row["all_seeds"] == iqm(row["study_seeds"] + row["new"])
+        for k in (2, 3):
+            run = tmp_path / "runs" / "s" / f"trial-{row['number']:04d}" / f"seed-{k}"
+            assert (run / "progress.csv").is_file()
+    assert [row["value"] for row in rows] == sorted((row["value"] for row in rows),
+                                                    reverse=True)
+    winner = rows[0]
+    assert "re-ranked best trial" in out.read_text().splitlines()[0]
+    for k in (2, 3):  # the winner's new seeds, trained again by hdpg train from --out
+        r = CliRunner().invoke(main, ["train", "--env", ENV, "--steps", "2000", "--seed", str(k),
+                                      "--out", f"run{k}", "--eval-every", "1000",
+                                      "--eval-episodes", "1", "--quiet",
+                                      "--hyperparams", str(out)])
+        assert r.exit_code == 0, r.output
+        config = json.loads((tmp_path / f"run{k}" / "config.json").read_text())
+        for name, v in winner["params"].items():
+            assert config["hyperparameters"][name] == v, name
+        from hdpg import HDPG
+        model = HDPG.load(str(tmp_path / f"run{k}" / "model.npz"))
+        assert model.mean_return_100 == winner["new"][k - 2]
+    r = tune(tmp_path, "--trials", 0, "--rerank", 1, "--rerank-seeds", 2)
+    assert r.exit_code == 0, r.output
+    assert "0 runs to train" in r.output and "re-ranked on seeds 2..3" in r.output
+    table = r.output.split("re-ranked on seeds 2..3")[1].splitlines()
+    assert table[2].split()[0].rstrip("*") == str(winner["number"])
+
+
+def test_zero_trials_without_rerank_is_refused(tmp_path):
+    r = tune(tmp_path, "--trials", 0)
+    assert r.exit_code == 2 and "nothing to do" in r.output
