@@ -314,3 +314,37 @@ def test_rerank_trains_the_best_and_the_defaults_on_new_seeds_and_out_takes_the_
 def test_zero_trials_without_rerank_is_refused(tmp_path):
     r = tune(tmp_path, "--trials", 0)
     assert r.exit_code == 2 and "nothing to do" in r.output
+
+
+def test_a_rerank_seed_that_cannot_train_is_kept_as_failed_and_ranks_last(tmp_path,
+                                                                           monkeypatch):
+    import hdpg.tune as tune_module
+    from hdpg.tune import TuneSpec, rerank, run_study
+    spec = TuneSpec(env=ENV, steps=2000, seeds=1, storage=f"sqlite:///{tmp_path / 'study.db'}",
+                    study="s", folder=str(tmp_path / "runs"), evaluations=2, eval_episodes=1,
+                    pruner="none")
+    run_study(spec, trials=3, log=lambda msg: None)
+    real = tune_module.train_seed
+
+    def fails_on_seed_2(spec, params, seed, *rest):
+        if seed == 2 and not params == trials_in(tmp_path)[0].params:  # not the defaults
+            raise ValueError("diverged\nsecond line")
+        return real(spec, params, seed, *rest)
+    monkeypatch.setattr(tune_module, "train_seed", fails_on_seed_2)
+    rows = rerank(spec, top=1, more=2, log=lambda msg: None)
+    if rows[0]["defaults"] and len(rows) == 1:
+        pytest.skip("the defaults were the study's best: no other trial to fail")
+    failed = [r for r in rows if r["failed"]]
+    assert len(failed) == 1 and failed[0]["failed"] == [2] and failed[0]["value"] is None
+    assert rows[-1] is failed[0] and rows[0]["defaults"] and rows[0]["value"] is not None
+    attrs = optuna.load_study(study_name="s", storage=spec.storage).user_attrs
+    assert attrs[f"rerank:{failed[0]['number']}:2"] == {"error": "diverged"}
+
+
+def test_rerank_as_tasks_on_a_local_ray_instance(tmp_path):
+    pytest.importorskip("ray", reason='the ray extra is not installed (pip install "hdpg[ray]")')
+    r = tune(tmp_path, "--trials", 2, "--jobs", 2, "--address", "local", "--rerank", 1,
+             "--rerank-seeds", 2, "--json")
+    assert r.exit_code == 0, r.output
+    rows = json.loads(r.output.strip().splitlines()[-1])["reranking"]
+    assert rows and all(None not in row["new"] for row in rows)
