@@ -52,6 +52,10 @@ from ._options import env_options, make_env_or_fail
               show_default=True)
 @click.option("--startup-trials", type=click.IntRange(min=0), default=5, show_default=True,
               help="Trials before TPE models the results and before the pruner prunes.")
+@click.option("--prune-after", type=click.IntRange(min=0), default=None,
+              help="Env steps of the first seed before the pruner may stop a trial "
+                   "[default: its first evaluation]. Walker2d's first evaluations do not rank "
+                   "trials (docs/experiments.md): give it a few.")
 @click.option("--sampler-seed", type=int, default=0, show_default=True,
               help="Seed of the sampler's draws.")
 @click.option("--space", "space_file", type=click.Path(dir_okay=False), default=None,
@@ -63,7 +67,8 @@ from ._options import env_options, make_env_or_fail
 @click.option("--json", "as_json", is_flag=True, help="Print the study as one JSON object.")
 def tune(env_id, env_kwargs, gym_packages, dim, trials, jobs, steps, seeds, objective,
          evaluations, eval_episodes, folder, storage, study_name, out, rerank, rerank_seeds,
-         sampler, pruner, startup_trials, sampler_seed, space_file, address, as_json):
+         sampler, pruner, startup_trials, prune_after, sampler_seed, space_file, address,
+         as_json):
     """Search HDPG's hyperparameters for ENV with Optuna, in a study that lasts.
 
     Each trial trains --seeds seeds for --steps steps; one line per finished trial
@@ -102,7 +107,8 @@ def tune(env_id, env_kwargs, gym_packages, dim, trials, jobs, steps, seeds, obje
                         study=study_name, folder=os.path.join(folder, study_name), dim=dim,
                         objective=objective, evaluations=evaluations,
                         eval_episodes=eval_episodes, space=space, sampler=sampler,
-                        pruner=pruner, startup_trials=startup_trials, seed=sampler_seed,
+                        pruner=pruner, startup_trials=startup_trials, prune_after=prune_after,
+                        seed=sampler_seed,
                         env_kwargs=env_kwargs)
         click.echo(f"study {study_name} in {storage}: {trials} trials, {jobs} at a time, "
                    f"{seeds} seeds x {steps} steps each", err=True)

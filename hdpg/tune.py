@@ -166,6 +166,7 @@ class TuneSpec:
     sampler: str = "tpe"
     pruner: str = "median"
     startup_trials: int = 5
+    prune_after: Optional[int] = None  # env steps of seed 0; None: its first evaluation
     seed: int = 0
     env_kwargs: Dict[str, Any] = field(default_factory=dict)
 
@@ -297,8 +298,9 @@ def _pruner(spec: TuneSpec):
     optuna = _import_optuna()
     if spec.pruner == "none":
         return optuna.pruners.NopPruner()
+    warmup = spec.eval_every if spec.prune_after is None else spec.prune_after
     return optuna.pruners.MedianPruner(n_startup_trials=spec.startup_trials,
-                                       n_warmup_steps=spec.eval_every)
+                                       n_warmup_steps=warmup)
 
 
 def create_study(spec: TuneSpec):

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -87,6 +88,23 @@ def test_the_median_pruner_stops_trials_below_the_others(tmp_path):
                   for o in complete if o.number < t.number]
         assert so_far < max(rivals)  # below what the earlier trials had at that step
     assert sum("pruned (seed" in ln for ln in r.output.splitlines()) == len(pruned)
+
+
+def test_prune_after_keeps_the_pruner_off_the_first_steps(tmp_path):
+    """--prune-after 3000: no trial stops before step 3000 (seed 1's first evaluation),
+    though some were below the median at step 1000, where the default would stop them."""
+    r = tune(tmp_path, "--trials", 8, "--startup-trials", 1, "--prune-after", 3000)
+    assert r.exit_code == 0, r.output
+    trials = trials_in(tmp_path)
+    assert all(max(t.intermediate_values) >= 3000 for t in trials), states(trials)
+    below = []  # trials below the earlier ones' median at their first evaluation
+    for i, t in enumerate(trials[1:], 1):
+        first = min(t.intermediate_values)
+        rivals = [o.intermediate_values[first] for o in trials[:i]
+                  if o.state.name == "COMPLETE" and first in o.intermediate_values]
+        if rivals and t.intermediate_values[first] < np.median(rivals):
+            below.append(t)
+    assert below  # what the first evaluation alone would have pruned ran on
 
 
 def test_out_file_trains_and_its_values_land_in_config_json(tmp_path, monkeypatch):
