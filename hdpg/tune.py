@@ -474,7 +474,7 @@ def _run_ray(spec: TuneSpec, shares: List[int], address: str, log) -> None:
 # A study's best on its K seeds is flattered by them: over many trials some point
 # draws K lucky seeds (the winner's curse). In the HalfCheetah study (docs/
 # experiments.md) the best of 30 trials on seeds 0-2 was better than the defaults on
-# only 3 of the 7 seeds after them, and the third was better on 6. Re-ranking trains
+# only 3 of the 7 seeds after them, and its second on 5. Re-ranking trains
 # the best few, and the env's defaults beside them, on seeds that no trial saw, and
 # ranks them on those seeds alone. Each seed's result is a study user attribute, so a
 # killed call loses no finished seed and the next call trains only the missing ones.
