@@ -319,7 +319,10 @@ def main(argv=None):
         print_summary([summarise(out, args.report) for out in args.summarise])
         return 0
     overrides = {**file_values(args.hyperparams, args.env), **parse_set(args.set)}
-    settings = dict(env=args.env, dim=args.dim, steps=args.steps, preset=args.preset,
+    # D from the file (hdpg tune --out writes it) or --set, under --dim, as hdpg train does
+    dim = overrides.pop("dim", None) if args.dim is None else args.dim
+    overrides.pop("dim", None)
+    settings = dict(env=args.env, dim=dim, steps=args.steps, preset=args.preset,
                     overrides=overrides, eval_episodes=args.eval_episodes,
                     eval_every=args.eval_every, report=sorted(args.report),
                     command=[sys.argv[0]] + list(sys.argv[1:] if argv is None else argv))

@@ -130,3 +130,22 @@ def test_a_tiny_run_end_to_end_with_two_processes(tmp_path):
     r = subprocess.run([c if c != "600" else "900" for c in cmd], capture_output=True,
                        text=True, cwd=tmp_path, timeout=300)
     assert r.returncode != 0 and "other settings" in r.stderr
+
+
+def test_a_hyperparameter_file_with_d_and_dim_together(tmp_path):
+    """hdpg tune --out writes D into the file; --dim beside it wins, as in hdpg train
+    (it was "got multiple values for keyword argument 'dim'"), and alone the file's D is
+    used."""
+    hp = tmp_path / "best.toml"
+    hp.write_text('[InvertedPendulum-v4]\ndim = 24\nupdate_every = 200\nepochs = 1\n'
+                  'critic_epochs = 1\nminibatch_size = 100\n')
+    for extra, dim in ((["--dim", "32"], 32), ([], 24)):
+        out = tmp_path / f"run{dim}"
+        cmd = [sys.executable, os.path.abspath(SCRIPT), "--env", "InvertedPendulum-v4",
+               "--seeds", "0", "--steps", "400", "--jobs", "1", "--eval-episodes", "1",
+               "--eval-every", "0", "--out", str(out), "--hyperparams", str(hp), *extra]
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+        assert r.returncode == 0, r.stderr
+        assert json.loads((out / "seed-0" / "run.json").read_text())["dim"] == dim
+        config = json.loads((out / "seed-0" / "config.json").read_text())
+        assert config["hyperparameters"]["update_every"] == 200
