@@ -8,7 +8,7 @@ FILE`` reads one::
     # comments say where the values come from
     [Walker2d]                      # an env family: Walker2d-v4, Walker2d-v5, ...
     reward_scale = "return_std"
-    sigma_half_life = 450000.0
+    update_every = 1000
 
     [HalfCheetah-v4]                # one exact env id: wins over its family's table
     lr = 0.0003

@@ -67,15 +67,17 @@ def test_per_env_defaults(monkeypatch):
     assert HDPGConfig().dim_for("Walker2d-v4") == 1500
     assert HDPGConfig().dim_for("HalfCheetah-v5") == 1000
     assert HDPGConfig(dim=77).dim_for("Walker2d-v4") == 77
-    # Walker2d's entry (docs/algorithm.md, "Five seeds, third session"); the paper
-    # preset and the other envs keep the global defaults
+    # Walker2d's entry, the re-ranked best of a study (docs/experiments.md, "A study:
+    # Walker2d-v4"): v4 and v5; the paper preset and the other envs keep their defaults
     w = HDPGConfig.preset("default", env_id="Walker2d-v4")
-    assert (w.reward_scale, w.sigma_half_life) == ("return_std", 450_000.0)
+    assert (w.reward_scale, w.update_every, w.epochs) == ("return_std", 1000, 10)
+    assert (w.sigma_min, w.sigma_half_life) == (0.0991347884693516, 585702.4550585027)
+    assert w.noise_color == 0.014933895934034146 and w.critic_epochs == 10
+    assert HDPGConfig.preset("default", env_id="Walker2d-v5") == w
     assert HDPGConfig.preset("paper", env_id="Walker2d-v4").reward_scale == "none"
-    # Hopper's coloured noise (docs/algorithm.md, "Coloured noise"): v4 and v5, not Walker2d
+    # Hopper's coloured noise (docs/algorithm.md, "Coloured noise"): v4 and v5
     assert HDPGConfig.preset("default", env_id="Hopper-v5").noise_color == 0.25
     assert HDPGConfig.preset("default", env_id="Hopper-v4", noise_color=0.0).noise_color == 0.0
-    assert w.noise_color == 0.0
     assert HDPGConfig.preset("paper", env_id="Hopper-v4").noise_color == 0.0
     # HalfCheetah's entry, the best of a study (docs/experiments.md, "A study:
     # HalfCheetah-v4"): v4 and v5; the paper preset keeps the paper's settings
