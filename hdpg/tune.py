@@ -22,6 +22,9 @@ every evaluation is reported to Optuna at the step ``k·steps + env_steps`` (see
 index k), so the median pruner compares a trial with the others on the same seed
 at the same env step, and stops it there when it falls below their median.
 
+:func:`rerank` then trains the best few trials and the env's defaults on seeds that no
+trial saw and ranks them on those alone (a study's best is flattered by its own seeds).
+
 ``jobs`` trials run at once, in that many processes on this machine, or as Ray
 tasks on a cluster (``address``) that share the study through the storage. The
 local processes are spawned, so a script that calls :func:`run_study` with
