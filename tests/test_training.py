@@ -68,6 +68,7 @@ def test_callback_false_stops():
 
 def test_sigint_stops_at_an_update_boundary():
     model = HDPG(toy(), seed=0, **SMALL)
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when started in the background
 
     def cb(m, s):
         if m.num_updates == 2:
@@ -75,7 +76,7 @@ def test_sigint_stops_at_an_update_boundary():
     with pytest.raises(KeyboardInterrupt):
         model.learn(2000, callback=cb)
     assert model.num_timesteps == 400 and model.num_updates == 2
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # the handler put back
     model.learn(200)  # still usable
     assert model.num_timesteps == 600
 
