@@ -320,8 +320,8 @@ def main(argv=None):
         return 0
     overrides = {**file_values(args.hyperparams, args.env), **parse_set(args.set)}
     # D from the file (hdpg tune --out writes it) or --set, under --dim, as hdpg train does
-    dim = overrides.pop("dim", None) if args.dim is None else args.dim
-    overrides.pop("dim", None)
+    file_dim = overrides.pop("dim", None)
+    dim = file_dim if args.dim is None else args.dim
     settings = dict(env=args.env, dim=dim, steps=args.steps, preset=args.preset,
                     overrides=overrides, eval_episodes=args.eval_episodes,
                     eval_every=args.eval_every, report=sorted(args.report),

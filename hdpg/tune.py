@@ -22,7 +22,7 @@ every evaluation is reported to Optuna at the step ``k·steps + env_steps`` (see
 index k), so the median pruner compares a trial with the others on the same seed
 at the same env step, and stops it there when it falls below their median.
 
-:func:`rerank` then trains the best few trials and the env's defaults on seeds that no
+:func:`hdpg.rerank.rerank` then trains the best few trials and the env's defaults on seeds that no
 trial saw and ranks them on those alone (a study's best is flattered by its own seeds).
 
 ``jobs`` trials run at once, in that many processes on this machine, or as Ray
@@ -184,12 +184,13 @@ class TuneSpec:
         return max(1, self.steps // self.evaluations)
 
 
-class _Reporter:
-    """A callback of one seed's training: reports each evaluation to the trial and stops
-    training when Optuna says to prune it (not at the last seed's end: the trial's work
-    is done then, and its value is worth keeping)."""
+class EvalReporter:
+    """A callback of one seed's training: keeps its last evaluation, reports each to the
+    trial and stops training when Optuna says to prune it (not at the last seed's end: the
+    trial's work is done then, and its value is worth keeping). Without a trial (the
+    re-ranking's runs) it only keeps the last evaluation."""
 
-    def __init__(self, trial, offset, end=None):
+    def __init__(self, trial=None, offset=0, end=None):
         self.trial, self.offset, self.end = trial, offset, end
         self.pruned_at = None
         self.last_eval = math.nan
@@ -199,6 +200,8 @@ class _Reporter:
         if value is None or value != value:
             return True
         self.last_eval = float(value)
+        if self.trial is None:
+            return True
         self.trial.report(self.last_eval, self.offset + model.num_timesteps)
         if model.num_timesteps != self.end and self.trial.should_prune():
             self.pruned_at = model.num_timesteps
@@ -229,7 +232,7 @@ def train_seed(spec: TuneSpec, params: Dict[str, Any], seed: int, run_dir: str, 
     return float(model.mean_return_100)
 
 
-def _seed_dir(spec: TuneSpec, number: int, seed: int) -> str:
+def seed_dir(spec: TuneSpec, number: int, seed: int) -> str:
     return os.path.join(spec.folder, f"trial-{number:04d}", f"seed-{seed}")
 
 
@@ -242,9 +245,9 @@ def objective(trial, spec: TuneSpec) -> float:
     tag = {"study": spec.study, "trial": trial.number, "params": params}
     finals, evals = [], []
     for k in range(spec.seeds):
-        reporter = _Reporter(trial, k * spec.steps,
+        reporter = EvalReporter(trial, k * spec.steps,
                              end=spec.steps if k == spec.seeds - 1 else None)
-        final = train_seed(spec, params, k, _seed_dir(spec, trial.number, k), tag, reporter)
+        final = train_seed(spec, params, k, seed_dir(spec, trial.number, k), tag, reporter)
         if reporter.pruned_at is not None:
             trial.set_user_attr("pruned_at", [k, reporter.pruned_at])
             raise optuna.TrialPruned(f"seed {k} at {reporter.pruned_at} steps")
@@ -423,7 +426,7 @@ def run_study(spec: TuneSpec, trials: int, jobs: int = 1, address: Optional[str]
     (``trials`` = 0 only opens it, creating it if new)."""
     if trials < 0 or jobs < 1:
         raise TuneError("trials must be at least 0 and jobs at least 1")
-    spec = _absolute(spec)
+    spec = absolute_spec(spec)
     study = create_study(spec)
     if trials == 0:
         return study
@@ -447,7 +450,7 @@ def run_study(spec: TuneSpec, trials: int, jobs: int = 1, address: Optional[str]
     return study
 
 
-def _absolute(spec: TuneSpec) -> TuneSpec:
+def absolute_spec(spec: TuneSpec) -> TuneSpec:
     """The spec with an absolute storage and folder (what workers elsewhere can open)."""
     return dataclasses.replace(spec, storage=absolute_storage(spec.storage),
                                folder=os.path.abspath(spec.folder))
@@ -460,99 +463,12 @@ def _ray_worker(spec, n_trials, index):
 
 def _run_ray(spec: TuneSpec, shares: List[int], address: str, log) -> None:
     """One Ray task per job, each running its share of trials against the storage."""
-    from .sweep import import_ray, init_ray
-    ray, _ = import_ray()
-    started = not ray.is_initialized()
-    if started:
-        init_ray(ray, None if address == "local" else address, len(shares))
-    try:
-        task = ray.remote(num_cpus=1)(_ray_worker)
-        ray.get([task.remote(spec, n, i) for i, n in enumerate(shares)])
-    finally:
-        if started:
-            ray.shutdown()
+    for _ in run_tasks(_ray_worker, [(spec, n, i) for i, n in enumerate(shares)],
+                        len(shares), address):
+        pass
 
 
-# ------------------------------------------------------------ the re-ranking
-# A study's best on its K seeds is flattered by them: over many trials some point
-# draws K lucky seeds (the winner's curse). In the HalfCheetah study (docs/
-# experiments.md) the best of 30 trials on seeds 0-2 was better than the defaults on
-# only 3 of the 7 seeds after them, and its second on 5. Re-ranking trains
-# the best few, and the env's defaults beside them, on seeds that no trial saw, and
-# ranks them on those seeds alone. Each seed's result is a study user attribute, so a
-# killed call loses no finished seed and the next call trains only the missing ones.
-def _rerank_key(number: int, seed: int) -> str:
-    return f"rerank:{number}:{seed}"
-
-
-class _LastEval:
-    """A callback that keeps the last deterministic evaluation and never stops a run."""
-
-    def __init__(self):
-        self.last_eval = math.nan
-
-    def __call__(self, model, stats):
-        value = stats.get("eval_return")
-        if value is not None and value == value:
-            self.last_eval = float(value)
-        return True
-
-
-def rerank_seed(spec: TuneSpec, number: int, params: Dict[str, Any], seed: int):
-    """Train trial ``number``'s point on one more seed (into its trial folder) and store
-    the result in the study; a ValueError (a point that cannot train) is stored too."""
-    callback = _LastEval()
-    tag = {"study": spec.study, "trial": number, "params": params, "rerank": True}
-    try:
-        result = {"final": train_seed(spec, params, seed, _seed_dir(spec, number, seed), tag,
-                                      callback),
-                  "eval": callback.last_eval}
-    except ValueError as e:
-        result = {"error": str(e).splitlines()[0] if str(e) else type(e).__name__}
-    storage = open_storage(spec.storage)
-    storage.set_study_user_attr(storage.get_study_id_from_name(spec.study),
-                                _rerank_key(number, seed), result)
-    return number, seed, result
-
-
-def rerank_candidates(study, top: int) -> List[Any]:
-    """The ``top`` best finished trials, best first, and the env's defaults trial (when it
-    finished and is not among them) last, as the reference."""
-    complete = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
-    best = sorted(complete, key=lambda t: -t.value)[:top]  # stable: ties by trial number
-    chosen = {t.number for t in best}
-    defaults = [t for t in complete if t.user_attrs.get("defaults") and t.number not in chosen]
-    return best + defaults[:1]
-
-
-def rerank(spec: TuneSpec, top: int, more: int, jobs: int = 1, address: Optional[str] = None,
-           log=None) -> List[Dict[str, Any]]:
-    """Train the study's ``top`` best finished trials and its defaults trial on ``more``
-    seeds each after the study's own (``spec.seeds`` .. ``spec.seeds + more - 1``),
-    ``jobs`` runs at a time (processes here, or Ray tasks at ``address``); seeds already
-    stored are not trained again. Returns :func:`reranking`."""
-    optuna = _import_optuna()
-    if top < 1 or more < 1:
-        raise TuneError("re-ranking needs at least one trial and one more seed")
-    spec = _absolute(spec)
-    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    study = optuna.load_study(study_name=spec.study, storage=open_storage(spec.storage))
-    candidates = rerank_candidates(study, top)
-    if not candidates:
-        raise TuneError(f"study {spec.study!r} has no finished trial to re-rank")
-    seeds = range(spec.seeds, spec.seeds + more)
-    tasks = [(spec, t.number, dict(t.params), k) for t in candidates for k in seeds
-             if _rerank_key(t.number, k) not in study.user_attrs]
-    log(f"re-ranking trials {', '.join(str(t.number) for t in candidates)} on seeds "
-        f"{seeds[0]}..{seeds[-1]}: {len(tasks)} runs to train")
-    for number, seed, result in _run_tasks(rerank_seed, tasks, jobs, address):
-        got = (f"{result['final']:.1f}" if "final" in result else f"failed: {result['error']}")
-        log(f"re-rank: trial {number}, seed {seed}: {got}")
-    study = optuna.load_study(study_name=spec.study, storage=open_storage(spec.storage))
-    return reranking(study, spec, top, more)
-
-
-def _run_tasks(fn, tasks: List[tuple], jobs: int, address: Optional[str]):
+def run_tasks(fn, tasks: List[tuple], jobs: int, address: Optional[str]):
     """``fn(*task)`` for each task, ``jobs`` at a time, yielding results as they finish: in
     this process (one job), in spawned processes, or as Ray tasks at ``address``."""
     if not tasks:
@@ -586,57 +502,6 @@ def _star(fn_task):
     return fn(*task)
 
 
-def reranking(study, spec: TuneSpec, top: int, more: int) -> List[Dict[str, Any]]:
-    """The re-ranked trials, best first: each with its study value, its objective on the
-    study's seeds and on the new ones, ``value`` (the IQM over the new seeds alone, what
-    ranks them: the study's seeds chose them, so those flatter them), the IQM over all
-    seeds, its worst seed, and how many new seeds it beat the defaults on. A trial with
-    a seed missing or failed has no value and comes last."""
-    from .report import iqm
-    key = "final" if spec.objective == "train" else "eval"
-    metric = "final_mean_return_100" if spec.objective == "train" else "eval_return"
-    seeds = list(range(spec.seeds, spec.seeds + more))
-    rows = []
-    for t in rerank_candidates(study, top):
-        results = [study.user_attrs.get(_rerank_key(t.number, k)) for k in seeds]
-        new = [r.get(key) if r else None for r in results]
-        first = list(t.user_attrs.get(metric, []))
-        done = all(v is not None for v in new)
-        rows.append(dict(number=t.number, defaults=bool(t.user_attrs.get("defaults")),
-                         params=dict(t.params), study_value=t.value, study_seeds=first,
-                         seeds=seeds, new=new, value=iqm(new) if done else None,
-                         all_seeds=iqm(first + new) if done else None,
-                         worst=min(first + new) if done else None,
-                         failed=[k for k, r in zip(seeds, results) if r and "error" in r]))
-    reference = next((r for r in rows if r["defaults"]), None)
-    for r in rows:
-        if reference is not None and reference["value"] is not None and r["value"] is not None:
-            r["beats_defaults"] = sum(a > b for a, b in zip(r["new"], reference["new"]))
-    rows.sort(key=lambda r: (r["value"] is None, -(r["value"] or 0)))
-    return rows
-
-
-def format_reranking(rows: List[Dict[str, Any]], spec: TuneSpec) -> str:
-    """The re-ranking as a text table, best first; the defaults marked with a *."""
-    seeds = rows[0]["seeds"]
-    first = f"0..{spec.seeds - 1}" if spec.seeds > 1 else "0"
-    new = f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
-    head = ["trial", f"seeds {first} (study)", f"seeds {new}", f"seeds 0..{seeds[-1]}",
-            "worst seed", "beats defaults"]
-
-    def num(v):
-        return "" if v is None else f"{v:.1f}"
-    body = [[str(r["number"]) + ("*" if r["defaults"] else ""), num(r["study_value"]),
-             num(r["value"]) if r["value"] is not None else
-             ("failed" if r["failed"] else "unfinished"),
-             num(r["all_seeds"]), num(r["worst"]),
-             "" if r["defaults"] or "beats_defaults" not in r
-             else f"{r['beats_defaults']} of {len(seeds)}"] for r in rows]
-    widths = [max(len(x) for x in col) for col in zip(head, *body)]
-    return "\n".join("  ".join(x.rjust(w) for x, w in zip(line, widths))
-                     for line in [head] + body)
-
-
 # -------------------------------------------------------------- the results
 def summary(study, spec: TuneSpec) -> Dict[str, Any]:
     """The study as one JSON-able object: its setting, the best trial, every trial."""
@@ -662,6 +527,11 @@ def format_table(s: Dict[str, Any]) -> str:
     body = [[str(r["number"]) + ("*" if r.get("defaults") else ""), r["state"],
              "" if r["value"] is None else f"{r['value']:.1f}"]
             + [_short(r["params"][k]) if k in r["params"] else "" for k in names] for r in rows]
+    return text_table(head, body)
+
+
+def text_table(head: List[str], body: List[List[str]]) -> str:
+    """Rows of strings as right-aligned columns under a header line."""
     widths = [max(len(x) for x in col) for col in zip(head, *body)]
     return "\n".join("  ".join(x.rjust(w) for x, w in zip(line, widths))
                      for line in [head] + body)

@@ -336,19 +336,20 @@ def test_zero_trials_without_rerank_is_refused(tmp_path):
 
 def test_a_rerank_seed_that_cannot_train_is_kept_as_failed_and_ranks_last(tmp_path,
                                                                            monkeypatch):
-    import hdpg.tune as tune_module
-    from hdpg.tune import TuneSpec, rerank, run_study
+    import hdpg.rerank as rerank_module
+    from hdpg.rerank import rerank
+    from hdpg.tune import TuneSpec, run_study
     spec = TuneSpec(env=ENV, steps=2000, seeds=1, storage=f"sqlite:///{tmp_path / 'study.db'}",
                     study="s", folder=str(tmp_path / "runs"), evaluations=2, eval_episodes=1,
                     pruner="none")
     run_study(spec, trials=3, log=lambda msg: None)
-    real = tune_module.train_seed
+    real = rerank_module.train_seed
 
     def fails_on_seed_2(spec, params, seed, *rest):
         if seed == 2 and not params == trials_in(tmp_path)[0].params:  # not the defaults
             raise ValueError("diverged\nsecond line")
         return real(spec, params, seed, *rest)
-    monkeypatch.setattr(tune_module, "train_seed", fails_on_seed_2)
+    monkeypatch.setattr(rerank_module, "train_seed", fails_on_seed_2)
     rows = rerank(spec, top=1, more=2, log=lambda msg: None)
     if rows[0]["defaults"] and len(rows) == 1:
         pytest.skip("the defaults were the study's best: no other trial to fail")
