@@ -95,3 +95,60 @@ def test_colored_noise_trains_reproducibly_and_differs_from_white():
 def test_noise_color_domain(bad):
     with pytest.raises(ValueError, match="noise_color"):
         HDPGConfig(noise_color=bad).validate()
+
+
+# ---- state-dependent noise (sde_every, hdpg/sde.py) ---------------------------------
+def _sde_batch(every, seed=0, steps=200, **kw):
+    """One model's first batch of ``steps`` steps with sde_every = every."""
+    model = HDPG(toy(max_steps=40), seed=seed, **{**SMALL, "update_every": steps},
+                 sde_every=every, **kw)
+    from hdpg.training import collect_rollouts, make_learner
+    buf = model.collector.make_buffer(steps)
+    model.collector.reset(0)
+    assert collect_rollouts(model, make_learner(model, steps), buf, [False])
+    return model, buf
+
+
+def test_sde_noise_is_sigma_theta_x_over_its_norm_held_for_k_steps():
+    every = 5
+    model, buf = _sde_batch(every, sigma_init=0.3)
+    sigma = model.actor.sigma
+    eps = buf.noise.astype(np.float64) / sigma
+    x = buf.cos.astype(np.float64)
+    u = x / np.linalg.norm(x, axis=1, keepdims=True)
+    for block in range(0, buf.T, every):
+        rows = slice(block, block + every)
+        # within a block one θ: ε = uᵀθ, so θ is the least-squares solution of every row
+        theta, *_ = np.linalg.lstsq(u[rows], eps[rows], rcond=None)
+        np.testing.assert_allclose(u[rows] @ theta, eps[rows], atol=1e-5)
+    # across blocks θ changes: the block's θ does not explain the next block's noise
+    theta, *_ = np.linalg.lstsq(u[:every], eps[:every], rcond=None)
+    assert np.abs(u[every:2 * every] @ theta - eps[every:2 * every]).max() > 0.1
+    np.testing.assert_array_equal(buf.actions, buf.mu + buf.noise)
+    logp = -0.5 * (eps ** 2).sum(axis=1) - np.log(sigma).sum() - 0.5 * model.m * LOG_2PI
+    np.testing.assert_allclose(buf.logp, logp, rtol=1e-5, atol=1e-4)
+
+
+def test_sde_noise_is_standard_normal_at_every_step():
+    # over many models (seeds), step 0's ε: θ is drawn independently of x_0
+    eps = np.concatenate([_sde_batch(4, seed=s, steps=8)[1].noise[:1] / 0.6
+                          for s in range(300)]).astype(np.float64)
+    n = eps.size
+    assert abs(eps.mean()) < 4 / np.sqrt(n)
+    assert abs(eps.var() - 1.0) < 4 * np.sqrt(2.0 / n)
+
+
+def test_sde_trains_reproducibly_and_differs_from_white():
+    def train(**kw):
+        return HDPG(toy(max_steps=40), seed=0, **SMALL, **kw).learn(1200)
+    a, b = train(sde_every=4), train(sde_every=4)
+    np.testing.assert_array_equal(a.actor.C, b.actor.C)
+    assert not np.array_equal(a.actor.C, train().actor.C)
+    assert not np.array_equal(a.actor.C, train(sde_every=8).actor.C)
+
+
+@pytest.mark.parametrize("bad", [dict(sde_every=-1), dict(sde_every=1.5),
+                                 dict(sde_every=4, noise_color=0.5)])
+def test_sde_domain(bad):
+    with pytest.raises(ValueError, match="sde_every"):
+        HDPGConfig(**bad).validate()
