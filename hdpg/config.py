@@ -221,6 +221,10 @@ class HDPGConfig:
                              check=positive_int)
     norm_adv: bool = _f(True, "Normalise advantages to zero mean, unit std per batch.",
                         check=boolean)
+    norm_adv_minibatch: bool = _f(
+        False, "Normalise each actor minibatch's advantages again, over the minibatch alone "
+               "(SB3's and CleanRL's PPO), after the batch's normalisation (norm_adv).",
+        check=boolean)
     target_kl: float = _f(
         0.0, "Stop the actor epochs early when the approximate KL exceeds this; 0 = never.",
         check=non_negative)
@@ -253,6 +257,8 @@ class HDPGConfig:
             f.metadata["check"].check(f.name, value)
         if self.sigma_min > self.sigma_init:
             raise ValueError(f"sigma_min={self.sigma_min!r}: must not exceed sigma_init")
+        if self.norm_adv_minibatch and not self.norm_adv:
+            raise ValueError("norm_adv_minibatch=True: needs norm_adv=True")
         if self.sde_every and self.noise_color:
             raise ValueError(f"sde_every={self.sde_every!r}: state-dependent noise is not "
                              f"coloured (set noise_color=0)")
