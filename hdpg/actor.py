@@ -50,12 +50,8 @@ class Actor:
     def draw_noise(self, buf, rng):
         """The batch's pre-drawn noise σ·ε and its log-probabilities into ``buf``
         (σ as the learner set it for this batch): white, or coloured over each env's
-        steps (``noise_color``), every ε_t standard normal either way; zeros with
-        ``sde_every``, whose noise hdpg.sde draws at each step."""
+        steps (``noise_color``), every ε_t standard normal either way."""
         beta = self.cfg.noise_color
-        if self.cfg.sde_every:  # drawn step by step from the features (hdpg/sde.py)
-            buf.noise[:] = 0.0
-            return
         if beta == 0:
             eps = rng.standard_normal((buf.N, self.m))
         else:  # rows t*K + k: env k's steps are column k of a (T, K, m) array

@@ -189,13 +189,6 @@ class HDPGConfig:
              "'Colored noise in PPO'). Every step's noise stays exactly N(0, σ²), so the "
              "update's probabilities are unchanged; only consecutive steps are correlated.",
         check=colour_exponent)
-    sde_every: int = _f(
-        0, "State-dependent exploration (gSDE, Raffin et al. 2022; SB3's use_sde with "
-           "sde_sample_freq k): step t's noise is σ·θᵀx_t/‖x_t‖ over the actor's features "
-           "x_t = cos P_t, with θ (D x m) standard normal drawn afresh for each env every k "
-           "steps of a batch; 0 draws every step's noise on its own. Every step's noise stays "
-           "N(0, σ²), so the update's probabilities are unchanged (hdpg/sde.py). Not with "
-           "noise_color, nor with --num-envs worker processes.", check=non_negative_int)
     log_sigma_lr: float = _f(3e-4, "Adam rate of log σ when sigma_mode='learned'.",
                              check=positive_finite)
     optimizer: str = _f(
@@ -259,9 +252,6 @@ class HDPGConfig:
             raise ValueError(f"sigma_min={self.sigma_min!r}: must not exceed sigma_init")
         if self.norm_adv_minibatch and not self.norm_adv:
             raise ValueError("norm_adv_minibatch=True: needs norm_adv=True")
-        if self.sde_every and self.noise_color:
-            raise ValueError(f"sde_every={self.sde_every!r}: state-dependent noise is not "
-                             f"coloured (set noise_color=0)")
         if self.precision == "int16":
             try:
                 self.check_int16()
@@ -360,6 +350,7 @@ REMOVED: Dict[str, Tuple[Any, str]] = {
     "lr_adapt_kl": (0.0, REMOVED_WHY),
     "overlap_update": (False, REMOVED_WHY),
     "critic_shuffle_block": (1, "a leftover of an older kernel; 1 shuffles single samples"),
+    "sde_every": (0, "gSDE's state-dependent noise lost on every seed it ran: docs/algorithm.md"),
 }
 
 # Presets: differences from the defaults.

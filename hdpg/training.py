@@ -14,7 +14,6 @@ from .callbacks import make_callback
 from .collect import SingleEnvCollector, VectorEnvCollector, merge_rows, nonfinite_error
 from .env import is_vector_env, resets_ended_envs
 from .interrupt import SigintGuard
-from .sde import NO_SDE_IN_WORKERS, sde_model
 from .update import begin_batch, make_learner, update
 from .workers import NO_MERGE_IN_WORKERS, WorkerCollector, WorkerPool
 
@@ -27,8 +26,6 @@ def make_collector(model, env):
         if model.config.obs_norm_every and model.normalizer.enabled:
             # refused here, when the env is attached, rather than at the first batch
             raise ValueError(NO_MERGE_IN_WORKERS)
-        if model.config.sde_every:
-            raise ValueError(NO_SDE_IN_WORKERS)
         return WorkerCollector(env, n, m, D, model.backend, model.normalizer.clip)
     if is_vector_env(env):
         return VectorEnvCollector(env, env.num_envs, n, m, D, model.act_low, model.act_high,
@@ -90,10 +87,8 @@ def collect_rollouts(model, learner, buf, stop):
     start_batch(model, learner, buf)
     every = cfg.obs_norm_every if norm.enabled else 0
     try:
-        bound = model.bound()
-        if cfg.sde_every:
-            bound = sde_model(bound, model.actor, model.rng, cfg.sde_every)
-        finished = model.collector.collect(buf, bound, stop, merge_rows(norm, buf), every)
+        finished = model.collector.collect(buf, model.bound(), stop, merge_rows(norm, buf),
+                                           every)
     except ValueError as e:
         err = nonfinite_error(e, model.num_timesteps)
         if err is not None:
