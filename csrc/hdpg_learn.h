@@ -8,7 +8,7 @@
  *      env's discounted return and clipped (reward_scale, SB3's norm_reward);
  *   2. GAE(lambda) advantages with the truncation bootstrap, and the critic's
  *      targets (the lambda-return, or the Monte Carlo R_t), the advantages
- *      normalised per batch (and, norm_adv 2, per actor minibatch);
+ *      normalised per batch;
  *   3. the actor: `epochs` passes of minibatch Adam (or SGD) on the clipped
  *      loss (hdpg_actor_grad_f32), the rate lr (sigma/sigma0)^p annealed by
  *      the run's progress; a learned log sigma by its own Adam;
@@ -107,8 +107,7 @@ typedef struct {
     int precision;                 /* HDPG_LEARN_F32 / HDPG_LEARN_Q15 */
     double gamma, gae_lambda;
     int critic_target;             /* HDPG_TARGET_* */
-    int norm_adv;                  /* 0: raw advantages; 1: normalised per batch; 2: per
-                                      batch, then per actor minibatch (SB3's PPO) */
+    int norm_adv;
     int reward_scale;              /* 0: raw rewards, 1: return_std */
     double reward_clip;
     int normalize_obs;

@@ -46,7 +46,6 @@ static double m_pow(const hdpg_learn_config *c, double x, double y)
 typedef struct {
     double *ret, *adv, *rew, *tmp;  /* N each */
     float *adv32, *targets, *logp_new, *V;  /* N each */
-    float *adv_mb;                  /* N with norm_adv 2: a minibatch's own normalisation */
     int64_t *plan;                  /* N x critic_epochs (shuffled critic); reencode: N */
     int64_t *perm;                  /* N (the actor's order of one epoch) */
     float *grad, *gls, *grad_scratch;
@@ -101,7 +100,6 @@ static size_t layout(scratch_t *s, const hdpg_learn_config *c, void *base)
         TAKE(rew, double, c->reward_scale ? N : 1); TAKE(tmp, double, tmp);
         TAKE(adv32, float, N); TAKE(targets, float, N); TAKE(logp_new, float, mb);
         TAKE(V, float, q15 ? 0 : N);
-        TAKE(adv_mb, float, c->norm_adv == 2 ? N : 1);
         if (!q15) {
             TAKE(plan, int64_t, c->critic_shuffle ? N : 1); TAKE(perm, int64_t, N);
         }
@@ -120,7 +118,6 @@ static size_t layout(scratch_t *s, const hdpg_learn_config *c, void *base)
     s->plan_counter = NULL;
     TAKE(ret, double, N); TAKE(adv, double, N); TAKE(rew, double, N); TAKE(tmp, double, N);
     TAKE(adv32, float, N); TAKE(targets, float, N); TAKE(logp_new, float, N); TAKE(V, float, N);
-    TAKE(adv_mb, float, c->norm_adv == 2 ? N : 1);
     TAKE(plan, int64_t, c->critic_shuffle ? N * (size_t)c->critic_epochs : 1);
     TAKE(perm, int64_t, N);
     TAKE(grad, float, m * D); TAKE(gls, float, m);
@@ -157,7 +154,6 @@ hdpg_status hdpg_learn_check(const hdpg_learn_config *c)
           c->sigma_min <= c->sigma_init && c->sigma_half_life >= 0 && c->log_sigma_lr > 0,
           HDPG_ERR_VALUE);
     CHECK(c->critic_beta > 0 && c->critic_beta <= 1, HDPG_ERR_VALUE);
-    CHECK(c->norm_adv >= 0 && c->norm_adv <= 2, HDPG_ERR_VALUE);
     CHECK(c->reencode == 0 || c->reencode == 1, HDPG_ERR_VALUE);
     CHECK(c->math == HDPG_MATH_LIBM || c->math == HDPG_MATH_PORTABLE, HDPG_ERR_VALUE);
     return HDPG_OK;
@@ -432,25 +428,6 @@ static void adam_f64(double *param, double *m, double *v, const float *g, int le
     }
 }
 
-/* norm_adv 2: the minibatch's rows idx[0..k-1] of the (batch-normalised) advantages,
- * normalised again over the minibatch alone (SB3's and CleanRL's PPO), into s->adv_mb
- * at the same rows; float64 sums in minibatch order, the population std. */
-static const float *minibatch_advantages(const scratch_t *s, const int64_t *idx, int k)
-{
-    double mean = 0.0, q = 0.0;
-    for (int i = 0; i < k; i++)
-        mean += (double)s->adv32[idx[i]];
-    mean /= k;
-    for (int i = 0; i < k; i++) {
-        const double d = (double)s->adv32[idx[i]] - mean;
-        q += d * d;
-    }
-    const double std = sqrt(q / k);
-    for (int i = 0; i < k; i++)
-        s->adv_mb[idx[i]] = (float)(((double)s->adv32[idx[i]] - mean) / (std + ADV_EPS));
-    return s->adv_mb;
-}
-
 hdpg_status hdpg_learn_actor(hdpg_learn_state *st, const hdpg_learn_config *c,
                              const hdpg_batch *b, void *scratch, double progress,
                              hdpg_learn_stats *out)
@@ -489,12 +466,11 @@ hdpg_status hdpg_learn_actor(hdpg_learn_state *st, const hdpg_learn_config *c,
             start += k;
             if (c->reencode && (size_t)k > mb_max)
                 return HDPG_ERR_SIZE; /* cannot be: max_minibatch bounds every chunk */
-            const float *adv = c->norm_adv == 2 ? minibatch_advantages(&s, idx, k) : s.adv32;
             status = hdpg_actor_grad_ex(s.grad, &loss, s.logp_new, learned ? s.gls : NULL,
                                         s.grad_scratch, s.enc_actor,
                                         c->reencode ? NULL : b->cos_P,
                                         c->reencode ? &enc_rows : NULL,
-                                        b->actions, b->logp, adv, st->Ct, st->sigma, idx,
+                                        b->actions, b->logp, s.adv32, st->Ct, st->sigma, idx,
                                         k, (float)c->clip_eps, exp_fn, log_fn, N, D, m);
             if (status != HDPG_OK)
                 return status;

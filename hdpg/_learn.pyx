@@ -83,7 +83,7 @@ cdef class Learner:
         self.cfg.precision = HDPG_LEARN_Q15 if self.q15 else HDPG_LEARN_F32
         self.cfg.gamma, self.cfg.gae_lambda = c.gamma, c.gae_lambda
         self.cfg.critic_target = HDPG_TARGET_MC if c.critic_target == "mc" else HDPG_TARGET_GAE
-        self.cfg.norm_adv = (2 if getattr(c, "norm_adv_minibatch", False) else 1) if c.norm_adv else 0
+        self.cfg.norm_adv = bool(c.norm_adv)
         self.cfg.reward_scale = c.reward_scale == "return_std"
         self.cfg.reward_clip = c.reward_clip
         self.cfg.normalize_obs = bool(c.normalize_obs)

@@ -214,10 +214,6 @@ class HDPGConfig:
                              check=positive_int)
     norm_adv: bool = _f(True, "Normalise advantages to zero mean, unit std per batch.",
                         check=boolean)
-    norm_adv_minibatch: bool = _f(
-        False, "Normalise each actor minibatch's advantages again, over the minibatch alone "
-               "(SB3's and CleanRL's PPO), after the batch's normalisation (norm_adv).",
-        check=boolean)
     target_kl: float = _f(
         0.0, "Stop the actor epochs early when the approximate KL exceeds this; 0 = never.",
         check=non_negative)
@@ -250,8 +246,6 @@ class HDPGConfig:
             f.metadata["check"].check(f.name, value)
         if self.sigma_min > self.sigma_init:
             raise ValueError(f"sigma_min={self.sigma_min!r}: must not exceed sigma_init")
-        if self.norm_adv_minibatch and not self.norm_adv:
-            raise ValueError("norm_adv_minibatch=True: needs norm_adv=True")
         if self.precision == "int16":
             try:
                 self.check_int16()
@@ -351,6 +345,8 @@ REMOVED: Dict[str, Tuple[Any, str]] = {
     "overlap_update": (False, REMOVED_WHY),
     "critic_shuffle_block": (1, "a leftover of an older kernel; 1 shuffles single samples"),
     "sde_every": (0, "gSDE's state-dependent noise lost on every seed it ran: docs/algorithm.md"),
+    "norm_adv_minibatch": (False, "advantages normalised per minibatch lost on the held-out "
+                                  "seeds: docs/algorithm.md"),
 }
 
 # Presets: differences from the defaults.

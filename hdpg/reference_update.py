@@ -223,7 +223,6 @@ def actor(state, buf, adv32, cfg, rng, progress):
     lr = cfg.lr * sig_ratio ** cfg.lr_sigma_power * (1.0 - progress if cfg.lr_anneal else 1.0)
     learned = cfg.sigma_mode == "learned"
     logp_new = np.empty(N, np.float32)
-    adv_mb = np.zeros(N, np.float32)  # norm_adv_minibatch: each minibatch's own
     grad = np.zeros_like(C)
     gls = np.zeros(C.shape[1], np.float32)
     loss, epochs_run, kls, clips = 0.0, 0, [], []
@@ -232,14 +231,7 @@ def actor(state, buf, adv32, cfg, rng, progress):
         for idx in np.array_split(rng.permutation(N), n_mb):
             k = idx.shape[0]
             lp = logp_new[:k]
-            adv = adv32
-            if cfg.norm_adv and getattr(cfg, "norm_adv_minibatch", False):
-                a = adv32[idx].astype(np.float64)
-                mean = seq_sum(a) / k
-                std = math.sqrt(seq_sum((a - mean) * (a - mean)) / k)
-                adv = adv_mb
-                adv[idx] = (a - mean) / (std + EPS)
-            _, loss = kernels.actor_grad(buf.cos, buf.actions, buf.logp, adv, C,
+            _, loss = kernels.actor_grad(buf.cos, buf.actions, buf.logp, adv32, C,
                                          state["sigma"], cfg.clip_eps, grad_out=grad,
                                          logp_out=lp, grad_log_sigma_out=gls if learned else None,
                                          rows=idx)

@@ -71,9 +71,7 @@ OPTIONS = {
         optimizer="sgd", lr=1e-3, norm_adv=False, critic_shuffle=False, lr_sigma_power=2.0),
     "target_kl stops early": dict(target_kl=1e-4),
     "no normaliser, no anneal": dict(normalize_obs=False, lr_anneal=False, gae_lambda=1.0),
-    "minibatch advantages": dict(norm_adv_minibatch=True),
     "int16": dict(precision="int16"),
-    "int16, minibatch advantages": dict(precision="int16", norm_adv_minibatch=True),
     "int16, reward scaling": dict(precision="int16", reward_scale="return_std"),
 }
 
@@ -209,16 +207,3 @@ def test_bad_inputs_raise_value_or_type_errors():
         _learn.Learner(ref.config(minibatch_size=0), n, m, D, K, T)
     with pytest.raises(KernelError, match="out of range"):
         _learn.Learner(ref.config(precision="int16"), n, m, 40000, K, T)
-
-
-def test_minibatch_advantages_change_the_update():
-    """norm_adv_minibatch is not inert: the same batch and state give another model."""
-    rng = np.random.default_rng(5)
-    b = random_batch(rng)
-    out = []
-    for on in (False, True):
-        cfg = ref.config(epochs=2, minibatch_size=28, norm_adv_minibatch=on)
-        state = new_state(cfg, np.random.default_rng(9))
-        _learn.Learner(cfg, n, m, D, K, T).update(state, b, 0.0)
-        out.append(state["Ct"])
-    assert not np.array_equal(*out)

@@ -260,7 +260,8 @@ def test_atomic_save_leaves_old_file_on_failure(tmp_path, monkeypatch):
 # Configs of variants that were removed (hdpg.config.REMOVED), as older files hold them.
 OLD_FIELDS = dict(policy_step="adam", target_kl_step=0.01, natural_damping=0.1,
                   critic_solver="eq6", critic_ridge=1.0, lr_adapt_kl=0.0,
-                  critic_shuffle_block=1, overlap_update=False, sde_every=0)
+                  critic_shuffle_block=1, overlap_update=False, sde_every=0,
+                  norm_adv_minibatch=False)
 
 
 def _with_old_config(tmp_path, **changed):
@@ -292,7 +293,8 @@ def test_a_file_with_the_fields_of_removed_variants_loads_and_trains_on(tmp_path
                                             (dict(critic_solver="lstsq"), "critic_solver"),
                                             (dict(sigma_mode="progress"), "sigma_mode"),
                                             (dict(overlap_update=True), "overlap_update"),
-                                            (dict(sde_every=4), "sde_every")])
+                                            (dict(sde_every=4), "sde_every"),
+                                            (dict(norm_adv_minibatch=True), "norm_adv_minibatch")])
 def test_a_file_of_a_removed_variant_predicts_and_says_so(tmp_path, changed, field):
     model = _with_old_config(tmp_path, **changed)
     with pytest.warns(UserWarning, match=field):
