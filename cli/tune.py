@@ -86,11 +86,11 @@ def tune(env_id, env_kwargs, gym_packages, dim, trials, jobs, steps, seeds, obje
           --address auto --jobs 16
     """
     from hdpg.config import HDPGConfig
-    from hdpg.errors import MissingExtra
+    from hdpg.errors import MissingExtra, TuneError
     from hdpg.hyperparams import dumps
     from hdpg.rerank import format_reranking, rerank as rerank_study
-    from hdpg.tune import (DEFAULT_SPACE, TuneError, TuneSpec, best_hyperparams, check_space,
-                           format_table, read_space, run_study, summary)
+    from hdpg.search_space import DEFAULT_SPACE, check_space, read_space
+    from hdpg.tune import TuneSpec, best_hyperparams, format_table, run_study, summary
     if trials == 0 and rerank == 0:
         raise click.BadParameter("0 trials and no --rerank: nothing to do", param_hint="--trials")
     more = rerank_seeds or max(1, 10 - seeds)

@@ -23,3 +23,7 @@ class ForcedStop(KeyboardInterrupt):
 
 class MissingExtra(RuntimeError):
     """An optional dependency is missing; the message says what to install."""
+
+
+class TuneError(ValueError):
+    """A search that cannot run as asked; the message says why in one line."""

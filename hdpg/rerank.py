@@ -18,7 +18,8 @@ from __future__ import annotations
 import sys
 from typing import Any, Dict, List, Optional
 
-from .tune import (TuneError, TuneSpec, absolute_spec, _import_optuna, EvalReporter, run_tasks,
+from .errors import TuneError
+from .tune import (TuneSpec, absolute_spec, _import_optuna, EvalReporter, run_tasks,
                    seed_dir, open_storage, text_table, train_seed)
 
 

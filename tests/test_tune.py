@@ -16,7 +16,8 @@ import pytest
 from click.testing import CliRunner
 
 from hdpg.cli.main import main
-from hdpg.tune import DEFAULT_SPACE, TuneError, check_space
+from hdpg.errors import TuneError
+from hdpg.search_space import DEFAULT_SPACE, check_space
 
 optuna = pytest.importorskip("optuna")
 
